@@ -1,0 +1,7 @@
+//! Neural-network building blocks: parameters, layers, initialisers, optimisers, checkpoints.
+
+pub mod checkpoint;
+pub mod init;
+pub mod mlp;
+pub mod optim;
+pub mod params;

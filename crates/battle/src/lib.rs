@@ -1,0 +1,59 @@
+//! BATTLE: behaviour-targeted adversarial attacks on deep-RL agents ([RAT], Bai et al., AAAI 2025),
+//! composed from the workspace's crates, and the conventions of the `battle` command line.
+//!
+//! Every run-producing subcommand follows one shape, in 40 lines or fewer: flatten [`CommonArgs`]
+//! (`--config FILE.toml`, repeated `--set KEY=VALUE`, `--seed N`, `--out RUN_DIR`, `--force`), call
+//! [`start`] to resolve its typed config and open the [`RunDir`] (which writes `config.toml`), do the work,
+//! write `summary.json` with [`RunDir::write_summary`] last, and print [`summary_line`] as the last line
+//! of stdout. All run-dir files are written atomically.
+//!
+//! ```
+//! use serde::{Deserialize, Serialize};
+//!
+//! /// A command's config: `default` fills omitted keys, `deny_unknown_fields` rejects typos.
+//! #[derive(Debug, Serialize, Deserialize)]
+//! #[serde(default, deny_unknown_fields)]
+//! struct DemoConfig {
+//!     /// Seed; `--seed` overrides it.
+//!     seed: u64,
+//!     /// Learning rate.
+//!     lr: f64,
+//! }
+//!
+//! impl Default for DemoConfig {
+//!     fn default() -> Self {
+//!         Self { seed: 0, lr: 3e-4 }
+//!     }
+//! }
+//!
+//! # fn main() -> Result<(), battle::Error> {
+//! let dir = tempfile::tempdir().unwrap();
+//! let mut args = battle::CommonArgs::new(dir.path().join("run"));
+//! args.set.push("lr=1e-3".to_owned());
+//! args.seed = Some(7);
+//!
+//! let (config, run) = battle::start::<DemoConfig>(&args)?; // writes run/config.toml
+//! assert_eq!((config.seed, config.lr), (7, 1e-3));
+//! run.write_summary(&serde_json::json!({ "lr": config.lr }))?; // marks the run finished
+//! let line = battle::summary_line("demo", &[("seed", &config.seed)], run.path());
+//! assert!(line.starts_with("battle demo: seed=7 -> "));
+//!
+//! // A second run into the same finished dir is refused unless --force.
+//! assert!(matches!(battle::start::<DemoConfig>(&args), Err(battle::Error::RunFinished { .. })));
+//! # Ok(())
+//! # }
+//! ```
+//!
+//! [RAT]: https://arxiv.org/abs/2412.10713
+
+#![warn(missing_docs)]
+
+mod config;
+mod error;
+mod run;
+mod version;
+
+pub use config::{Override, parse_value, resolve, resolve_config};
+pub use error::{Error, Origin, Result};
+pub use run::{CONFIG_FILE, CommonArgs, RunDir, SUMMARY_FILE, start, summary_line};
+pub use version::{RUSTC, TARGET, VERSION, is_release, version_line};

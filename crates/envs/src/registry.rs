@@ -1,0 +1,186 @@
+//! The task registry: `make(name, options)` is one `match` on the task name.
+
+use serde::{Deserialize, Serialize};
+
+use crate::{CartPoleContinuous, Env, EnvError, Pendulum, PointReach, TimeLimit};
+
+/// Options common to every registered task.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EnvOptions {
+    /// Seed of the environment's generator until the first `reset(Some(_))`. Unlike Gymnasium,
+    /// which seeds an unseeded environment from the OS, the default `0` keeps every run
+    /// reproducible.
+    pub seed: u64,
+    /// Episode length; `None` uses the task's own (Gymnasium's `max_episode_steps`).
+    /// Must be at least 1.
+    pub max_episode_steps: Option<usize>,
+}
+
+/// Every task [`make`] knows, in registry order.
+const TASK_NAMES: &[&str] = &["pendulum", "point-reach", "cartpole-continuous"];
+
+/// The names accepted by [`make`].
+pub fn task_names() -> &'static [&'static str] {
+    TASK_NAMES
+}
+
+/// Builds the task `name` wrapped in its [`TimeLimit`], as `gym.make` does.
+/// Unknown names fail with [`EnvError::UnknownTask`], which lists the known ones.
+///
+/// | name | env | episode |
+/// |---|---|---|
+/// | `pendulum` | [`Pendulum`] (Gymnasium `Pendulum-v1`) | 200 |
+/// | `point-reach` | [`PointReach`] | 100 |
+/// | `cartpole-continuous` | [`CartPoleContinuous`] (`CartPole-v1` physics, force `10·a`) | 500 |
+pub fn make(name: &str, options: &EnvOptions) -> Result<Box<dyn Env>, EnvError> {
+    let steps = |default: usize| options.max_episode_steps.unwrap_or(default);
+    let seed = options.seed;
+    // To add a task: one arm here and its name in `TASK_NAMES`.
+    Ok(match name {
+        "pendulum" => Box::new(TimeLimit::new(
+            Pendulum::new(seed),
+            steps(Pendulum::MAX_EPISODE_STEPS),
+        )?),
+        "point-reach" => Box::new(TimeLimit::new(
+            PointReach::new(seed),
+            steps(PointReach::MAX_EPISODE_STEPS),
+        )?),
+        "cartpole-continuous" => Box::new(TimeLimit::new(
+            CartPoleContinuous::new(seed),
+            steps(CartPoleContinuous::MAX_EPISODE_STEPS),
+        )?),
+        _ => {
+            return Err(EnvError::UnknownTask {
+                name: name.to_owned(),
+                known: TASK_NAMES,
+            });
+        }
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Info;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+
+    #[test]
+    fn every_listed_name_builds() {
+        assert_eq!(task_names().len(), 3);
+        for name in task_names() {
+            let env = make(name, &EnvOptions::default()).unwrap_or_else(|e| panic!("{name}: {e}"));
+            assert!(env.observation_dim() > 0 && env.action_dim() > 0);
+        }
+    }
+
+    #[test]
+    fn unknown_task_is_a_typed_error_listing_the_known_ones() {
+        let err = make("Pendulum-v1", &EnvOptions::default()).err().unwrap();
+        assert_eq!(
+            err,
+            EnvError::UnknownTask {
+                name: "Pendulum-v1".into(),
+                known: TASK_NAMES
+            }
+        );
+        let msg = err.to_string();
+        assert!(msg.contains("`Pendulum-v1`"), "{msg}");
+        for name in task_names() {
+            assert!(msg.contains(name), "{msg}");
+        }
+    }
+
+    #[test]
+    fn options_apply() {
+        let opts = EnvOptions {
+            seed: 5,
+            max_episode_steps: Some(2),
+        };
+        let mut env = make("pendulum", &opts).unwrap();
+        let mut obs = [0.0; 3];
+        let mut info = Info::new();
+        env.reset(None, &mut obs, &mut info).unwrap();
+        assert!(!env.step(&[0.0], &mut obs, &mut info).unwrap().truncated);
+        assert!(env.step(&[0.0], &mut obs, &mut info).unwrap().truncated);
+        // The option seed acts like the first reset seed.
+        let mut a = make("pendulum", &opts).unwrap();
+        let mut b = make("pendulum", &EnvOptions::default()).unwrap();
+        let (mut oa, mut ob) = ([0.0; 3], [0.0; 3]);
+        a.reset(None, &mut oa, &mut info).unwrap();
+        b.reset(Some(5), &mut ob, &mut info).unwrap();
+        assert_eq!(oa, ob);
+        let zero = EnvOptions {
+            max_episode_steps: Some(0),
+            ..EnvOptions::default()
+        };
+        assert!(matches!(
+            make("point-reach", &zero),
+            Err(EnvError::InvalidArgument { .. })
+        ));
+    }
+
+    /// Observation, reward and flag bits of a 300-step random-action rollout with auto-reset.
+    fn rollout_bits(name: &str, seed: u64) -> Vec<u64> {
+        let mut env = make(name, &EnvOptions::default()).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(99);
+        let mut obs = vec![0.0; env.observation_dim()];
+        let mut action = vec![0.0; env.action_dim()];
+        let mut info = Info::new();
+        env.reset(Some(seed), &mut obs, &mut info).unwrap();
+        let mut bits: Vec<u64> = obs.iter().map(|v| u64::from(v.to_bits())).collect();
+        for _ in 0..300 {
+            env.action_space().sample(&mut rng, &mut action).unwrap();
+            let s = env.step(&action, &mut obs, &mut info).unwrap();
+            bits.extend(obs.iter().map(|v| u64::from(v.to_bits())));
+            bits.push(s.reward.to_bits());
+            bits.push(u64::from(s.terminated) << 1 | u64::from(s.truncated));
+            if s.done() {
+                env.reset(None, &mut obs, &mut info).unwrap();
+                bits.extend(obs.iter().map(|v| u64::from(v.to_bits())));
+            }
+        }
+        bits
+    }
+
+    #[test]
+    fn every_task_is_deterministic_in_its_seed() {
+        for name in task_names() {
+            assert_eq!(rollout_bits(name, 7), rollout_bits(name, 7), "{name}");
+            assert_ne!(rollout_bits(name, 7), rollout_bits(name, 8), "{name}");
+        }
+    }
+
+    /// 10 000 uniformly random actions per task (with auto-reset): every observation stays finite
+    /// and inside the observation space, every reward is finite.
+    #[test]
+    fn no_nan_over_10000_random_steps_for_every_task() {
+        for name in task_names() {
+            let mut env = make(name, &EnvOptions::default()).unwrap();
+            let mut rng = ChaCha8Rng::seed_from_u64(12345);
+            let mut obs = vec![0.0; env.observation_dim()];
+            let mut action = vec![0.0; env.action_dim()];
+            let mut info = Info::new();
+            env.reset(Some(0), &mut obs, &mut info).unwrap();
+            let mut episodes = 0;
+            for _ in 0..10_000 {
+                env.action_space().sample(&mut rng, &mut action).unwrap();
+                // Exercise clipping too: a tenth of the actions far outside the box.
+                if episodes % 10 == 0 {
+                    action.iter_mut().for_each(|a| *a *= 50.0);
+                }
+                let s = env.step(&action, &mut obs, &mut info).unwrap();
+                assert!(s.reward.is_finite(), "{name}: reward {}", s.reward);
+                assert!(obs.iter().all(|v| v.is_finite()), "{name}: {obs:?}");
+                assert!(env.observation_space().contains(&obs), "{name}: {obs:?}");
+                assert!(info.iter().all(|(_, v)| v.iter().all(|x| x.is_finite())));
+                if s.done() {
+                    episodes += 1;
+                    env.reset(None, &mut obs, &mut info).unwrap();
+                }
+            }
+            assert!(episodes >= 10_000 / 500, "{name}: {episodes} episodes");
+        }
+    }
+}

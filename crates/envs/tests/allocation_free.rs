@@ -1,0 +1,106 @@
+//! Checks that `reset` and `step` of every registered task, bare and wrapped, never touch the heap
+//! once the caller's buffers exist: a counting global allocator sees no allocation in the loop.
+
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::cell::Cell;
+
+use envs::{
+    Env, EnvOptions, Info, NormalizeConfig, NormalizeObservation, RescaleAction, make, task_names,
+};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// The system allocator, counting allocations per thread (tests run on parallel threads).
+struct CountingAllocator;
+
+thread_local! {
+    static ALLOCATIONS: Cell<u64> = const { Cell::new(0) };
+}
+
+fn count() {
+    // `try_with`: the counter may already be gone while a thread shuts down.
+    let _ = ALLOCATIONS.try_with(|c| c.set(c.get() + 1));
+}
+
+// SAFETY: forwards every call unchanged to `System`; the counter neither allocates nor panics.
+unsafe impl GlobalAlloc for CountingAllocator {
+    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
+        count();
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(layout) }
+    }
+
+    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(ptr, layout) }
+    }
+
+    unsafe fn alloc_zeroed(&self, layout: Layout) -> *mut u8 {
+        count();
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc_zeroed(layout) }
+    }
+
+    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
+        count();
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(ptr, layout, new_size) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: CountingAllocator = CountingAllocator;
+
+fn allocations() -> u64 {
+    ALLOCATIONS.with(Cell::get)
+}
+
+/// Allocations made by 5 000 random steps with auto-reset, after one warm-up step.
+fn allocations_while_stepping(env: &mut dyn Env) -> u64 {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mut obs = vec![0.0; env.observation_dim()];
+    let mut action = vec![0.0; env.action_dim()];
+    let mut info = Info::new();
+    let space = env.action_space().clone();
+    env.reset(Some(0), &mut obs, &mut info).unwrap();
+    // The first step may grow `info` to its working size.
+    env.step(&action, &mut obs, &mut info).unwrap();
+    let before = allocations();
+    for _ in 0..5_000 {
+        space.sample(&mut rng, &mut action).unwrap();
+        let step = env.step(&action, &mut obs, &mut info).unwrap();
+        if step.done() {
+            env.reset(None, &mut obs, &mut info).unwrap();
+        }
+    }
+    allocations() - before
+}
+
+#[test]
+fn counter_sees_allocations() {
+    let before = allocations();
+    let v: Vec<u8> = Vec::with_capacity(std::hint::black_box(16));
+    drop(std::hint::black_box(v));
+    assert!(
+        allocations() > before,
+        "the counting allocator is not installed"
+    );
+}
+
+#[test]
+fn registered_tasks_step_without_allocating() {
+    for name in task_names() {
+        let mut env = make(name, &EnvOptions::default()).unwrap();
+        assert_eq!(allocations_while_stepping(env.as_mut()), 0, "{name}");
+    }
+}
+
+#[test]
+fn wrapped_tasks_step_without_allocating() {
+    for name in task_names() {
+        let env = make(name, &EnvOptions::default()).unwrap();
+        let env = RescaleAction::new(env).unwrap();
+        let mut env = NormalizeObservation::new(env, NormalizeConfig::default()).unwrap();
+        assert_eq!(allocations_while_stepping(&mut env), 0, "{name}");
+    }
+}

@@ -1,0 +1,230 @@
+//! Suite `autodiff`: one MLP training step against its GEMM floor, batch-1 inference, and heap
+//! allocations per steady-state step.
+//!
+//! The network is 39 → 256 → 256 → 256 → 8 with ReLU (the SAC actor's shape), batch 1024, an MSE
+//! loss and one Adam step.
+
+use super::{Record, Sampling, median_ms, with_threads};
+use crate::alloc_counter::allocations;
+use anyhow::Result;
+use autodiff::kernels::par_for;
+use autodiff::nn::mlp::{Mlp, MlpConfig, MlpScratch};
+use autodiff::nn::optim::{Adam, AdamConfig};
+use autodiff::{Tape, Tensor};
+use faer::{Accum, MatMut, MatRef};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+const SUITE: &str = "autodiff";
+const BATCH: usize = 1024;
+const IN: usize = 39;
+const HIDDEN: usize = 256;
+const DEPTH: usize = 3;
+const OUT: usize = 8;
+
+fn config() -> MlpConfig {
+    MlpConfig::relu(IN, HIDDEN, DEPTH, OUT)
+}
+
+/// A training harness whose `step` is the benchmarked unit.
+struct TrainStep {
+    mlp: Mlp<f32>,
+    adam: Adam<f32>,
+    tape: Tape<f32>,
+    x: Tensor<f32>,
+    y: Tensor<f32>,
+}
+
+impl TrainStep {
+    fn new() -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let mlp = Mlp::new("trunk", config(), &mut rng);
+        let adam = Adam::new(mlp.params(), AdamConfig::with_lr(1e-4));
+        TrainStep {
+            mlp,
+            adam,
+            tape: Tape::new(),
+            x: Tensor::randn(&[BATCH, IN], &mut rng),
+            y: Tensor::randn(&[BATCH, OUT], &mut rng),
+        }
+    }
+
+    fn step(&mut self) -> f32 {
+        self.tape.reset();
+        let tape = &self.tape;
+        let x = tape.constant(&self.x);
+        let pred = self.mlp.forward(tape, x);
+        let loss = (pred - tape.constant(&self.y)).square().mean();
+        loss.backward();
+        let l = loss.item();
+        tape.write_param_grads(self.mlp.params_mut());
+        self.adam
+            .step(self.mlp.params_mut())
+            .expect("optimiser layout");
+        l
+    }
+}
+
+/// FLOPs of the training step's products: forward, then dW for every layer and dX for all but
+/// the first (its input is data).
+fn train_step_flop() -> f64 {
+    let shapes = config().layer_shapes();
+    let fwd: usize = shapes.iter().map(|(o, i)| 2 * BATCH * o * i).sum();
+    let dw = fwd;
+    let dx: usize = shapes.iter().skip(1).map(|(o, i)| 2 * BATCH * o * i).sum();
+    (fwd + dw + dx) as f64
+}
+
+/// The same step's matrix products alone, back to back on preallocated buffers.
+struct GemmFloor {
+    acts: Vec<Vec<f32>>,  // x, h1, h2, h3, out
+    grads: Vec<Vec<f32>>, // ∂loss/∂ each layer's output
+    weights: Vec<Vec<f32>>,
+    dweights: Vec<Vec<f32>>,
+    shapes: Vec<(usize, usize)>,
+}
+
+fn rm(d: &[f32], r: usize, c: usize) -> MatRef<'_, f32> {
+    MatRef::from_row_major_slice(d, r, c)
+}
+
+impl GemmFloor {
+    fn new() -> Self {
+        let shapes = config().layer_shapes();
+        let mut acts = vec![vec![0.1f32; BATCH * IN]];
+        acts.extend(shapes.iter().map(|&(o, _)| vec![0.1f32; BATCH * o]));
+        let grads = shapes
+            .iter()
+            .map(|&(o, _)| vec![0.01f32; BATCH * o])
+            .collect();
+        let weights = shapes.iter().map(|&(o, i)| vec![0.01f32; o * i]).collect();
+        let dweights = shapes.iter().map(|&(o, i)| vec![0.0f32; o * i]).collect();
+        GemmFloor {
+            acts,
+            grads,
+            weights,
+            dweights,
+            shapes,
+        }
+    }
+
+    fn run(&mut self) {
+        let n = self.shapes.len();
+        for (j, &(o, i)) in self.shapes.iter().enumerate() {
+            let (lo, hi) = self.acts.split_at_mut(j + 1);
+            let dst = MatMut::from_row_major_slice_mut(&mut hi[0], BATCH, o);
+            let lhs = rm(&lo[j], BATCH, i);
+            let rhs = rm(&self.weights[j], o, i).transpose();
+            faer::linalg::matmul::matmul(dst, Accum::Replace, lhs, rhs, 1.0, par_for(BATCH, o, i));
+        }
+        for j in (0..n).rev() {
+            let (o, i) = self.shapes[j];
+            // grads[j] is ∂loss/∂(output of layer j), [BATCH, o].
+            let (lo, hi) = self.grads.split_at_mut(j);
+            let g = rm(&hi[0], BATCH, o);
+            let dw = MatMut::from_row_major_slice_mut(&mut self.dweights[j], o, i);
+            faer::linalg::matmul::matmul(
+                dw,
+                Accum::Replace,
+                g.transpose(),
+                rm(&self.acts[j], BATCH, i),
+                1.0,
+                par_for(o, i, BATCH),
+            );
+            if j > 0 {
+                let dx = MatMut::from_row_major_slice_mut(&mut lo[j - 1], BATCH, i);
+                faer::linalg::matmul::matmul(
+                    dx,
+                    Accum::Replace,
+                    g,
+                    rm(&self.weights[j], o, i),
+                    1.0,
+                    par_for(BATCH, i, o),
+                );
+            }
+        }
+    }
+}
+
+pub fn run(threads: &[usize], s: Sampling) -> Result<Vec<Record>> {
+    let mut out = Vec::new();
+    let flop = train_step_flop();
+    for &t in threads {
+        let (step_ms, floor_ms) = with_threads(t, || {
+            let mut ts = TrainStep::new();
+            let mut floor = GemmFloor::new();
+            // Interleave the two measurements so machine noise hits both alike.
+            let step = median_ms(s, 1, || {
+                ts.step();
+            });
+            let fl = median_ms(s, 1, || floor.run());
+            let step2 = median_ms(s, 1, || {
+                ts.step();
+            });
+            let fl2 = median_ms(s, 1, || floor.run());
+            (step.min(step2), fl.min(fl2))
+        })?;
+        out.push(Record::timing(
+            SUITE,
+            "mlp_train_step_b1024",
+            t,
+            step_ms,
+            Some(flop),
+        ));
+        out.push(Record::timing(
+            SUITE,
+            "gemm_floor_mlp_train_step_b1024",
+            t,
+            floor_ms,
+            Some(flop),
+        ));
+        out.push(Record::value(
+            SUITE,
+            "mlp_train_step_over_gemm_floor",
+            t,
+            step_ms / floor_ms,
+            "ratio",
+        ));
+
+        let fwd_ms = with_threads(t, || {
+            let mut rng = ChaCha8Rng::seed_from_u64(1);
+            let mlp = Mlp::<f32>::new("trunk", config(), &mut rng);
+            let x: Vec<f32> = Tensor::<f32>::randn(&[IN], &mut rng).into_vec();
+            let mut y = vec![0f32; OUT];
+            let mut scratch = MlpScratch::default();
+            median_ms(s, 200, || {
+                mlp.predict_into(std::hint::black_box(&x), 1, &mut y, &mut scratch);
+                std::hint::black_box(&y);
+            })
+        })?;
+        let fwd_flop = 2.0 * config().macs_per_sample() as f64;
+        out.push(Record::timing(
+            SUITE,
+            "policy_forward_b1",
+            t,
+            fwd_ms,
+            Some(fwd_flop),
+        ));
+
+        let allocs = with_threads(t, || {
+            let mut ts = TrainStep::new();
+            for _ in 0..3 {
+                ts.step();
+            }
+            let steps = 20;
+            let before = allocations();
+            for _ in 0..steps {
+                ts.step();
+            }
+            (allocations() - before) as f64 / steps as f64
+        })?;
+        out.push(Record::value(
+            SUITE,
+            "allocs_per_train_step",
+            t,
+            allocs,
+            "allocs",
+        ));
+    }
+    Ok(out)
+}

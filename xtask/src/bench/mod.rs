@@ -1,0 +1,176 @@
+//! `cargo xtask bench`: benchmark suites, a printed table and JSON records
+//! `{"suite", "name", "threads", "median_ms", "gflop_per_s", "value", "unit"}`.
+//!
+//! Timings are medians over many samples after a warm-up; thread counts are set by running each
+//! case inside a rayon pool of that size (faer splits products on the current pool).
+
+mod autodiff_suite;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use serde::Serialize;
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Options of `cargo xtask bench`.
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    /// Run only this suite (autodiff).
+    #[arg(long)]
+    suite: Option<String>,
+    /// Write the records as a JSON array to this file.
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Thread counts to measure at.
+    #[arg(long, value_delimiter = ',', default_value = "1,2")]
+    threads: Vec<usize>,
+    /// Fewer samples (for smoke runs; numbers are noisier).
+    #[arg(long)]
+    quick: bool,
+}
+
+/// One benchmark result row.
+#[derive(Serialize, Debug, Clone)]
+pub struct Record {
+    pub suite: String,
+    pub name: String,
+    pub threads: usize,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub median_ms: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub gflop_per_s: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub value: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub unit: Option<String>,
+}
+
+impl Record {
+    /// A timing row; `flop` (per call) adds the GFLOP/s column.
+    pub fn timing(
+        suite: &str,
+        name: &str,
+        threads: usize,
+        median_ms: f64,
+        flop: Option<f64>,
+    ) -> Record {
+        Record {
+            suite: suite.into(),
+            name: name.into(),
+            threads,
+            median_ms: Some(median_ms),
+            gflop_per_s: flop.map(|f| f / (median_ms * 1e-3) / 1e9),
+            value: None,
+            unit: None,
+        }
+    }
+
+    /// A value row (counts, rates, sizes).
+    pub fn value(suite: &str, name: &str, threads: usize, value: f64, unit: &str) -> Record {
+        Record {
+            suite: suite.into(),
+            name: name.into(),
+            threads,
+            median_ms: None,
+            gflop_per_s: None,
+            value: Some(value),
+            unit: Some(unit.into()),
+        }
+    }
+}
+
+/// Sampling settings shared by the suites.
+#[derive(Clone, Copy, Debug)]
+pub struct Sampling {
+    pub warmup: usize,
+    pub samples: usize,
+}
+
+/// The median wall time in milliseconds of `f`, each sample timing `calls_per_sample` calls.
+pub fn median_ms(s: Sampling, calls_per_sample: usize, mut f: impl FnMut()) -> f64 {
+    for _ in 0..s.warmup * calls_per_sample {
+        f();
+    }
+    let mut times: Vec<f64> = (0..s.samples)
+        .map(|_| {
+            let t = Instant::now();
+            for _ in 0..calls_per_sample {
+                f();
+            }
+            t.elapsed().as_secs_f64() * 1e3 / calls_per_sample as f64
+        })
+        .collect();
+    times.sort_by(|a, b| a.total_cmp(b));
+    times[times.len() / 2]
+}
+
+/// Runs `f` inside a rayon pool of `threads` threads.
+pub fn with_threads<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> Result<R> {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .context("building the rayon pool")?;
+    Ok(pool.install(f))
+}
+
+const SUITES: &[&str] = &["autodiff"];
+
+pub fn run(args: &BenchArgs) -> Result<()> {
+    if let Some(s) = &args.suite {
+        if !SUITES.contains(&s.as_str()) {
+            bail!("unknown suite `{s}` (known: {})", SUITES.join(", "));
+        }
+    }
+    if args.threads.iter().any(|&t| t == 0) {
+        bail!("--threads: thread counts must be ≥ 1");
+    }
+    let sampling = if args.quick {
+        Sampling {
+            warmup: 2,
+            samples: 5,
+        }
+    } else {
+        Sampling {
+            warmup: 10,
+            samples: 31,
+        }
+    };
+    let wanted = |name: &str| args.suite.as_deref().is_none_or(|s| s == name);
+    let mut records = Vec::new();
+    if wanted("autodiff") {
+        records.extend(autodiff_suite::run(&args.threads, sampling)?);
+    }
+    print_table(&records);
+    if let Some(path) = &args.json {
+        let text = serde_json::to_string_pretty(&records)?;
+        let tmp = path.with_extension("json.tmp");
+        std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
+        std::fs::rename(&tmp, path).with_context(|| format!("renaming to {}", path.display()))?;
+        println!("wrote {} records to {}", records.len(), path.display());
+    }
+    Ok(())
+}
+
+fn print_table(records: &[Record]) {
+    println!(
+        "{:<10} {:<40} {:>7} {:>12} {:>10} {:>14}",
+        "suite", "name", "threads", "median_ms", "GFLOP/s", "value"
+    );
+    for r in records {
+        let f =
+            |v: Option<f64>, prec: usize| v.map_or(String::from("-"), |v| format!("{v:.prec$}"));
+        let value = match (&r.value, &r.unit) {
+            (Some(v), Some(u)) => format!("{v:.1} {u}"),
+            _ => "-".into(),
+        };
+        println!(
+            "{:<10} {:<40} {:>7} {:>12} {:>10} {:>14}",
+            r.suite,
+            r.name,
+            r.threads,
+            f(r.median_ms, 4),
+            f(r.gflop_per_s, 1),
+            value
+        );
+    }
+}
