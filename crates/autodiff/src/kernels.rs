@@ -11,14 +11,14 @@ pub const PAR_MIN_FLOP: usize = 30_000_000;
 /// Products with any dimension below this run on one thread (narrow layers lose with two).
 pub const PAR_MIN_DIM: usize = 64;
 
-/// The parallelism for an m×k by k×n product: faer's rayon split on the current pool's threads
-/// only for large, wide products.
-pub fn par_for(m: usize, n: usize, k: usize) -> Par {
+/// How many threads an m×k by k×n product is split over: the current rayon pool's size for
+/// large, wide products, else 1.
+pub fn gemm_parts(m: usize, n: usize, k: usize) -> usize {
     let threads = rayon::current_num_threads();
     if threads <= 1 || 2 * m * n * k < PAR_MIN_FLOP || m.min(n).min(k) < PAR_MIN_DIM {
-        Par::Seq
+        1
     } else {
-        Par::rayon(threads)
+        threads.min(m / (PAR_MIN_DIM / 2)).max(1)
     }
 }
 
@@ -35,9 +35,26 @@ pub(crate) fn view_mut<T: Float>(data: &mut [T], rows: usize, cols: usize) -> Ma
     MatMut::from_row_major_slice_mut(data, rows, cols)
 }
 
-/// dst (m×n, row-major) ← or += lhs · rhs, for views of any strides.
+/// dst (m×n, row-major) ← lhs · rhs (or += with `accumulate`), for faer views of any strides.
+///
+/// Large products are split by rows of dst over the threads of the current rayon pool, each part
+/// a sequential faer product (no allocation, and every element is summed in the same order
+/// whatever the thread count).
 #[inline]
-pub(crate) fn gemm<T: Float>(
+pub fn gemm<T: Float>(
+    dst: &mut [T],
+    m: usize,
+    n: usize,
+    accumulate: bool,
+    lhs: MatRef<'_, T>,
+    rhs: MatRef<'_, T>,
+) {
+    let acc = if accumulate { Acc::Add } else { Acc::Replace };
+    gemm_acc(dst, m, n, acc, lhs, rhs)
+}
+
+#[inline]
+pub(crate) fn gemm_acc<T: Float>(
     dst: &mut [T],
     m: usize,
     n: usize,
@@ -54,19 +71,42 @@ pub(crate) fn gemm<T: Float>(
         }
         return;
     }
-    faer::linalg::matmul::matmul(
+    split_rows(
         view_mut(dst, m, n),
         acc.faer(),
         lhs,
         rhs,
-        T::ONE,
-        par_for(m, n, k),
+        gemm_parts(m, n, k),
+    );
+}
+
+fn split_rows<T: Float>(
+    dst: MatMut<'_, T>,
+    acc: faer::Accum,
+    lhs: MatRef<'_, T>,
+    rhs: MatRef<'_, T>,
+    parts: usize,
+) {
+    if parts <= 1 {
+        faer::linalg::matmul::matmul(dst, acc, lhs, rhs, T::ONE, Par::Seq);
+        return;
+    }
+    let m = dst.nrows();
+    let left = parts / 2;
+    // Split at a multiple of 16 rows so both halves keep full micro-kernel tiles.
+    let h = (m * left / parts).next_multiple_of(16).min(m);
+    let (d0, d1) = dst.split_at_row_mut(h);
+    let (l0, l1) = lhs.split_at_row(h);
+    rayon::join(
+        || split_rows(d0, acc, l0, rhs, left),
+        || split_rows(d1, acc, l1, rhs, parts - left),
     );
 }
 
 /// y\[o\] = Σᵢ W\[o, i\]·x\[i\] for a row-major `W` of shape [out, in] (y has `out` entries).
 ///
-/// Dispatches at run time to an AVX-512 or AVX2+FMA build of the same loop where the CPU has it.
+/// For `f32` on x86-64 this dispatches at run time to AVX-512 or AVX2+FMA kernels where the CPU
+/// has them; otherwise (and for `f64`) it runs a portable multi-accumulator loop.
 #[inline]
 pub fn gemv_rows<T: Float>(w: &[T], x: &[T], y: &mut [T]) {
     let cols = x.len();
@@ -78,123 +118,184 @@ pub fn gemv_rows<T: Float>(w: &[T], x: &[T], y: &mut [T]) {
         y.len(),
         cols
     );
+    if cols == 0 {
+        y.iter_mut().for_each(|v| *v = T::ZERO);
+        return;
+    }
     #[cfg(target_arch = "x86_64")]
-    {
+    if std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>() {
+        // SAFETY: T is f32, so the slices have identical layouts.
+        let (w32, x32, y32) = unsafe {
+            (
+                std::slice::from_raw_parts(w.as_ptr().cast::<f32>(), w.len()),
+                std::slice::from_raw_parts(x.as_ptr().cast::<f32>(), x.len()),
+                std::slice::from_raw_parts_mut(y.as_mut_ptr().cast::<f32>(), y.len()),
+            )
+        };
         if std::arch::is_x86_feature_detected!("avx512f") {
-            // SAFETY: the CPU supports the features the function is compiled for.
-            return unsafe { gemv_avx512(w, x, y) };
+            // SAFETY: the CPU supports AVX-512F.
+            return unsafe { x86::gemv_f32_avx512(w32, x32, y32) };
         }
         if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
         {
-            // SAFETY: as above.
-            return unsafe { gemv_avx2(w, x, y) };
+            // SAFETY: the CPU supports AVX2 and FMA.
+            return unsafe { x86::gemv_f32_avx2(w32, x32, y32) };
         }
     }
-    gemv_generic::<T, false>(w, x, y)
+    gemv_generic(w, x, y)
 }
 
 #[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx2,fma")]
-unsafe fn gemv_avx512<T: Float>(w: &[T], x: &[T], y: &mut [T]) {
-    gemv_generic::<T, true>(w, x, y)
+mod x86 {
+    use std::arch::x86_64::*;
+
+    /// Eight rows at a time, one 16-lane accumulator each (eight independent FMA chains), each
+    /// load of x serving the eight rows; the column tail uses masked loads. Weights stream from
+    /// L2, which bounds the speed (about 60 GB/s on the reference machine).
+    #[target_feature(enable = "avx512f")]
+    pub(super) unsafe fn gemv_f32_avx512(w: &[f32], x: &[f32], y: &mut [f32]) {
+        const R: usize = 8;
+        let (cols, rows) = (x.len(), y.len());
+        let xp = x.as_ptr();
+        let full = cols - cols % 16;
+        let tail_mask: __mmask16 = ((1u32 << (cols % 16)) - 1) as __mmask16;
+        let mut r = 0;
+        while r < rows {
+            let n = (rows - r).min(R);
+            let base = w[r * cols..(r + n) * cols].as_ptr();
+            let mut acc = [_mm512_setzero_ps(); R];
+            // SAFETY: row k < n lies inside the slice above; c + 16 ≤ full ≤ cols bounds the
+            // unmasked loads and the masked tail reads only the cols % 16 valid lanes.
+            unsafe {
+                let mut c = 0;
+                while c < full {
+                    let x0 = _mm512_loadu_ps(xp.add(c));
+                    if n == R {
+                        for (k, a) in acc.iter_mut().enumerate() {
+                            *a = _mm512_fmadd_ps(_mm512_loadu_ps(base.add(k * cols + c)), x0, *a);
+                        }
+                    } else {
+                        for (k, a) in acc.iter_mut().enumerate().take(n) {
+                            *a = _mm512_fmadd_ps(_mm512_loadu_ps(base.add(k * cols + c)), x0, *a);
+                        }
+                    }
+                    c += 16;
+                }
+                if tail_mask != 0 {
+                    let x0 = _mm512_maskz_loadu_ps(tail_mask, xp.add(full));
+                    for (k, a) in acc.iter_mut().enumerate().take(n) {
+                        *a = _mm512_fmadd_ps(
+                            _mm512_maskz_loadu_ps(tail_mask, base.add(k * cols + full)),
+                            x0,
+                            *a,
+                        );
+                    }
+                }
+            }
+            for (k, a) in acc.iter().enumerate().take(n) {
+                y[r + k] = _mm512_reduce_add_ps(*a);
+            }
+            r += n;
+        }
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    fn hsum256(v: __m256) -> f32 {
+        let s = _mm_add_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps(v, 1));
+        let s = _mm_add_ps(s, _mm_movehl_ps(s, s));
+        let s = _mm_add_ss(s, _mm_shuffle_ps(s, s, 1));
+        _mm_cvtss_f32(s)
+    }
+
+    /// As [`gemv_f32_avx512`] with 8-lane registers.
+    #[target_feature(enable = "avx2,fma")]
+    pub(super) unsafe fn gemv_f32_avx2(w: &[f32], x: &[f32], y: &mut [f32]) {
+        let (cols, rows) = (x.len(), y.len());
+        let xp = x.as_ptr();
+        let mut r = 0;
+        while r + 4 <= rows {
+            let base = w[r * cols..(r + 4) * cols].as_ptr();
+            let mut acc = [_mm256_setzero_ps(); 8];
+            let mut c = 0;
+            // SAFETY: c + 16 ≤ cols bounds every load.
+            unsafe {
+                while c + 16 <= cols {
+                    let x0 = _mm256_loadu_ps(xp.add(c));
+                    let x1 = _mm256_loadu_ps(xp.add(c + 8));
+                    for k in 0..4 {
+                        let p = base.add(k * cols + c);
+                        acc[2 * k] = _mm256_fmadd_ps(_mm256_loadu_ps(p), x0, acc[2 * k]);
+                        acc[2 * k + 1] =
+                            _mm256_fmadd_ps(_mm256_loadu_ps(p.add(8)), x1, acc[2 * k + 1]);
+                    }
+                    c += 16;
+                }
+            }
+            for k in 0..4 {
+                let mut s = hsum256(_mm256_add_ps(acc[2 * k], acc[2 * k + 1]));
+                let row = &w[(r + k) * cols..(r + k + 1) * cols];
+                for j in c..cols {
+                    s += row[j] * x[j];
+                }
+                y[r + k] = s;
+            }
+            r += 4;
+        }
+        while r < rows {
+            let row = &w[r * cols..(r + 1) * cols];
+            let mut acc = _mm256_setzero_ps();
+            let mut c = 0;
+            while c + 8 <= cols {
+                // SAFETY: c + 8 ≤ cols.
+                acc = unsafe {
+                    _mm256_fmadd_ps(
+                        _mm256_loadu_ps(row.as_ptr().add(c)),
+                        _mm256_loadu_ps(xp.add(c)),
+                        acc,
+                    )
+                };
+                c += 8;
+            }
+            let mut s = hsum256(acc);
+            for j in c..cols {
+                s += row[j] * x[j];
+            }
+            y[r] = s;
+            r += 1;
+        }
+    }
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2,fma")]
-unsafe fn gemv_avx2<T: Float>(w: &[T], x: &[T], y: &mut [T]) {
-    gemv_generic::<T, true>(w, x, y)
-}
-
-/// Lanes of independent accumulators: enough for the vectoriser to fill 512-bit registers.
+/// Lanes of independent accumulators in the portable loop.
 const LANES: usize = 16;
 
-#[inline(always)]
-fn gemv_generic<T: Float, const FMA: bool>(w: &[T], x: &[T], y: &mut [T]) {
+/// The portable kernel: independent partial sums per lane, summed pairwise in a fixed order.
+fn gemv_generic<T: Float>(w: &[T], x: &[T], y: &mut [T]) {
     let cols = x.len();
     let main = cols - cols % LANES;
-    // Four rows at a time share each load of x.
-    let mut rows = w.chunks_exact(cols);
-    let mut out = y.iter_mut();
-    let n_quads = rows.len() / 4;
-    for _ in 0..n_quads {
-        let r0 = rows.next().unwrap_or_default();
-        let r1 = rows.next().unwrap_or_default();
-        let r2 = rows.next().unwrap_or_default();
-        let r3 = rows.next().unwrap_or_default();
-        let mut a0 = [T::ZERO; LANES];
-        let mut a1 = [T::ZERO; LANES];
-        let mut a2 = [T::ZERO; LANES];
-        let mut a3 = [T::ZERO; LANES];
-        let mut i = 0;
-        while i < main {
-            let xs = &x[i..i + LANES];
-            let (w0, w1, w2, w3) = (
-                &r0[i..i + LANES],
-                &r1[i..i + LANES],
-                &r2[i..i + LANES],
-                &r3[i..i + LANES],
-            );
+    for (row, o) in w.chunks_exact(cols).zip(y.iter_mut()) {
+        let mut acc = [T::ZERO; LANES];
+        for (wc, xc) in row[..main]
+            .chunks_exact(LANES)
+            .zip(x[..main].chunks_exact(LANES))
+        {
             for l in 0..LANES {
-                if FMA {
-                    a0[l] = w0[l].mul_add(xs[l], a0[l]);
-                    a1[l] = w1[l].mul_add(xs[l], a1[l]);
-                    a2[l] = w2[l].mul_add(xs[l], a2[l]);
-                    a3[l] = w3[l].mul_add(xs[l], a3[l]);
-                } else {
-                    a0[l] += w0[l] * xs[l];
-                    a1[l] += w1[l] * xs[l];
-                    a2[l] += w2[l] * xs[l];
-                    a3[l] += w3[l] * xs[l];
-                }
+                acc[l] += wc[l] * xc[l];
             }
-            i += LANES;
         }
-        let mut s = [hsum(&a0), hsum(&a1), hsum(&a2), hsum(&a3)];
+        let mut width = LANES / 2;
+        while width > 0 {
+            for l in 0..width {
+                acc[l] += acc[l + width];
+            }
+            width /= 2;
+        }
+        let mut s = acc[0];
         for j in main..cols {
-            s[0] += r0[j] * x[j];
-            s[1] += r1[j] * x[j];
-            s[2] += r2[j] * x[j];
-            s[3] += r3[j] * x[j];
-        }
-        for v in s {
-            if let Some(o) = out.next() {
-                *o = v;
-            }
-        }
-    }
-    for (r, o) in rows.zip(out) {
-        let mut a = [T::ZERO; LANES];
-        let mut i = 0;
-        while i < main {
-            for l in 0..LANES {
-                if FMA {
-                    a[l] = r[i + l].mul_add(x[i + l], a[l]);
-                } else {
-                    a[l] += r[i + l] * x[i + l];
-                }
-            }
-            i += LANES;
-        }
-        let mut s = hsum(&a);
-        for j in main..cols {
-            s += r[j] * x[j];
+            s += row[j] * x[j];
         }
         *o = s;
     }
-}
-
-#[inline(always)]
-fn hsum<T: Float>(a: &[T; LANES]) -> T {
-    // Pairwise, in a fixed order, so results do not depend on the code path's lane count.
-    let mut b = *a;
-    let mut w = LANES / 2;
-    while w > 0 {
-        for l in 0..w {
-            b[l] = b[l] + b[l + w];
-        }
-        w /= 2;
-    }
-    b[0]
 }
 
 #[cfg(test)]
@@ -203,7 +304,7 @@ mod tests {
 
     #[test]
     fn gemv_matches_naive() {
-        for &(rows, cols) in &[(1, 1), (3, 5), (8, 39), (257, 256), (7, 33)] {
+        for &(rows, cols) in &[(1, 1), (3, 5), (8, 39), (257, 256), (7, 33), (9, 0)] {
             let w: Vec<f64> = (0..rows * cols)
                 .map(|i| ((i * 7919) % 113) as f64 / 50.0 - 1.0)
                 .collect();
@@ -215,6 +316,21 @@ mod tests {
             for r in 0..rows {
                 let e: f64 = (0..cols).map(|c| w[r * cols + c] * x[c]).sum();
                 assert!((y[r] - e).abs() < 1e-12, "row {r}: {} vs {e}", y[r]);
+            }
+            // The f32 path (SIMD where available) against an f64 reference.
+            let w32: Vec<f32> = w.iter().map(|&v| v as f32).collect();
+            let x32: Vec<f32> = x.iter().map(|&v| v as f32).collect();
+            let mut y32 = vec![0f32; rows];
+            gemv_rows(&w32, &x32, &mut y32);
+            for r in 0..rows {
+                let e: f64 = (0..cols)
+                    .map(|c| w32[r * cols + c] as f64 * x32[c] as f64)
+                    .sum();
+                assert!(
+                    (y32[r] as f64 - e).abs() < 1e-4 * (1.0 + e.abs()),
+                    "f32 row {r}: {} vs {e}",
+                    y32[r]
+                );
             }
         }
     }

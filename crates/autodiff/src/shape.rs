@@ -71,7 +71,7 @@ impl Shape {
     /// The shape seen as a matrix: (product of all but the last dimension, last dimension).
     pub fn as_rows(&self) -> (usize, usize) {
         let last = self.last();
-        (if last == 0 { 0 } else { self.numel() / last }, last)
+        (self.numel().checked_div(last).unwrap_or(0), last)
     }
 
     /// This shape with the last dimension replaced.

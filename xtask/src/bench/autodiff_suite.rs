@@ -4,14 +4,14 @@
 //! The network is 39 → 256 → 256 → 256 → 8 with ReLU (the SAC actor's shape), batch 1024, an MSE
 //! loss and one Adam step.
 
-use super::{Record, Sampling, median_ms, with_threads};
+use super::{Record, Sampling, median_ms, paired_median_ms, with_threads};
 use crate::alloc_counter::allocations;
 use anyhow::Result;
-use autodiff::kernels::par_for;
+use autodiff::kernels::gemm;
 use autodiff::nn::mlp::{Mlp, MlpConfig, MlpScratch};
 use autodiff::nn::optim::{Adam, AdamConfig};
 use autodiff::{Tape, Tensor};
-use faer::{Accum, MatMut, MatRef};
+use faer::MatRef;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
@@ -75,7 +75,8 @@ fn train_step_flop() -> f64 {
     (fwd + dw + dx) as f64
 }
 
-/// The same step's matrix products alone, back to back on preallocated buffers.
+/// The same step's matrix products alone, back to back on preallocated buffers, through the same
+/// GEMM routine (`autodiff::kernels::gemm`): the floor for any faer-based implementation.
 struct GemmFloor {
     acts: Vec<Vec<f32>>,  // x, h1, h2, h3, out
     grads: Vec<Vec<f32>>, // ∂loss/∂ each layer's output
@@ -112,34 +113,36 @@ impl GemmFloor {
         let n = self.shapes.len();
         for (j, &(o, i)) in self.shapes.iter().enumerate() {
             let (lo, hi) = self.acts.split_at_mut(j + 1);
-            let dst = MatMut::from_row_major_slice_mut(&mut hi[0], BATCH, o);
-            let lhs = rm(&lo[j], BATCH, i);
-            let rhs = rm(&self.weights[j], o, i).transpose();
-            faer::linalg::matmul::matmul(dst, Accum::Replace, lhs, rhs, 1.0, par_for(BATCH, o, i));
+            gemm(
+                &mut hi[0],
+                BATCH,
+                o,
+                false,
+                rm(&lo[j], BATCH, i),
+                rm(&self.weights[j], o, i).transpose(),
+            );
         }
         for j in (0..n).rev() {
             let (o, i) = self.shapes[j];
             // grads[j] is ∂loss/∂(output of layer j), [BATCH, o].
             let (lo, hi) = self.grads.split_at_mut(j);
             let g = rm(&hi[0], BATCH, o);
-            let dw = MatMut::from_row_major_slice_mut(&mut self.dweights[j], o, i);
-            faer::linalg::matmul::matmul(
-                dw,
-                Accum::Replace,
+            gemm(
+                &mut self.dweights[j],
+                o,
+                i,
+                false,
                 g.transpose(),
                 rm(&self.acts[j], BATCH, i),
-                1.0,
-                par_for(o, i, BATCH),
             );
             if j > 0 {
-                let dx = MatMut::from_row_major_slice_mut(&mut lo[j - 1], BATCH, i);
-                faer::linalg::matmul::matmul(
-                    dx,
-                    Accum::Replace,
+                gemm(
+                    &mut lo[j - 1],
+                    BATCH,
+                    i,
+                    false,
                     g,
                     rm(&self.weights[j], o, i),
-                    1.0,
-                    par_for(BATCH, i, o),
                 );
             }
         }
@@ -150,19 +153,21 @@ pub fn run(threads: &[usize], s: Sampling) -> Result<Vec<Record>> {
     let mut out = Vec::new();
     let flop = train_step_flop();
     for &t in threads {
-        let (step_ms, floor_ms) = with_threads(t, || {
+        let (step_ms, floor_ms, ratio) = with_threads(t, || {
             let mut ts = TrainStep::new();
             let mut floor = GemmFloor::new();
-            // Interleave the two measurements so machine noise hits both alike.
-            let step = median_ms(s, 1, || {
-                ts.step();
-            });
-            let fl = median_ms(s, 1, || floor.run());
-            let step2 = median_ms(s, 1, || {
-                ts.step();
-            });
-            let fl2 = median_ms(s, 1, || floor.run());
-            (step.min(step2), fl.min(fl2))
+            // Alternate the two, sample by sample, so machine noise hits both alike.
+            let paired = Sampling {
+                warmup: s.warmup,
+                samples: s.samples * 3,
+            };
+            paired_median_ms(
+                paired,
+                || {
+                    ts.step();
+                },
+                || floor.run(),
+            )
         })?;
         out.push(Record::timing(
             SUITE,
@@ -182,7 +187,7 @@ pub fn run(threads: &[usize], s: Sampling) -> Result<Vec<Record>> {
             SUITE,
             "mlp_train_step_over_gemm_floor",
             t,
-            step_ms / floor_ms,
+            ratio,
             "ratio",
         ));
 

@@ -104,6 +104,34 @@ pub fn median_ms(s: Sampling, calls_per_sample: usize, mut f: impl FnMut()) -> f
     times[times.len() / 2]
 }
 
+/// Medians (ms) of `f` and `g` timed in alternation, sample by sample, and the median of their
+/// per-pair ratio f/g: robust to the slow drifts of a noisy machine.
+pub fn paired_median_ms(s: Sampling, mut f: impl FnMut(), mut g: impl FnMut()) -> (f64, f64, f64) {
+    for _ in 0..s.warmup {
+        f();
+        g();
+    }
+    let mut tf = Vec::with_capacity(s.samples);
+    let mut tg = Vec::with_capacity(s.samples);
+    let mut ratio = Vec::with_capacity(s.samples);
+    for _ in 0..s.samples {
+        let t = Instant::now();
+        f();
+        let a = t.elapsed().as_secs_f64() * 1e3;
+        let t = Instant::now();
+        g();
+        let b = t.elapsed().as_secs_f64() * 1e3;
+        tf.push(a);
+        tg.push(b);
+        ratio.push(a / b);
+    }
+    let med = |mut v: Vec<f64>| {
+        v.sort_by(|a, b| a.total_cmp(b));
+        v[v.len() / 2]
+    };
+    (med(tf), med(tg), med(ratio))
+}
+
 /// Runs `f` inside a rayon pool of `threads` threads.
 pub fn with_threads<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> Result<R> {
     let pool = rayon::ThreadPoolBuilder::new()
@@ -116,12 +144,12 @@ pub fn with_threads<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> Re
 const SUITES: &[&str] = &["autodiff"];
 
 pub fn run(args: &BenchArgs) -> Result<()> {
-    if let Some(s) = &args.suite {
-        if !SUITES.contains(&s.as_str()) {
-            bail!("unknown suite `{s}` (known: {})", SUITES.join(", "));
-        }
+    if let Some(s) = &args.suite
+        && !SUITES.contains(&s.as_str())
+    {
+        bail!("unknown suite `{s}` (known: {})", SUITES.join(", "));
     }
-    if args.threads.iter().any(|&t| t == 0) {
+    if args.threads.contains(&0) {
         bail!("--threads: thread counts must be ≥ 1");
     }
     let sampling = if args.quick {
@@ -160,7 +188,7 @@ fn print_table(records: &[Record]) {
         let f =
             |v: Option<f64>, prec: usize| v.map_or(String::from("-"), |v| format!("{v:.prec$}"));
         let value = match (&r.value, &r.unit) {
-            (Some(v), Some(u)) => format!("{v:.1} {u}"),
+            (Some(v), Some(u)) => format!("{v:.3} {u}"),
             _ => "-".into(),
         };
         println!(

@@ -5,7 +5,7 @@
 //! (`trunk.0.weight`, `trunk.2.weight`, …) loads unchanged.
 
 use crate::float::Float;
-use crate::kernels::{gemm, gemv_rows, view};
+use crate::kernels::{gemm_acc as gemm, gemv_rows, view};
 use crate::nn::init::Init;
 use crate::nn::params::ParamStore;
 use crate::op::Activation;
@@ -77,6 +77,8 @@ impl MlpConfig {
 #[derive(Clone, Debug)]
 pub struct Mlp<T: Float> {
     config: MlpConfig,
+    /// (out, in) per layer, cached so forward passes do not allocate.
+    shapes: Vec<(usize, usize)>,
     params: ParamStore<T>,
 }
 
@@ -91,12 +93,17 @@ impl<T: Float> Mlp<T> {
     /// A freshly initialised MLP whose parameters are named `<prefix>.<2j>.weight` / `.bias`.
     pub fn new<R: Rng + ?Sized>(prefix: &str, config: MlpConfig, rng: &mut R) -> Mlp<T> {
         let mut params = ParamStore::new();
-        for (j, (o, i)) in config.layer_shapes().into_iter().enumerate() {
+        let shapes = config.layer_shapes();
+        for (j, &(o, i)) in shapes.iter().enumerate() {
             let (w, b) = crate::nn::init::init_linear(config.init, o, i, rng);
             params.push(format!("{prefix}.{}.weight", 2 * j), w);
             params.push(format!("{prefix}.{}.bias", 2 * j), b);
         }
-        Mlp { config, params }
+        Mlp {
+            config,
+            shapes,
+            params,
+        }
     }
 
     /// The architecture.
@@ -139,7 +146,7 @@ impl<T: Float> Mlp<T> {
         let n = params.len() / 2;
         assert_eq!(
             n,
-            self.config.layer_shapes().len(),
+            self.shapes.len(),
             "forward_with: store has {} tensors",
             params.len()
         );
@@ -157,7 +164,7 @@ impl<T: Float> Mlp<T> {
     /// `scratch` has grown to size.
     #[track_caller]
     pub fn predict_into(&self, x: &[T], rows: usize, out: &mut [T], scratch: &mut MlpScratch<T>) {
-        let shapes = self.config.layer_shapes();
+        let shapes = &self.shapes;
         assert_eq!(
             x.len(),
             rows * self.config.input_dim,

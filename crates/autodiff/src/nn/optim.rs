@@ -183,6 +183,9 @@ struct AdamScalars<T> {
     decay: T,
 }
 
+/// Parameter tensors at least this large are updated on two threads when the pool has them.
+const PAR_UPDATE_MIN: usize = 1 << 15;
+
 /// One Adam update of a parameter tensor, `torch.optim.adam._single_tensor_adam` element-wise:
 /// `exp_avg.lerp_(g, 1−β₁)`, `exp_avg_sq.mul_(β₂).addcmul_(g, g, value=1−β₂)`,
 /// `denom = sqrt(exp_avg_sq) / √bc₂ + ε`, `p.addcdiv_(exp_avg, denom, value=−step_size)`.
@@ -330,13 +333,24 @@ impl<T: Float> Adam<T> {
         {
             let (pv, g) = (p.value.data_mut(), p.grad.data());
             let (m, v) = (m.data_mut(), v.data_mut());
-            match (wd, small) {
+            let kernel = |pv: &mut [T], g: &[T], m: &mut [T], v: &mut [T]| match (wd, small) {
                 (0, true) => adam_kernel::<T, 0, true>(pv, g, m, v, s),
                 (0, false) => adam_kernel::<T, 0, false>(pv, g, m, v, s),
                 (1, true) => adam_kernel::<T, 1, true>(pv, g, m, v, s),
                 (1, false) => adam_kernel::<T, 1, false>(pv, g, m, v, s),
                 (_, true) => adam_kernel::<T, 2, true>(pv, g, m, v, s),
                 (_, false) => adam_kernel::<T, 2, false>(pv, g, m, v, s),
+            };
+            // Element-wise, so splitting a large tensor over two threads changes no result.
+            if pv.len() >= PAR_UPDATE_MIN && rayon::current_num_threads() >= 2 {
+                let h = pv.len() / 2;
+                let (p0, p1) = pv.split_at_mut(h);
+                let (g0, g1) = g.split_at(h);
+                let (m0, m1) = m.split_at_mut(h);
+                let (v0, v1) = v.split_at_mut(h);
+                rayon::join(|| kernel(p0, g0, m0, v0), || kernel(p1, g1, m1, v1));
+            } else {
+                kernel(pv, g, m, v);
             }
         }
         Ok(())

@@ -123,7 +123,7 @@ impl<'t, T: Float> Var<'t, T> {
         let mut dims = s.dims().to_vec();
         dims[0] = indices.len();
         let shape = Shape::new(&dims);
-        let row = if n == 0 { 0 } else { s.numel() / n };
+        let row = s.numel().checked_div(n).unwrap_or(0);
         let x = self.id;
         let start = self.tape.push_arena(indices.iter().copied());
         let len = indices.len() as u32;
@@ -197,7 +197,7 @@ pub(crate) fn layout_vjp<T: Float>(ctx: &mut Grads<'_, T>, out: &Node<T>, g: &[T
         Op::GatherRows { x, start, len } => {
             let nx = &nodes[x as usize];
             let n = nx.shape.dim(0);
-            let row = if n == 0 { 0 } else { nx.shape.numel() / n };
+            let row = nx.shape.numel().checked_div(n).unwrap_or(0);
             if let Some((gx, acc)) = ctx.slot(x) {
                 if acc == crate::tape::Acc::Replace {
                     gx.iter_mut().for_each(|v| *v = T::ZERO);
@@ -263,7 +263,7 @@ pub(crate) fn layout_jvp<T: Float>(
             let nx = &nodes[x as usize];
             let tx = nx.tangent.as_deref().unwrap_or_default();
             let n = nx.shape.dim(0);
-            let row = if n == 0 { 0 } else { nx.shape.numel() / n };
+            let row = nx.shape.numel().checked_div(n).unwrap_or(0);
             for (k, &i) in arena[start as usize..(start + len) as usize]
                 .iter()
                 .enumerate()

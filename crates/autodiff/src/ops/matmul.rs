@@ -2,7 +2,7 @@
 //! `linear` layer act(x·Wᵀ + b) with PyTorch's [out, in] weight layout.
 
 use crate::float::Float;
-use crate::kernels::{gemm, gemv_rows, view};
+use crate::kernels::{gemm_acc as gemm, gemv_rows, view};
 use crate::op::{Activation, Op};
 use crate::reverse::Grads;
 use crate::shape::Shape;
@@ -201,6 +201,22 @@ pub(crate) fn linear_forward<T: Float>(
 /// y ← act(y + b) row by row, in one pass.
 #[inline]
 pub(crate) fn bias_act<T: Float>(y: &mut [T], b: Option<&[T]>, act: Activation, outd: usize) {
+    let rows = y.len() / outd.max(1);
+    if y.len() >= PAR_ELEMENTWISE_MIN && rows >= 2 && rayon::current_num_threads() >= 2 {
+        let (y0, y1) = y.split_at_mut(rows / 2 * outd);
+        rayon::join(
+            || bias_act_seq(y0, b, act, outd),
+            || bias_act_seq(y1, b, act, outd),
+        );
+    } else {
+        bias_act_seq(y, b, act, outd);
+    }
+}
+
+/// Row-parallel element-wise passes pay for themselves from about this many elements.
+pub(crate) const PAR_ELEMENTWISE_MIN: usize = 1 << 16;
+
+fn bias_act_seq<T: Float>(y: &mut [T], b: Option<&[T]>, act: Activation, outd: usize) {
     match (b, act) {
         (None, Activation::Identity) => {}
         (Some(b), Activation::Identity) => {
@@ -325,40 +341,51 @@ pub(crate) fn linear_vjp<T: Float>(
     // g_pre = g ⊙ act'(y), with the bias gradient (column sums) fused into the same pass.
     let mut scratch = None;
     let gpre: &[T] = if act == Activation::Identity {
-        if let (true, Some(b)) = (need_b, b) {
-            if let Some((gb, acc)) = ctx.slot(b) {
-                column_sums(g, outd, gb, acc);
-            }
+        if let (true, Some(b)) = (need_b, b)
+            && let Some((gb, acc)) = ctx.slot(b)
+        {
+            column_sums(g, outd, gb, acc);
         }
         g
     } else {
         let mut buf = ctx.pool.take(g.len());
-        let mut db = if need_b {
+        // Two fixed row halves, each with its own bias-gradient partial sum: run on two threads
+        // when the pool has them, and the same sums in the same order when it does not.
+        let rows = g.len() / outd.max(1);
+        let h = rows / 2 * outd;
+        let mut db0 = if need_b {
             Some(ctx.pool.take_zeroed(outd))
         } else {
             None
         };
-        for ((gr, yr), pr) in g
-            .chunks_exact(outd)
-            .zip(out.value.chunks_exact(outd))
-            .zip(buf.chunks_exact_mut(outd))
+        let mut db1 = if need_b {
+            Some(ctx.pool.take_zeroed(outd))
+        } else {
+            None
+        };
         {
-            for o in 0..outd {
-                pr[o] = gr[o] * act.derivative_from_output(yr[o]);
-            }
-            if let Some(db) = db.as_mut() {
-                for o in 0..outd {
-                    db[o] += pr[o];
-                }
+            let (g0, g1) = g.split_at(h);
+            let (y0, y1) = out.value.split_at(h);
+            let (p0, p1) = buf.split_at_mut(h);
+            let (d0, d1) = (db0.as_deref_mut(), db1.as_deref_mut());
+            if g.len() >= PAR_ELEMENTWISE_MIN && rayon::current_num_threads() >= 2 {
+                rayon::join(
+                    || activation_backward(act, g0, y0, p0, d0, outd),
+                    || activation_backward(act, g1, y1, p1, d1, outd),
+                );
+            } else {
+                activation_backward(act, g0, y0, p0, d0, outd);
+                activation_backward(act, g1, y1, p1, d1, outd);
             }
         }
-        if let (Some(db), Some(b)) = (db, b) {
+        if let (Some(d0), Some(d1), Some(b)) = (db0, db1, b) {
             if let Some((gb, acc)) = ctx.slot(b) {
                 for o in 0..outd {
-                    acc.put(&mut gb[o], db[o]);
+                    acc.put(&mut gb[o], d0[o] + d1[o]);
                 }
             }
-            ctx.pool.give(db);
+            ctx.pool.give(d0);
+            ctx.pool.give(d1);
         }
         scratch = Some(buf);
         scratch.as_deref().unwrap_or_default()
@@ -387,6 +414,76 @@ pub(crate) fn linear_vjp<T: Float>(
     }
     if let Some(buf) = scratch {
         ctx.pool.give(buf);
+    }
+}
+
+/// g_pre = g ⊙ act'(y) row by row, with the column sums of g_pre added into `db` in the same
+/// pass; the activation is matched once, outside the loops, so each loop vectorises.
+fn activation_backward<T: Float>(
+    act: Activation,
+    g: &[T],
+    y: &[T],
+    gpre: &mut [T],
+    db: Option<&mut [T]>,
+    outd: usize,
+) {
+    match act {
+        Activation::Identity => backward_rows(g, y, gpre, db, outd, |g, _| g),
+        Activation::Relu => {
+            backward_rows(
+                g,
+                y,
+                gpre,
+                db,
+                outd,
+                |g, y| if y > T::ZERO { g } else { T::ZERO },
+            )
+        }
+        Activation::LeakyRelu(s) => {
+            let s = T::from_f64(s);
+            backward_rows(
+                g,
+                y,
+                gpre,
+                db,
+                outd,
+                move |g, y| if y > T::ZERO { g } else { s * g },
+            )
+        }
+        Activation::Tanh => backward_rows(g, y, gpre, db, outd, |g, y| g * (T::ONE - y * y)),
+        Activation::Sigmoid => backward_rows(g, y, gpre, db, outd, |g, y| g * y * (T::ONE - y)),
+    }
+}
+
+#[inline(always)]
+fn backward_rows<T: Float>(
+    g: &[T],
+    y: &[T],
+    gpre: &mut [T],
+    db: Option<&mut [T]>,
+    outd: usize,
+    f: impl Fn(T, T) -> T,
+) {
+    let rows = g
+        .chunks_exact(outd)
+        .zip(y.chunks_exact(outd))
+        .zip(gpre.chunks_exact_mut(outd));
+    match db {
+        Some(db) => {
+            for ((gr, yr), pr) in rows {
+                for (((p, &gv), &yv), d) in pr.iter_mut().zip(gr).zip(yr).zip(db.iter_mut()) {
+                    *p = f(gv, yv);
+                    *d += *p;
+                }
+            }
+        }
+        None => {
+            for ((gr, yr), pr) in rows {
+                for ((p, &gv), &yv) in pr.iter_mut().zip(gr).zip(yr) {
+                    *p = f(gv, yv);
+                }
+            }
+        }
     }
 }
 
