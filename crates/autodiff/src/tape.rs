@@ -105,7 +105,12 @@ pub(crate) struct Inner<T> {
     freeze_params: bool,
 }
 
-/// A record of tensor operations for automatic differentiation. See the [module docs](self).
+/// A record of tensor operations for automatic differentiation.
+///
+/// A [`Var`] is a `Copy` handle into one tape. Operations compute their value at once, record
+/// themselves, and compute the output's tangent too whenever an input carries one (forward mode);
+/// [`Var::backward`] runs the reverse sweep. [`Tape::reset`] recycles every buffer, so a loop that
+/// records the same graph each step allocates nothing after the first.
 pub struct Tape<T: Float> {
     pub(crate) inner: RefCell<Inner<T>>,
 }

@@ -647,3 +647,62 @@ fn optimiser_steps_do_not_allocate() {
     assert!(allocations() > before);
     assert_eq!(adams[0].step_count(), 10);
 }
+
+// === The fixture through the real `Mlp` ===
+
+/// The PyTorch-layout file loads unchanged into an `Mlp` built with the same architecture, and
+/// both the tape forward pass and the tape-free inference path reproduce the recorded outputs.
+#[test]
+fn torch_fixture_loads_into_mlp_and_reproduces_outputs() {
+    use autodiff::{Activation, Mlp, MlpConfig, Tape, Tensor, load_params_into};
+    use rand::SeedableRng;
+    let config = MlpConfig {
+        input_dim: 5,
+        hidden_dim: 16,
+        hidden_depth: 2,
+        output_dim: 3,
+        activation: Activation::Relu,
+        output_activation: Activation::Tanh,
+        init: autodiff::Init::TorchDefault,
+    };
+    let (inputs, outputs) = fixture_io();
+    for precision in ["f32", "f64"] {
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(99);
+        if precision == "f64" {
+            let mut mlp = Mlp::<f64>::new("trunk", config.clone(), &mut rng);
+            load_params_into(mlp.params_mut(), fixture_path()).unwrap();
+            let x = Tensor::from_vec(inputs.concat(), &[inputs.len(), 5]).unwrap();
+            let tape = Tape::new();
+            let y = mlp.forward(&tape, tape.constant(&x)).value();
+            let y2 = mlp.predict(&x);
+            for (r, want) in outputs.iter().enumerate() {
+                for (c, &w) in want.iter().enumerate() {
+                    assert!((y.data()[r * 3 + c] - w).abs() < 1e-12, "f64 tape row {r}");
+                    assert!(
+                        (y2.data()[r * 3 + c] - w).abs() < 1e-12,
+                        "f64 predict row {r}"
+                    );
+                }
+            }
+        } else {
+            let mut mlp = Mlp::<f32>::new("trunk", config.clone(), &mut rng);
+            load_params_into(mlp.params_mut(), fixture_path()).unwrap();
+            let flat: Vec<f32> = inputs.concat().iter().map(|&v| v as f32).collect();
+            let x = Tensor::from_vec(flat, &[inputs.len(), 5]).unwrap();
+            let tape = Tape::new();
+            let y = mlp.forward(&tape, tape.constant(&x)).value();
+            let mut one = vec![0f32; 3];
+            let mut scratch = autodiff::MlpScratch::default();
+            for (r, want) in outputs.iter().enumerate() {
+                mlp.predict_into(x.row(r), 1, &mut one, &mut scratch);
+                for (c, &w) in want.iter().enumerate() {
+                    assert!(
+                        (y.data()[r * 3 + c] as f64 - w).abs() < 1e-6,
+                        "f32 tape row {r}"
+                    );
+                    assert!((one[c] as f64 - w).abs() < 1e-6, "f32 batch-1 row {r}");
+                }
+            }
+        }
+    }
+}

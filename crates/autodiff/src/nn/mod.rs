@@ -2,6 +2,7 @@
 
 pub mod checkpoint;
 pub mod init;
+pub mod linear;
 pub mod mlp;
 pub mod optim;
 pub mod params;

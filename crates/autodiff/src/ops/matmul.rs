@@ -96,7 +96,7 @@ impl MmDims {
 }
 
 impl<'t, T: Float> Var<'t, T> {
-    /// The matrix product self·other: [m,k]·[k,n], or batched [B,m,k]·[B,k,n] (either side may
+    /// The matrix product self·other: `[m, k]·[k, n]`, or batched `[B, m, k]·[B, k, n]` (either side may
     /// be 2-D and is then shared by every batch element).
     #[track_caller]
     pub fn matmul(self, other: Var<'t, T>) -> Self {
@@ -131,8 +131,8 @@ impl<'t, T: Float> Var<'t, T> {
             })
     }
 
-    /// The fused layer act(x·Wᵀ + b): x is [..., in], `weight` is [out, in] (PyTorch's layout)
-    /// and `bias` is [out]. The result is [..., out].
+    /// The fused layer act(x·Wᵀ + b): x is `[..., in]`, `weight` is `[out, in]` (PyTorch's layout)
+    /// and `bias` is `[out]`. The result is `[..., out]`.
     #[track_caller]
     pub fn linear(self, weight: Var<'t, T>, bias: Option<Var<'t, T>>, act: Activation) -> Self {
         let (sx, sw) = (self.shape(), weight.shape());
