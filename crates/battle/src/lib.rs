@@ -51,6 +51,7 @@
 mod config;
 mod error;
 mod run;
+pub mod train_victim;
 mod version;
 
 pub use config::{Override, parse_value, resolve, resolve_config};

@@ -2,6 +2,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::metaworld::{self, MetaWorld, Task};
 use crate::{CartPoleContinuous, Env, EnvError, Pendulum, PointReach, TimeLimit};
 
 /// Options common to every registered task.
@@ -18,7 +19,17 @@ pub struct EnvOptions {
 }
 
 /// Every task [`make`] knows, in registry order.
-const TASK_NAMES: &[&str] = &["pendulum", "point-reach", "cartpole-continuous"];
+const TASK_NAMES: &[&str] = &[
+    "pendulum",
+    "point-reach",
+    "cartpole-continuous",
+    "drawer-open",
+    "drawer-close",
+    "faucet-open",
+    "faucet-close",
+    "window-open",
+    "window-close",
+];
 
 /// The names accepted by [`make`].
 pub fn task_names() -> &'static [&'static str] {
@@ -33,6 +44,7 @@ pub fn task_names() -> &'static [&'static str] {
 /// | `pendulum` | [`Pendulum`] (Gymnasium `Pendulum-v1`) | 200 |
 /// | `point-reach` | [`PointReach`] | 100 |
 /// | `cartpole-continuous` | [`CartPoleContinuous`] (`CartPole-v1` physics, force `10·a`) | 500 |
+/// | `drawer-open`, `drawer-close`, `faucet-open`, `faucet-close`, `window-open`, `window-close` | [`MetaWorld`] (Meta-World v2 on rapier, goal hidden) | 500 |
 pub fn make(name: &str, options: &EnvOptions) -> Result<Box<dyn Env>, EnvError> {
     let steps = |default: usize| options.max_episode_steps.unwrap_or(default);
     let seed = options.seed;
@@ -50,6 +62,14 @@ pub fn make(name: &str, options: &EnvOptions) -> Result<Box<dyn Env>, EnvError> 
             CartPoleContinuous::new(seed),
             steps(CartPoleContinuous::MAX_EPISODE_STEPS),
         )?),
+        "drawer-open" | "drawer-close" | "faucet-open" | "faucet-close" | "window-open"
+        | "window-close" => {
+            let task = Task::from_name(name).expect("every matched name is a task");
+            Box::new(TimeLimit::new(
+                MetaWorld::new(task, seed),
+                steps(metaworld::MAX_EPISODE_STEPS),
+            )?)
+        }
         _ => {
             return Err(EnvError::UnknownTask {
                 name: name.to_owned(),
@@ -68,7 +88,7 @@ mod tests {
 
     #[test]
     fn every_listed_name_builds() {
-        assert_eq!(task_names().len(), 3);
+        assert_eq!(task_names().len(), 9);
         for name in task_names() {
             let env = make(name, &EnvOptions::default()).unwrap_or_else(|e| panic!("{name}: {e}"));
             assert!(env.observation_dim() > 0 && env.action_dim() > 0);

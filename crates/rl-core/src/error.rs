@@ -15,8 +15,8 @@ pub enum RlError {
     Checkpoint {
         /// The file.
         path: PathBuf,
-        /// The cause, from the tensor library.
-        source: autodiff::Error,
+        /// The cause, from the tensor library (boxed to keep `RlError` small).
+        source: Box<autodiff::Error>,
     },
     /// Reading or writing a checkpoint's side file (JSON metadata, directory) failed.
     #[error("checkpoint {path}: {source}")]
@@ -133,7 +133,7 @@ impl RlError {
     pub fn checkpoint(path: impl Into<PathBuf>, source: autodiff::Error) -> RlError {
         RlError::Checkpoint {
             path: path.into(),
-            source,
+            source: Box::new(source),
         }
     }
 }
@@ -152,7 +152,10 @@ mod tests {
             update: 17,
             value: f64::NAN,
         };
-        assert_eq!(e.to_string(), "non-finite critic loss at update 17 (value NaN)");
+        assert_eq!(
+            e.to_string(),
+            "non-finite critic loss at update 17 (value NaN)"
+        );
         let e = RlError::CheckpointShape {
             path: "a/agent.safetensors".into(),
             tensor: "actor.trunk.0.weight".into(),
@@ -161,10 +164,17 @@ mod tests {
             spaces: "observation dim 3, action dim 1".into(),
         };
         let m = e.to_string();
-        assert!(m.contains("actor.trunk.0.weight") && m.contains("[256, 39]"), "{m}");
+        assert!(
+            m.contains("actor.trunk.0.weight") && m.contains("[256, 39]"),
+            "{m}"
+        );
         assert!(m.contains("observation dim 3"), "{m}");
         let e: RlError = envs::EnvError::ResetNeeded.into();
         assert!(e.to_string().starts_with("environment: "));
-        assert!(RlError::config("batch_size", "must be ≥ 1").to_string().contains("`batch_size`"));
+        assert!(
+            RlError::config("batch_size", "must be ≥ 1")
+                .to_string()
+                .contains("`batch_size`")
+        );
     }
 }

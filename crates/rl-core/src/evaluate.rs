@@ -69,7 +69,8 @@ pub fn evaluate_with(
     seed: u64,
     success: SuccessMeasure,
 ) -> Result<EvalStats> {
-    if policy.observation_dim() != env.observation_dim() || policy.action_dim() != env.action_dim() {
+    if policy.observation_dim() != env.observation_dim() || policy.action_dim() != env.action_dim()
+    {
         return Err(crate::error::RlError::config(
             "policy",
             format!(
@@ -89,29 +90,34 @@ pub fn evaluate_with(
     let mut successes = Vec::with_capacity(episodes);
     let (mut reported, mut steps) = (false, 0usize);
     for k in 0..episodes {
-        env.reset(Some(derive_seed(seed, Stream::EvalEpisode, k as u64)), &mut obs, &mut info)?;
-        let (mut ret, mut any, mut last) = (0.0, false, false);
+        env.reset(
+            Some(derive_seed(seed, Stream::EvalEpisode, k as u64)),
+            &mut obs,
+            &mut info,
+        )?;
+        let (mut ret, mut any) = (0.0, false);
         loop {
             policy.act(&obs, mode, &mut rng, &mut action);
             let step = env.step(&action, &mut obs, &mut info)?;
             ret += step.reward;
             steps += 1;
-            if let Some(s) = info.get(Info::SUCCESS) {
-                reported = true;
-                last = s > 0.0;
-                any |= last;
-            } else {
-                last = false;
-            }
+            let now = match info.get(Info::SUCCESS) {
+                Some(s) => {
+                    reported = true;
+                    s > 0.0
+                }
+                None => false,
+            };
+            any |= now;
             if step.done() {
+                successes.push(match success {
+                    SuccessMeasure::AnyStep => any,
+                    SuccessMeasure::FinalStep => now,
+                });
                 break;
             }
         }
         returns.push(ret);
-        successes.push(match success {
-            SuccessMeasure::AnyStep => any,
-            SuccessMeasure::FinalStep => last,
-        });
     }
     let (return_mean, return_std) = mean_std(returns.iter().copied());
     let (success_rate, success_std) = mean_std(successes.iter().map(|&s| f64::from(u8::from(s))));
@@ -122,7 +128,11 @@ pub fn evaluate_with(
         success_rate,
         success_std,
         success_reported: reported,
-        length_mean: if episodes == 0 { 0.0 } else { steps as f64 / episodes as f64 },
+        length_mean: if episodes == 0 {
+            0.0
+        } else {
+            steps as f64 / episodes as f64
+        },
         returns,
     })
 }
@@ -158,20 +168,34 @@ mod tests {
         fn action_space(&self) -> &BoxSpace {
             &self.space
         }
-        fn reset(&mut self, _: Option<u64>, obs: &mut [f32], info: &mut Info) -> std::result::Result<(), EnvError> {
+        fn reset(
+            &mut self,
+            _: Option<u64>,
+            obs: &mut [f32],
+            info: &mut Info,
+        ) -> std::result::Result<(), EnvError> {
             info.clear();
             self.t = 0;
             self.episode += 1;
             obs[0] = self.episode as f32;
             Ok(())
         }
-        fn step(&mut self, a: &[f32], obs: &mut [f32], info: &mut Info) -> std::result::Result<Step, EnvError> {
+        fn step(
+            &mut self,
+            a: &[f32],
+            _obs: &mut [f32],
+            info: &mut Info,
+        ) -> std::result::Result<Step, EnvError> {
             info.clear();
             self.t += 1;
             if self.episode % 2 == 1 {
                 info.set(Info::SUCCESS, if self.t == 2 { 1.0 } else { 0.0 });
             }
-            Ok(Step { reward: f64::from(a[0]), terminated: false, truncated: self.t == 3 })
+            Ok(Step {
+                reward: f64::from(a[0]),
+                terminated: false,
+                truncated: self.t == 3,
+            })
         }
     }
 
@@ -191,7 +215,11 @@ mod tests {
 
     #[test]
     fn statistics_are_population_and_success_follows_the_measure() {
-        let mut env = Counter { space: BoxSpace::uniform(1, -10.0, 10.0).unwrap(), t: 0, episode: 0 };
+        let mut env = Counter {
+            space: BoxSpace::uniform(1, -10.0, 10.0).unwrap(),
+            t: 0,
+            episode: 0,
+        };
         let s = evaluate(&mut env, &mut Echo, 4, ActMode::Deterministic, 0).unwrap();
         // Returns 3·k for k = 1..4: mean 7.5, population std 3·√1.25.
         assert_eq!(s.returns, [3.0, 6.0, 9.0, 12.0]);
@@ -200,7 +228,15 @@ mod tests {
         assert_eq!((s.success_rate, s.success_std), (0.5, 0.5));
         assert!(s.success_reported);
         assert_eq!(s.length_mean, 3.0);
-        let f = evaluate_with(&mut env, &mut Echo, 4, ActMode::Deterministic, 0, SuccessMeasure::FinalStep).unwrap();
+        let f = evaluate_with(
+            &mut env,
+            &mut Echo,
+            4,
+            ActMode::Deterministic,
+            0,
+            SuccessMeasure::FinalStep,
+        )
+        .unwrap();
         assert_eq!(f.success_rate, 0.0);
     }
 }

@@ -1,19 +1,17 @@
 //! The diagonal-Gaussian policy with a state-independent log-std of PPO on continuous actions
-//! ([PPO] Schulman et al. 2017, Sec. 6.1; CleanRL `ppo_continuous_action.py::Agent`; ATLA
+//! (\[PPO\] Schulman et al. 2017, Sec. 6.1; CleanRL `ppo_continuous_action.py::Agent`; ATLA
 //! `src/policy_gradients/models.py::CtsPolicy`): π(a|s) = N(μ_θ(s), diag(exp(2·log σ))).
 //!
 //! The mean is an [`Mlp`] (tanh hidden layers) and log σ one free parameter vector. The
-//! log-density and entropy are recorded on a [`Tape`] for the PPO loss; acting uses the tape-free
-//! [`Mlp::predict_into`].
+//! log-density and entropy are recorded on a [`Tape`] with [`DiagGaussian`] for the PPO loss;
+//! acting uses the tape-free [`Mlp::predict_into`].
 
 use autodiff::{Activation, Init, Mlp, MlpConfig, MlpScratch, ParamStore, Tape, Tensor, Var};
 use rand::Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-/// ½·ln(2π), the per-dimension constant of the Gaussian log-density.
-pub const HALF_LOG_2PI: f64 = 0.918_938_533_204_672_7;
-/// ½ + ½·ln(2π) = ½·ln(2πe), the per-dimension constant of the Gaussian entropy.
-pub const HALF_LOG_2PI_E: f64 = 1.418_938_533_204_672_7;
+use crate::tanh_normal::{DiagGaussian, HALF_LN_2PI};
+
 /// Orthogonal gain of the hidden layers, √2 (CleanRL `layer_init`, ATLA `initialization:
 /// orthogonal`).
 pub const HIDDEN_GAIN: f64 = std::f64::consts::SQRT_2;
@@ -58,24 +56,6 @@ pub fn layer_init_mlp<R: Rng + ?Sized>(
         .iter_mut()
         .for_each(|w| *w *= scale);
     mlp
-}
-
-/// log N(x; μ, σ) summed over the last axis, on the tape: Σ_j −½((x_j − μ_j)/σ_j)² − log σ_j −
-/// ½ ln 2π. `mean` and `x` are `[n, d]`, `log_std` broadcasts (`[1, d]` or `[d]`); the result
-/// is `[n]`.
-pub fn diag_gaussian_log_prob<'t>(
-    mean: Var<'t, f32>,
-    log_std: Var<'t, f32>,
-    x: Var<'t, f32>,
-) -> Var<'t, f32> {
-    let z = (x - mean) * (-log_std).exp();
-    let per_dim = z.square() * -0.5 - log_std - HALF_LOG_2PI as f32;
-    per_dim.sum_axis(1, false)
-}
-
-/// Entropy of N(μ, diag σ²): Σ_j ½ ln(2πe) + log σ_j (a scalar; the same for every state).
-pub fn diag_gaussian_entropy<'t>(log_std: Var<'t, f32>) -> Var<'t, f32> {
-    (log_std + HALF_LOG_2PI_E as f32).sum()
 }
 
 /// The policy π_θ(a|s) = N(μ_θ(s), diag σ²) with σ = exp(log σ) independent of s.
@@ -154,8 +134,9 @@ impl GaussianPolicy {
         self.mean.params().all_finite() && self.log_std.all_finite()
     }
 
-    /// Records log π(x|s) `[n]` and the entropy (scalar) for observations `obs` `[n, obs_dim]`
-    /// and actions `x` `[n, act_dim]`; gradients reach the mean network and log σ.
+    /// Records log π(x|s) `[n]` and the mean entropy (a scalar; the same for every state) for
+    /// observations `obs` `[n, obs_dim]` and actions `x` `[n, act_dim]`; gradients reach the mean
+    /// network and log σ.
     pub fn log_prob_and_entropy<'t>(
         &self,
         tape: &'t Tape<f32>,
@@ -163,11 +144,17 @@ impl GaussianPolicy {
         x: Var<'t, f32>,
     ) -> (Var<'t, f32>, Var<'t, f32>) {
         let mean = self.mean.forward(tape, obs);
-        let log_std = tape.param(self.log_std.get(0));
-        (
-            diag_gaussian_log_prob(mean, log_std, x),
-            diag_gaussian_entropy(log_std),
-        )
+        let n = mean.shape().dim(0);
+        // log σ [1, d] broadcast to [n, d] (DiagGaussian wants equal shapes) by adding a detached
+        // 0·μ: no allocation, and the gradient of log σ is summed over the rows.
+        let log_std = tape.param(self.log_std.get(0)) + mean.detach().scale(0.0);
+        let pi = DiagGaussian::new(mean, log_std);
+        (pi.log_prob(x).reshape(&[n]), pi.entropy().mean())
+    }
+
+    /// The mean network and the log σ store, both mutable (one optimiser step each).
+    pub fn nets_mut(&mut self) -> (&mut ParamStore<f32>, &mut ParamStore<f32>) {
+        (self.mean.params_mut(), &mut self.log_std)
     }
 
     /// Writes μ_θ(obs) into `mean` without a tape (no allocation once `scratch` is sized).
@@ -176,7 +163,7 @@ impl GaussianPolicy {
     }
 
     /// Draws x = μ_θ(obs) + σ ⊙ ε, ε ~ N(0, I), into `action` and returns log π(x|obs) (off the
-    /// tape, in f64: Σ_j −½ε_j² − log σ_j − ½ ln 2π).
+    /// tape, summed in f64: Σ_j −½ε_j² − log σ_j − ½ ln 2π).
     pub fn sample_into<R: Rng + ?Sized>(
         &self,
         obs: &[f32],
@@ -189,7 +176,7 @@ impl GaussianPolicy {
         for (a, &ls) in action.iter_mut().zip(self.log_std_values()) {
             let eps: f32 = StandardNormal.sample(rng);
             *a += ls.exp() * eps;
-            log_prob += -0.5 * f64::from(eps).powi(2) - f64::from(ls) - HALF_LOG_2PI;
+            log_prob += -0.5 * f64::from(eps).powi(2) - f64::from(ls) - HALF_LN_2PI;
         }
         log_prob as f32
     }
@@ -203,21 +190,32 @@ mod tests {
 
     #[test]
     fn log_prob_and_entropy_match_closed_form() {
+        // d = 2, log σ = (0, ln 2), μ = 0 (the mean net's parameters are zeroed).
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let mut pi = GaussianPolicy::new(1, 2, 4, 1, 1.0, &mut rng);
+        pi.mean_net_mut()
+            .params_mut()
+            .iter_mut()
+            .for_each(|p| p.value.fill(0.0));
+        pi.log_std_mut().get_mut(0).value.data_mut()[1] = 2f32.ln();
         let tape = Tape::<f32>::new();
-        let mean = tape.constant_slice(&[0.0, 1.0, 2.0, -1.0], &[2, 2]);
-        let log_std = tape.constant_slice(&[0.0, (2.0f32).ln()], &[1, 2]);
-        let x = tape.constant_slice(&[1.0, 1.0, 2.0, 3.0], &[2, 2]);
-        let lp = diag_gaussian_log_prob(mean, log_std, x);
+        let obs = tape.constant_slice(&[0.5, -0.5], &[2, 1]);
+        let x = tape.constant_slice(&[1.0, 0.0, 0.0, 4.0], &[2, 2]);
+        let (lp, h) = pi.log_prob_and_entropy(&tape, obs, x);
         // row 0: z = (1, 0): −½ − 0 − c  +  −0 − ln 2 − c
         // row 1: z = (0, 2): −0 − 0 − c  +  −2 − ln 2 − c
-        let c = HALF_LOG_2PI;
-        let ln2 = 2f64.ln();
+        let (c, ln2) = (HALF_LN_2PI, 2f64.ln());
         let want = [-0.5 - ln2 - 2.0 * c, -2.0 - ln2 - 2.0 * c];
+        assert_eq!(lp.dims(), [2]);
         for (g, w) in lp.data().iter().zip(want) {
             assert!((f64::from(*g) - w).abs() < 1e-6, "{g} vs {w}");
         }
-        let h = diag_gaussian_entropy(log_std).item();
-        assert!((f64::from(h) - (2.0 * HALF_LOG_2PI_E + ln2)).abs() < 1e-6);
+        // H = Σ_j ½ ln(2πe) + ln σ_j
+        assert!((f64::from(h.item()) - (2.0 * (0.5 + c) + ln2)).abs() < 1e-6);
+        // ∂H/∂ log σ_j = 1 and reaches the [1, d] parameter through the broadcast.
+        h.backward();
+        tape.write_param_grads(pi.log_std_mut());
+        assert_eq!(pi.log_std().get(0).grad.data(), &[1.0, 1.0]);
     }
 
     #[test]
@@ -251,7 +249,15 @@ mod tests {
         let h = &pi.mean_net().params().get(2).value;
         let n0: f64 = h.row(0).iter().map(|v| f64::from(*v).powi(2)).sum();
         assert!((n0 - 2.0).abs() < 1e-4);
-        assert!(pi.mean_net().params().get(5).value.data().iter().all(|b| *b == 0.0));
+        assert!(
+            pi.mean_net()
+                .params()
+                .get(5)
+                .value
+                .data()
+                .iter()
+                .all(|b| *b == 0.0)
+        );
         assert_eq!(pi.log_std_values(), &[0.0, 0.0]);
     }
 
@@ -269,6 +275,10 @@ mod tests {
             tape.constant_slice(&obs, &[1, 3]),
             tape.constant_slice(&a, &[1, 2]),
         );
-        assert!((lp - lp_tape.item()).abs() < 1e-5, "{lp} vs {}", lp_tape.item());
+        assert!(
+            (lp - lp_tape.item()).abs() < 1e-5,
+            "{lp} vs {}",
+            lp_tape.item()
+        );
     }
 }

@@ -1,6 +1,42 @@
 //! Deep-RL building blocks (work in progress).
 #![warn(missing_docs)]
 
+mod checkpoint;
+mod error;
+mod evaluate;
+mod gaussian_policy;
 mod policy;
+mod ppo;
+mod replay_buffer;
+mod rollout_buffer;
+mod sac;
+mod sac_train;
+mod seeding;
+mod tanh_normal;
 
+pub use checkpoint::{
+    AGENT_FORMAT, AGENT_JSON, AGENT_TENSORS, AgentMetadata, load_agent, read_agent_metadata,
+    save_agent,
+};
+pub use error::{Result, RlError};
+pub use evaluate::{EvalStats, SuccessMeasure, evaluate, evaluate_with};
+pub use gaussian_policy::{
+    GaussianPolicy, HIDDEN_GAIN, LOG_STD_NAME, MEAN_GAIN, MEAN_PREFIX, layer_init_mlp,
+};
 pub use policy::{ActMode, Policy};
+pub use ppo::{
+    ADV_NORM_EPS, CRITIC_OUT_GAIN, CRITIC_PREFIX, NORM_EPS, PPO_AGENT_FORMAT, PpoAgent,
+    PpoAgentMetadata, PpoConfig, PpoEpisode, PpoLearner, PpoProgress, PpoReport, PpoStats,
+    RewardScaler, ValueOptimizer, clipped_surrogate_loss, clipped_value_loss, train_ppo,
+};
+pub use replay_buffer::{RELABEL_CHUNK, ReplayBatch, ReplayBuffer};
+pub use rollout_buffer::{GaeBootstrap, Minibatch, Minibatches, RolloutBuffer, StepEnd};
+pub use sac::{SacAgent, SacConfig, UpdateStats};
+pub use sac_train::{
+    EvalRecord, SacTrainConfig, SacTrainer, TrainProgress, TrainReport, train_sac,
+};
+pub use seeding::{RngState, Stream, derive_seed, stream_rng};
+pub use tanh_normal::{
+    DiagGaussian, HALF_LN_2PI, TanhNormal, TanhSample, fill_standard_normal, squash_log_std,
+    squash_log_std_value, tanh_normal_sample,
+};

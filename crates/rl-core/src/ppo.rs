@@ -1,4 +1,4 @@
-//! Proximal Policy Optimization with a clipped surrogate ([PPO] Schulman et al. 2017,
+//! Proximal Policy Optimization with a clipped surrogate (\[PPO\] Schulman et al. 2017,
 //! arXiv:1707.06347v2) as the ATLA code runs it (`huanzhang12/ATLA_robust_RL`,
 //! `src/policy_gradients/{agent,steps}.py`; spec: shared/research/baselines.md §1.3), laid out
 //! like CleanRL's `ppo_continuous_action.py`.
@@ -8,31 +8,39 @@
 //! [`train_ppo`] (the env loop) → [`PpoAgent`] (the trained policy: acting, save/load).
 //!
 //! Actions: PPO samples unbounded Gaussian actions x ~ N(μ_θ(s), σ²); the buffer stores x and
-//! log π(x|s), and the environment gets x clipped to its action box (CleanRL's `ClipAction`, ATLA
-//! passes the raw sample to gym, which clips). The log-probability is of the *unclipped* sample.
+//! log π(x|s), and the environment gets x clipped to its action box (CleanRL's `ClipAction`; ATLA
+//! passes the raw sample to the MuJoCo env, which clamps controls to their range). The
+//! log-probability is of the *unclipped* sample (baselines.md §7 item 2).
+//!
+//! Known differences from the ATLA code, by choice: policy and value minibatches share one
+//! shuffle per epoch (ATLA shuffles its value and policy passes separately), and the GAE
+//! bootstrap defaults to the unbiased [`GaeBootstrap::Correct`] (ATLA's is
+//! [`GaeBootstrap::AtlaCode`]).
 //!
 //! The learner is separate from the env loop so that other loops can feed it rollouts: the SA-RL
 //! adversary and the PA-AD director are PPO agents whose "environment" is the victim-in-the-loop
 //! MDP (baselines.md §1.1, §3.2): collect into a [`RolloutBuffer`], call
 //! [`PpoLearner::finish_rollout`] and [`PpoLearner::update`].
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, HashMap};
 use std::path::Path;
 use std::time::Instant;
 
 use autodiff::{
-    Adam, AdamConfig, Mlp, MlpScratch, Tape, Var, clip_grad_norm_stores, load_params_into,
+    Adam, AdamConfig, Mlp, MlpScratch, Tape, Var, clip_grad_norm_stores, load_safetensors,
     save_safetensors,
 };
 use envs::{BoxSpace, Env, Info, RunningMeanStd, RunningMeanStdState};
-use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 use serde::{Deserialize, Serialize};
 
+use crate::checkpoint::{AGENT_JSON, AGENT_TENSORS, read_json, write_json_atomic};
+use crate::error::RlError;
 use crate::gaussian_policy::{GaussianPolicy, layer_init_mlp};
+use crate::policy::{ActMode, Policy};
 use crate::rollout_buffer::{GaeBootstrap, Minibatches, RolloutBuffer, StepEnd};
-use crate::{ActMode, Policy, RlError};
+use crate::seeding::{Stream, derive_seed, stream_rng};
 
 /// ε added to the per-minibatch advantage std (ATLA `steps.py`, CleanRL: `std + 1e-8`).
 pub const ADV_NORM_EPS: f64 = 1e-8;
@@ -43,10 +51,6 @@ pub const CRITIC_PREFIX: &str = "critic";
 /// Orthogonal gain of the critic's output layer (CleanRL `layer_init(.., std=1.0)`, ATLA
 /// `ValueNet`).
 pub const CRITIC_OUT_GAIN: f64 = 1.0;
-/// Sub-seed streams derived from the run's seed (seed ⊕ constant).
-const INIT_STREAM: u64 = 0x5050_4f5f_494e_4954; // "PPO_INIT"
-const SHUFFLE_STREAM: u64 = 0x5050_4f5f_5348_5546; // "PPO_SHUF"
-const ACTION_STREAM: u64 = 0x5050_4f5f_4143_5453; // "PPO_ACTS"
 
 /// How the critic is optimised.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -97,7 +101,7 @@ pub struct PpoConfig {
     /// Stop the epochs of an update once the last minibatch's approx-KL exceeds this (CleanRL
     /// `target_kl`); `None` = off (ATLA's `max_kl` is used only by TRPO).
     pub target_kl: Option<f64>,
-    /// Surrogate clip ε ([PPO] eq. (7); ATLA `clip_eps` 0.2).
+    /// Surrogate clip ε (\[PPO\] eq. (7); ATLA `clip_eps` 0.2).
     pub clip_coef: f64,
     /// Clip the value loss around the rollout values (ATLA `value_clipping` true in MuJoCo.json).
     pub clip_vloss: bool,
@@ -166,7 +170,7 @@ impl PpoConfig {
 
     /// Checks every field's range; the error names the field.
     pub fn validate(&self) -> Result<(), RlError> {
-        let bad = |field: &'static str, reason: String| Err(RlError::InvalidConfig { field, reason });
+        let bad = |field: &str, reason: String| Err(RlError::config(field, reason));
         let finite_pos = |v: f64| v.is_finite() && v > 0.0;
         let finite_nonneg = |v: f64| v.is_finite() && v >= 0.0;
         if self.num_steps == 0 {
@@ -175,7 +179,10 @@ impl PpoConfig {
         if self.num_minibatches == 0 || self.num_minibatches > self.num_steps {
             return bad(
                 "num_minibatches",
-                format!("must be in 1..={} (num_steps), got {}", self.num_steps, self.num_minibatches),
+                format!(
+                    "must be in 1..={} (num_steps), got {}",
+                    self.num_steps, self.num_minibatches
+                ),
             );
         }
         if self.update_epochs == 0 {
@@ -222,7 +229,10 @@ impl PpoConfig {
         if let Some(kl) = self.target_kl
             && !finite_nonneg(kl)
         {
-            return bad("target_kl", format!("must be finite and ≥ 0 when set, got {kl}"));
+            return bad(
+                "target_kl",
+                format!("must be finite and ≥ 0 when set, got {kl}"),
+            );
         }
         if self.hidden_depth > 0 && self.hidden_dim == 0 {
             return bad("hidden_dim", "must be ≥ 1 when hidden_depth > 0".into());
@@ -233,7 +243,7 @@ impl PpoConfig {
 
 // ALGO LOGIC: the two PPO losses, on the tape.
 
-/// [PPO] eq. (7), negated for minimisation: L^CLIP = mean_i max(−A_i·r_i, −A_i·clip(r_i, 1−ε,
+/// \[PPO\] eq. (7), negated for minimisation: L^CLIP = mean_i max(−A_i·r_i, −A_i·clip(r_i, 1−ε,
 /// 1+ε)) with r_i = π_θ(a_i|s_i)/π_θ_old(a_i|s_i) (CleanRL `pg_loss`). `ratio` and
 /// `advantages` are `[n]`; the result is a scalar.
 pub fn clipped_surrogate_loss<'t>(
@@ -300,7 +310,6 @@ pub struct PpoStats {
     pub mean_std: f64,
 }
 
-
 /// Per-minibatch advantage normalisation (ATLA `steps.py`, CleanRL `norm_adv`):
 /// `out = (A − mean)/(std + 1e-8)` with PyTorch's unbiased std (0 for one sample), or a copy.
 fn normalize_advantages(advantages: &[f32], normalize: bool, out: &mut Vec<f32>) {
@@ -325,21 +334,27 @@ fn normalize_advantages(advantages: &[f32], normalize: bool, out: &mut Vec<f32>)
         .for_each(|a| *a = ((f64::from(*a) - mean) / denom) as f32);
 }
 
-/// 1 − Var(y − ŷ)/Var(y) (NaN if Var(y) = 0), CleanRL's `explained_var`.
+/// 1 − Var(y − ŷ)/Var(y) (NaN if Var(y) = 0), CleanRL's `explained_var`; two passes in f64,
+/// no allocation.
 fn explained_variance(pred: &[f32], target: &[f32]) -> f64 {
     let n = target.len() as f64;
-    let mean = |it: &mut dyn Iterator<Item = f64>| it.sum::<f64>() / n;
-    let var = |xs: &[f64]| {
-        let m = mean(&mut xs.iter().copied());
-        mean(&mut xs.iter().map(|x| (x - m).powi(2)))
+    let pairs = || {
+        target
+            .iter()
+            .zip(pred)
+            .map(|(&y, &p)| (f64::from(y), f64::from(p)))
     };
-    let y: Vec<f64> = target.iter().map(|&v| f64::from(v)).collect();
-    let diff: Vec<f64> = y.iter().zip(pred).map(|(a, &b)| a - f64::from(b)).collect();
-    let var_y = var(&y);
+    let (mean_y, mean_d) = pairs().fold((0.0, 0.0), |(a, b), (y, p)| (a + y / n, b + (y - p) / n));
+    let (var_y, var_d) = pairs().fold((0.0, 0.0), |(a, b), (y, p)| {
+        (
+            a + (y - mean_y).powi(2) / n,
+            b + (y - p - mean_d).powi(2) / n,
+        )
+    });
     if var_y == 0.0 {
         f64::NAN
     } else {
-        1.0 - var(&diff) / var_y
+        1.0 - var_d / var_y
     }
 }
 
@@ -382,8 +397,8 @@ pub struct PpoLearner {
 
 impl PpoLearner {
     /// A fresh learner for `obs_dim`-dimensional observations and `act_dim`-dimensional actions;
-    /// the networks are initialised from `seed ⊕ INIT_STREAM`, minibatch shuffles drawn from
-    /// `seed ⊕ SHUFFLE_STREAM`. Fails on an invalid config or a zero dimension.
+    /// the networks are initialised from the run's [`Stream::Init`] generator, minibatch shuffles
+    /// drawn from its [`Stream::Sampler`] one. Fails on an invalid config or a zero dimension.
     pub fn new(
         obs_dim: usize,
         act_dim: usize,
@@ -392,15 +407,21 @@ impl PpoLearner {
     ) -> Result<Self, RlError> {
         config.validate()?;
         if obs_dim == 0 || act_dim == 0 {
-            return Err(RlError::InvalidConfig {
-                field: "dimensions",
-                reason: format!("observation ({obs_dim}) and action ({act_dim}) must be ≥ 1"),
-            });
+            return Err(RlError::config(
+                "dimensions",
+                format!("observation ({obs_dim}) and action ({act_dim}) must be ≥ 1"),
+            ));
         }
-        let mut init_rng = ChaCha8Rng::seed_from_u64(seed ^ INIT_STREAM);
+        let mut init_rng = stream_rng(seed, Stream::Init, 0);
         let (hidden, depth) = (config.hidden_dim, config.hidden_depth);
-        let policy =
-            GaussianPolicy::new(obs_dim, act_dim, hidden, depth, config.initial_std, &mut init_rng);
+        let policy = GaussianPolicy::new(
+            obs_dim,
+            act_dim,
+            hidden,
+            depth,
+            config.initial_std,
+            &mut init_rng,
+        );
         let value = layer_init_mlp(
             CRITIC_PREFIX,
             obs_dim,
@@ -428,7 +449,7 @@ impl PpoLearner {
             value,
             tape: Tape::new(),
             minibatches: Minibatches::new(),
-            shuffle_rng: ChaCha8Rng::seed_from_u64(seed ^ SHUFFLE_STREAM),
+            shuffle_rng: stream_rng(seed, Stream::Sampler, 0),
             scratch: MlpScratch::default(),
             mb_advantages: Vec::new(),
             updates: 0,
@@ -472,9 +493,7 @@ impl PpoLearner {
         rng: &mut R,
         action: &mut [f32],
     ) -> (f32, f32) {
-        let log_prob = self
-            .policy
-            .sample_into(obs, rng, action, &mut self.scratch);
+        let log_prob = self.policy.sample_into(obs, rng, action, &mut self.scratch);
         (log_prob, self.value(obs))
     }
 
@@ -493,7 +512,8 @@ impl PpoLearner {
             ValueOptimizer::Shared => self.config.learning_rate,
         };
         self.mean_opt.set_lr(self.config.learning_rate * fraction);
-        self.log_std_opt.set_lr(self.config.learning_rate * fraction);
+        self.log_std_opt
+            .set_lr(self.config.learning_rate * fraction);
         self.value_opt.set_lr(value_lr * fraction);
     }
 
@@ -507,7 +527,7 @@ impl PpoLearner {
 
     /// One PPO update on a rollout whose advantages are computed: `update_epochs` passes, each
     /// over a fresh shuffle cut into `num_minibatches` minibatches, one Adam step per minibatch
-    /// on L = L^CLIP − c_ent·H + c_V·L^V ([PPO] eq. (9); c_V = 1 and separate optimisers with
+    /// on L = L^CLIP − c_ent·H + c_V·L^V (\[PPO\] eq. (9); c_V = 1 and separate optimisers with
     /// [`ValueOptimizer::Separate`]). With `target_kl`, stops after the epoch whose last
     /// minibatch had approx-KL above it (CleanRL).
     ///
@@ -584,7 +604,8 @@ impl PpoLearner {
                     let c = f64::from(clip);
                     sum_clip += mean(&|_, r| f64::from(u8::from((r - 1.0).abs() > c)));
                 }
-                let pg_loss = clipped_surrogate_loss(ratio, t.constant_slice(mb_advantages, &[m]), clip);
+                let pg_loss =
+                    clipped_surrogate_loss(ratio, t.constant_slice(mb_advantages, &[m]), clip);
                 let new_value = value.forward(t, obs).reshape(&[m]);
                 let v_loss = clipped_value_loss(
                     new_value,
@@ -597,13 +618,16 @@ impl PpoLearner {
                 let loss = pg_loss - entropy * config.ent_coef as f32 + v_loss * v_coef;
                 let loss_value = loss.item();
                 if !loss_value.is_finite() {
+                    let (pg, vl) = (pg_loss.item(), v_loss.item());
+                    let (what, value) = match (pg.is_finite(), vl.is_finite()) {
+                        (false, _) => ("PPO policy loss", pg),
+                        (_, false) => ("PPO value loss", vl),
+                        _ => ("PPO loss", loss_value),
+                    };
                     return Err(RlError::NonFinite {
-                        what: format!(
-                            "PPO loss {loss_value} (policy {}, value {}) at update {}, epoch {epoch}, minibatch {k}",
-                            pg_loss.item(),
-                            v_loss.item(),
-                            *updates + 1
-                        ),
+                        what,
+                        update: *updates as u64 + 1,
+                        value: f64::from(value),
                     });
                 }
                 sum_pg += f64::from(pg_loss.item());
@@ -617,7 +641,10 @@ impl PpoLearner {
                     let (mean_net, log_std) = policy.nets_mut();
                     match config.value_optimizer {
                         ValueOptimizer::Shared => {
-                            clip_grad_norm_stores(&mut [mean_net, log_std, value.params_mut()], max_norm);
+                            clip_grad_norm_stores(
+                                &mut [mean_net, log_std, value.params_mut()],
+                                max_norm,
+                            );
                         }
                         ValueOptimizer::Separate => {
                             clip_grad_norm_stores(&mut [mean_net, log_std], max_norm);
@@ -625,9 +652,16 @@ impl PpoLearner {
                         }
                     }
                 }
-                mean_opt.step(policy.mean_net_mut().params_mut())?;
-                log_std_opt.step(policy.log_std_mut())?;
-                value_opt.step(value.params_mut())?;
+                let optimizer = |what| move |source| RlError::Optimizer { what, source };
+                mean_opt
+                    .step(policy.mean_net_mut().params_mut())
+                    .map_err(optimizer("policy mean"))?;
+                log_std_opt
+                    .step(policy.log_std_mut())
+                    .map_err(optimizer("policy log-std"))?;
+                value_opt
+                    .step(value.params_mut())
+                    .map_err(optimizer("critic"))?;
                 stats.minibatch_steps += 1;
             }
             stats.epochs = epoch + 1;
@@ -641,7 +675,9 @@ impl PpoLearner {
         *updates += 1;
         if !(policy.all_finite() && value.params().all_finite()) {
             return Err(RlError::NonFinite {
-                what: format!("PPO parameters after update {}", *updates),
+                what: "PPO parameters",
+                update: *updates as u64,
+                value: first_non_finite(policy, value),
             });
         }
         let steps = stats.minibatch_steps as f64;
@@ -672,10 +708,24 @@ impl PpoLearner {
             value: self.value.clone(),
             obs_rms,
             action_space: action_space.clone(),
+            updates: self.updates as u64,
             obs_buf: vec![0.0; od],
             scratch: MlpScratch::default(),
         }
     }
+}
+
+/// The first non-finite parameter value of the policy or the critic (NaN if none is).
+fn first_non_finite(policy: &GaussianPolicy, value: &Mlp<f32>) -> f64 {
+    policy
+        .mean_net()
+        .params()
+        .iter()
+        .chain(policy.log_std().iter())
+        .chain(value.params().iter())
+        .flat_map(|p| p.value.data().iter())
+        .find(|v| !v.is_finite())
+        .map_or(f64::NAN, |&v| f64::from(v))
 }
 
 // TRY NOT TO MODIFY: observation and reward normalisation of the env loop.
@@ -698,16 +748,21 @@ fn observe(
 }
 
 /// Reward scaling by the running std of the discounted return G ← γG + r (ATLA `RewardFilter`
-/// "returns", CleanRL `NormalizeReward`; G restarts at every episode end), then clipping.
-struct RewardScaler {
+/// "returns", CleanRL `NormalizeReward`; G restarts at every episode end), then clipping to
+/// ±`reward_clip`; what [`train_ppo`] applies, public for custom rollout loops.
+#[derive(Clone, Debug)]
+pub struct RewardScaler {
     rms: Option<RunningMeanStd>,
     ret: f64,
     gamma: f64,
     clip: Option<f64>,
+    frozen: bool,
 }
 
 impl RewardScaler {
-    fn new(config: &PpoConfig) -> Result<Self, RlError> {
+    /// The scaler of `config` (`norm_reward`, `gamma`, `reward_clip`), with no statistics yet
+    /// (Gymnasium's prior: σ² = 1 weighted 1e-4).
+    pub fn new(config: &PpoConfig) -> Result<Self, RlError> {
         let rms = if config.norm_reward {
             Some(RunningMeanStd::with_prior(
                 1,
@@ -721,14 +776,29 @@ impl RewardScaler {
             ret: 0.0,
             gamma: config.gamma,
             clip: config.reward_clip,
+            frozen: false,
         })
     }
 
-    fn scale(&mut self, reward: f64, done: bool) -> Result<f32, RlError> {
+    /// Stops (or resumes) updating the return statistics, e.g. while an adversary probes a
+    /// fixed victim (baselines.md §1.2).
+    pub fn set_frozen(&mut self, frozen: bool) {
+        self.frozen = frozen;
+    }
+
+    /// The running statistics of the discounted return (`None` without `norm_reward`).
+    pub fn return_stats(&self) -> Option<&RunningMeanStd> {
+        self.rms.as_ref()
+    }
+
+    /// The scaled, clipped reward of one step; `done` ends the episode's return.
+    pub fn scale(&mut self, reward: f64, done: bool) -> Result<f32, RlError> {
         let mut r = reward;
         if let Some(rms) = &mut self.rms {
             self.ret = self.ret * self.gamma + reward;
-            rms.update(&[self.ret as f32])?;
+            if !self.frozen {
+                rms.update(&[self.ret as f32])?;
+            }
             r /= (rms.var()[0] + NORM_EPS).sqrt();
             if done {
                 self.ret = 0.0;
@@ -794,15 +864,15 @@ pub struct PpoReport {
 
 /// Trains a PPO agent on `env` for ⌈total_steps / num_steps⌉ iterations, CleanRL's loop with
 /// one env: collect `num_steps` transitions with the current policy, compute GAE, run
-/// [`PpoLearner::update`], report. The first reset uses `seed`, later ones continue the env's
-/// stream; networks, actions and shuffles come from sub-seeds of `seed`, so the same seed and
-/// the same rayon thread count give the same numbers.
+/// [`PpoLearner::update`], report. Training episode k resets the env with
+/// `derive_seed(seed, Episode, k)`; networks, actions and shuffles come from the run's
+/// [`Stream`]s, so the same seed and the same rayon thread count give the same numbers.
 ///
 /// Observations are normalised (if `norm_obs`) with statistics updated online; the returned
 /// agent keeps the final statistics frozen. Truncations are bootstrapped from V(s_final) under
 /// [`GaeBootstrap::Correct`].
 ///
-/// Fails on an invalid config or `total_steps = 0` ([`RlError::InvalidConfig`]), an env error
+/// Fails on an invalid config or `total_steps = 0` ([`RlError::Config`]), an env error
 /// ([`RlError::Env`]) or a non-finite reward, loss or parameter ([`RlError::NonFinite`]).
 pub fn train_ppo(
     env: &mut dyn Env,
@@ -813,10 +883,7 @@ pub fn train_ppo(
 ) -> Result<(PpoAgent, PpoReport), RlError> {
     config.validate()?;
     if total_steps == 0 {
-        return Err(RlError::InvalidConfig {
-            field: "total_steps",
-            reason: "must be ≥ 1".into(),
-        });
+        return Err(RlError::config("total_steps", "must be ≥ 1"));
     }
     let start = Instant::now();
     let (od, ad) = (env.observation_dim(), env.action_dim());
@@ -832,7 +899,7 @@ pub fn train_ppo(
         None
     };
     let mut reward_scaler = RewardScaler::new(config)?;
-    let mut rng = ChaCha8Rng::seed_from_u64(seed ^ ACTION_STREAM);
+    let mut rng = stream_rng(seed, Stream::Act, 0);
     let num_iterations = total_steps.div_ceil(config.num_steps);
 
     let (mut raw, mut obs, mut next_obs) = (vec![0.0; od], vec![0.0; od], vec![0.0; od]);
@@ -841,7 +908,8 @@ pub fn train_ppo(
     let mut episodes: Vec<PpoEpisode> = Vec::new();
     let (mut ep_return, mut ep_len, mut global_step) = (0.0_f64, 0_usize, 0_usize);
     let mut final_stats = PpoStats::default();
-    env.reset(Some(seed), &mut raw, &mut info)?;
+    let episode_seed = |k: usize| Some(derive_seed(seed, Stream::Episode, k as u64));
+    env.reset(episode_seed(0), &mut raw, &mut info)?;
     observe(&mut obs_rms, config.obs_clip, &raw, &mut obs)?;
 
     for iteration in 1..=num_iterations {
@@ -860,7 +928,9 @@ pub fn train_ppo(
             let step = env.step(&env_action, &mut raw, &mut info)?;
             if !step.reward.is_finite() {
                 return Err(RlError::NonFinite {
-                    what: format!("env reward {} at step {global_step}", step.reward),
+                    what: "env reward",
+                    update: learner.num_updates() as u64,
+                    value: step.reward,
                 });
             }
             ep_return += step.reward;
@@ -885,7 +955,7 @@ pub fn train_ppo(
                     success: info.get(Info::SUCCESS).map(|s| s > 0.5),
                 });
                 (ep_return, ep_len) = (0.0, 0);
-                env.reset(None, &mut raw, &mut info)?;
+                env.reset(episode_seed(episodes.len()), &mut raw, &mut info)?;
                 observe(&mut obs_rms, config.obs_clip, &raw, &mut next_obs)?;
             }
             // CRUCIAL step easy to overlook
@@ -930,6 +1000,12 @@ pub fn train_ppo(
 /// As a [`Policy`]: the raw observation is normalised with the frozen statistics,
 /// [`ActMode::Deterministic`] gives μ_θ(s), [`ActMode::Sample`] μ_θ(s) + σ ⊙ ε; either is
 /// clipped to the action box (the identity for unbounded dimensions). No tape, no allocation.
+///
+/// Checkpoints use the crate's layout ([`crate::save_agent`] for SAC): a directory holding
+/// [`AGENT_TENSORS`] (CleanRL's `Agent.state_dict()` names: `actor_mean.<2j>.weight|bias`
+/// `[out, in]`, `actor_logstd` `[1, act_dim]`, `critic.<2j>.weight|bias`) and [`AGENT_JSON`]
+/// ([`PpoAgentMetadata`]: algorithm, task, dimensions, config, observation statistics, action
+/// bounds), each written atomically.
 #[derive(Clone, Debug)]
 pub struct PpoAgent {
     config: PpoConfig,
@@ -937,18 +1013,38 @@ pub struct PpoAgent {
     value: Mlp<f32>,
     obs_rms: Option<RunningMeanStd>,
     action_space: BoxSpace,
+    updates: u64,
     obs_buf: Vec<f32>,
     scratch: MlpScratch<f32>,
 }
 
-/// `format` metadata value of a PPO agent checkpoint.
-pub const PPO_AGENT_FORMAT: &str = "battle/ppo-agent";
-/// `format_version` metadata value written by [`PpoAgent::save`].
-pub const PPO_AGENT_FORMAT_VERSION: &str = "1";
+/// The `format` tag of [`PpoAgentMetadata`] (and of the tensor file's header).
+pub const PPO_AGENT_FORMAT: &str = "rl-core ppo agent v1";
 
-/// JSON of a metadata value (the types written here always serialise).
-fn to_json<T: Serialize>(value: &T) -> String {
-    serde_json::to_string(value).expect("checkpoint metadata serialises to JSON")
+/// The content of a PPO checkpoint's [`AGENT_JSON`].
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PpoAgentMetadata {
+    /// [`PPO_AGENT_FORMAT`].
+    pub format: String,
+    /// `"ppo"`.
+    pub algo: String,
+    /// The task the agent was trained on (free text, e.g. `point-reach`).
+    pub task: String,
+    /// Observation dimension.
+    pub obs_dim: usize,
+    /// Action dimension.
+    pub act_dim: usize,
+    /// The hyper-parameters.
+    pub config: PpoConfig,
+    /// PPO updates done (also in the tensor file's header, to detect files of different saves).
+    pub updates: u64,
+    /// The frozen observation statistics (`None`: raw observations).
+    pub obs_rms: Option<RunningMeanStdState>,
+    /// Lower action bounds (`None` = −∞).
+    pub action_low: Vec<Option<f32>>,
+    /// Upper action bounds (`None` = +∞).
+    pub action_high: Vec<Option<f32>>,
 }
 
 impl PpoAgent {
@@ -975,6 +1071,11 @@ impl PpoAgent {
     /// The box actions are clipped to.
     pub fn action_space(&self) -> &BoxSpace {
         &self.action_space
+    }
+
+    /// PPO updates the networks went through.
+    pub fn updates(&self) -> u64 {
+        self.updates
     }
 
     /// Writes the normalised observation the networks see, `clip((o − μ)/√(σ² + ε), ±obs_clip)`
@@ -1006,57 +1107,15 @@ impl PpoAgent {
         v[0]
     }
 
-    /// Fails with [`RlError::TaskMismatch`] unless the agent has these dimensions.
-    pub fn check_dims(&self, observation_dim: usize, action_dim: usize) -> Result<(), RlError> {
-        for (what, expected, found) in [
-            ("observation", observation_dim, self.policy.obs_dim()),
-            ("action", action_dim, self.policy.act_dim()),
-        ] {
-            if expected != found {
-                return Err(RlError::TaskMismatch {
-                    what,
-                    expected,
-                    found,
-                });
-            }
-        }
-        Ok(())
-    }
-
-    /// Saves the agent atomically as one safetensors file: tensors `actor_mean.<2j>.weight|bias`,
-    /// `actor_logstd` `[1, act_dim]`, `critic.<2j>.weight|bias` (CleanRL's `Agent.state_dict()`
-    /// names, weights `[out, in]`), and header metadata `format` = [`PPO_AGENT_FORMAT`],
-    /// `format_version`, `observation_dim`, `action_dim`, `config` (JSON [`PpoConfig`]),
-    /// `obs_rms` (JSON [`RunningMeanStdState`] or `null`), `action_low` / `action_high` (JSON
-    /// arrays, `null` for an unbounded side).
-    pub fn save(&self, path: impl AsRef<Path>) -> Result<(), RlError> {
-        let bounds = |b: &[f32]| -> Vec<Option<f32>> {
-            b.iter().map(|&x| x.is_finite().then_some(x)).collect()
-        };
-        let mut meta = BTreeMap::new();
-        meta.insert("format".to_string(), PPO_AGENT_FORMAT.to_string());
-        meta.insert(
-            "format_version".to_string(),
-            PPO_AGENT_FORMAT_VERSION.to_string(),
-        );
-        meta.insert(
-            "observation_dim".to_string(),
-            self.policy.obs_dim().to_string(),
-        );
-        meta.insert("action_dim".to_string(), self.policy.act_dim().to_string());
-        meta.insert("config".to_string(), to_json(&self.config));
-        meta.insert(
-            "obs_rms".to_string(),
-            to_json(&self.obs_rms.as_ref().map(RunningMeanStd::state)),
-        );
-        meta.insert(
-            "action_low".to_string(),
-            to_json(&bounds(self.action_space.low())),
-        );
-        meta.insert(
-            "action_high".to_string(),
-            to_json(&bounds(self.action_space.high())),
-        );
+    /// Writes the agent (trained on `task`) into the directory `dir` (created if needed) as
+    /// [`AGENT_TENSORS`] + [`AGENT_JSON`] (see the [type docs](Self)).
+    pub fn save(&self, dir: impl AsRef<Path>, task: &str) -> Result<(), RlError> {
+        let dir = dir.as_ref();
+        std::fs::create_dir_all(dir).map_err(|source| RlError::Io {
+            path: dir.to_path_buf(),
+            source,
+        })?;
+        let path = dir.join(AGENT_TENSORS);
         let tensors: Vec<(&str, &autodiff::Tensor<f32>)> = self
             .policy
             .mean_net()
@@ -1066,94 +1125,161 @@ impl PpoAgent {
             .chain(self.value.params().iter())
             .map(|p| (p.name(), &p.value))
             .collect();
-        save_safetensors(path, &tensors, &meta)?;
-        Ok(())
+        let header: BTreeMap<String, String> = [
+            ("format".to_string(), PPO_AGENT_FORMAT.to_string()),
+            ("updates".to_string(), self.updates.to_string()),
+        ]
+        .into();
+        save_safetensors(&path, &tensors, &header).map_err(|e| RlError::checkpoint(&path, e))?;
+        let bounds = |b: &[f32]| b.iter().map(|&x| x.is_finite().then_some(x)).collect();
+        let meta = PpoAgentMetadata {
+            format: PPO_AGENT_FORMAT.into(),
+            algo: "ppo".into(),
+            task: task.into(),
+            obs_dim: self.policy.obs_dim(),
+            act_dim: self.policy.act_dim(),
+            config: self.config.clone(),
+            updates: self.updates,
+            obs_rms: self.obs_rms.as_ref().map(RunningMeanStd::state),
+            action_low: bounds(self.action_space.low()),
+            action_high: bounds(self.action_space.high()),
+        };
+        write_json_atomic(&dir.join(AGENT_JSON), &meta)
     }
 
-    /// Loads an agent written by [`save`](Self::save). Fails with [`RlError::Checkpoint`] for
-    /// missing or invalid metadata (another format, a config with unknown fields, bad
-    /// statistics), and with the autodiff error for unreadable files or tensors that are missing
-    /// or shaped differently from the recorded dimensions and config.
-    pub fn load(path: impl AsRef<Path>) -> Result<PpoAgent, RlError> {
-        let path = path.as_ref();
-        let (_, meta) = autodiff::load_safetensors::<f32>(path)?;
-        let bad = |reason: String| RlError::Checkpoint {
-            path: path.to_path_buf(),
+    /// Reads and checks the [`AGENT_JSON`] of a PPO checkpoint directory: fails with
+    /// [`RlError::CheckpointFormat`] for another algorithm or format, unknown fields or a config
+    /// out of range, and [`RlError::Io`] if it cannot be read.
+    pub fn read_metadata(dir: impl AsRef<Path>) -> Result<PpoAgentMetadata, RlError> {
+        let path = dir.as_ref().join(AGENT_JSON);
+        let bad = |reason: String| RlError::CheckpointFormat {
+            path: path.clone(),
             reason,
         };
-        let get = |key: &str| {
-            meta.get(key)
-                .ok_or_else(|| bad(format!("metadata has no `{key}`")))
+        // Check the tag first, so that another algorithm's checkpoint is named as such.
+        let value: serde_json::Value = read_json(&path)?;
+        let tag = |k: &str| {
+            value
+                .get(k)
+                .and_then(|v| v.as_str())
+                .unwrap_or("?")
+                .to_string()
         };
-        let format = get("format")?;
-        if format != PPO_AGENT_FORMAT {
+        if tag("format") != PPO_AGENT_FORMAT || tag("algo") != "ppo" {
             return Err(bad(format!(
-                "format `{format}`, expected `{PPO_AGENT_FORMAT}`"
+                "format `{}`, algo `{}`: expected `{PPO_AGENT_FORMAT}`, `ppo`",
+                tag("format"),
+                tag("algo")
             )));
         }
-        let version = get("format_version")?;
-        if version != PPO_AGENT_FORMAT_VERSION {
-            return Err(bad(format!(
-                "format version {version}, this build reads {PPO_AGENT_FORMAT_VERSION}"
-            )));
-        }
-        fn parse<T: serde::de::DeserializeOwned>(
-            raw: &str,
-            key: &str,
-            bad: &dyn Fn(String) -> RlError,
-        ) -> Result<T, RlError> {
-            serde_json::from_str(raw).map_err(|e| bad(format!("metadata `{key}`: {e}")))
-        }
-        let od: usize = parse(get("observation_dim")?, "observation_dim", &bad)?;
-        let ad: usize = parse(get("action_dim")?, "action_dim", &bad)?;
-        let config: PpoConfig = parse(get("config")?, "config", &bad)?;
-        config
+        let meta: PpoAgentMetadata =
+            serde_json::from_value(value).map_err(|e| bad(e.to_string()))?;
+        meta.config
             .validate()
-            .map_err(|e| bad(format!("metadata `config`: {e}")))?;
-        let rms_state: Option<RunningMeanStdState> = parse(get("obs_rms")?, "obs_rms", &bad)?;
-        let unbounded = |side: Vec<Option<f32>>, inf: f32| -> Vec<f32> {
-            side.into_iter().map(|x| x.unwrap_or(inf)).collect()
+            .map_err(|e| bad(format!("config: {e}")))?;
+        Ok(meta)
+    }
+
+    /// Loads the agent saved in `dir` for an environment with `obs_dim`-dimensional observations
+    /// and `act_dim`-dimensional actions (pass `env.observation_dim()`, `env.action_dim()`).
+    ///
+    /// Fails with [`RlError::TaskMismatch`] if the checkpoint records other dimensions (before
+    /// reading any tensor), [`RlError::CheckpointShape`] if a tensor does not have the shape the
+    /// dimensions and config need, [`RlError::CheckpointFormat`] for bad or inconsistent
+    /// metadata and [`RlError::Checkpoint`]/[`RlError::Io`] for unreadable or corrupt files.
+    pub fn load(
+        dir: impl AsRef<Path>,
+        obs_dim: usize,
+        act_dim: usize,
+    ) -> Result<PpoAgent, RlError> {
+        let dir = dir.as_ref();
+        let meta = Self::read_metadata(dir)?;
+        let json_path = dir.join(AGENT_JSON);
+        let spaces = format!("observation dim {obs_dim}, action dim {act_dim}");
+        for (what, expected, found) in [
+            ("obs_dim", obs_dim, meta.obs_dim),
+            ("act_dim", act_dim, meta.act_dim),
+        ] {
+            if expected != found {
+                return Err(RlError::TaskMismatch {
+                    path: json_path,
+                    what,
+                    task: meta.task.clone(),
+                    expected,
+                    found,
+                    spaces,
+                });
+            }
+        }
+        let bad = |reason: String| RlError::CheckpointFormat {
+            path: json_path.clone(),
+            reason,
         };
-        let low: Vec<Option<f32>> = parse(get("action_low")?, "action_low", &bad)?;
-        let high: Vec<Option<f32>> = parse(get("action_high")?, "action_high", &bad)?;
+        let side = |v: &[Option<f32>], inf: f32| v.iter().map(|x| x.unwrap_or(inf)).collect();
         let action_space = BoxSpace::new(
-            unbounded(low, f32::NEG_INFINITY),
-            unbounded(high, f32::INFINITY),
+            side(&meta.action_low, f32::NEG_INFINITY),
+            side(&meta.action_high, f32::INFINITY),
         )
         .map_err(|e| bad(format!("action bounds: {e}")))?;
-        let obs_rms = rms_state
+        let obs_rms = meta
+            .obs_rms
+            .clone()
             .map(RunningMeanStd::from_state)
             .transpose()
             .map_err(|e| bad(format!("observation statistics: {e}")))?;
-        if od == 0 || action_space.dim() != ad || obs_rms.as_ref().is_some_and(|r| r.dim() != od)
-        {
+        let rms_dim = obs_rms.as_ref().map(RunningMeanStd::dim);
+        if action_space.dim() != act_dim || rms_dim.is_some_and(|d| d != obs_dim) {
             return Err(bad(format!(
-                "inconsistent dimensions: observation {od}, action {ad}, action bounds {}, statistics {:?}",
-                action_space.dim(),
-                obs_rms.as_ref().map(RunningMeanStd::dim)
+                "action bounds of dim {}, statistics of dim {rms_dim:?} for {spaces}",
+                action_space.dim()
             )));
         }
-        let mut learner = PpoLearner::new(od, ad, &config, 0)?;
-        let (mean_net, log_std) = learner.policy.nets_mut();
-        load_params_into(mean_net, path)?;
-        load_params_into(log_std, path)?;
-        load_params_into(learner.value.params_mut(), path)?;
-        if !(learner.policy.all_finite() && learner.value.params().all_finite()) {
-            return Err(bad("non-finite parameter values".into()));
-        }
-        Ok(learner.to_agent(obs_rms, &action_space))
-    }
 
-    /// [`load`](Self::load), then [`check_dims`](Self::check_dims) against the task the agent
-    /// is meant for (e.g. `env.observation_dim(), env.action_dim()`).
-    pub fn load_for_task(
-        path: impl AsRef<Path>,
-        observation_dim: usize,
-        action_dim: usize,
-    ) -> Result<PpoAgent, RlError> {
-        let agent = Self::load(path)?;
-        agent.check_dims(observation_dim, action_dim)?;
-        Ok(agent)
+        let mut learner = PpoLearner::new(obs_dim, act_dim, &meta.config, 0)?;
+        let path = dir.join(AGENT_TENSORS);
+        let (tensors, header) =
+            load_safetensors::<f32>(&path).map_err(|e| RlError::checkpoint(&path, e))?;
+        if header.get("updates").map(String::as_str) != Some(meta.updates.to_string().as_str()) {
+            return Err(bad(format!(
+                "{AGENT_JSON} records {} updates but {AGENT_TENSORS} {:?}: the two files come from different saves",
+                meta.updates,
+                header.get("updates")
+            )));
+        }
+        let by_name: HashMap<&str, &autodiff::Tensor<f32>> =
+            tensors.iter().map(|(n, t)| (n.as_str(), t)).collect();
+        let (mean_net, log_std) = learner.policy.nets_mut();
+        let mut stores = [mean_net, log_std, learner.value.params_mut()];
+        // Every shape first (all-or-nothing), then the values.
+        for p in stores.iter().flat_map(|s| s.iter()) {
+            let t = by_name
+                .get(p.name())
+                .ok_or_else(|| RlError::CheckpointFormat {
+                    path: path.clone(),
+                    reason: format!("missing tensor `{}`", p.name()),
+                })?;
+            if t.dims() != p.value.dims() {
+                return Err(RlError::CheckpointShape {
+                    path: path.clone(),
+                    tensor: p.name().to_string(),
+                    expected: p.value.dims().to_vec(),
+                    found: t.dims().to_vec(),
+                    spaces: spaces.clone(),
+                });
+            }
+        }
+        for p in stores.iter_mut().flat_map(|s| s.iter_mut()) {
+            let t = by_name[p.name()];
+            p.value.data_mut().copy_from_slice(t.data());
+        }
+        if !(learner.policy.all_finite() && learner.value.params().all_finite()) {
+            return Err(RlError::CheckpointFormat {
+                path,
+                reason: "non-finite parameter values".into(),
+            });
+        }
+        learner.updates = meta.updates as usize;
+        Ok(learner.to_agent(obs_rms, &action_space))
     }
 }
 
@@ -1181,5 +1307,253 @@ impl Policy for PpoAgent {
         for (a, (&lo, &hi)) in action.iter_mut().zip(bounds) {
             *a = a.clamp(lo, hi);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use autodiff::Tensor;
+
+    fn assert_close(got: f32, want: f64, what: &str) {
+        assert!(
+            (f64::from(got) - want).abs() < 1e-6,
+            "{what}: {got} vs {want}"
+        );
+    }
+
+    #[test]
+    fn clipped_surrogate_matches_hand_computation() {
+        // ε = 0.2, n = 5; per sample max(−A·r, −A·clip(r, 0.8, 1.2)) and ∂/∂r (then ÷ 5):
+        // r=0.5, A= 1: max(−0.5, −0.8) = −0.5 (unclipped)  ∂ = −A = −1
+        // r=1.0, A=−1: max( 1.0,  1.0) =  1.0              ∂ = −A =  1
+        // r=1.5, A= 2: max(−3.0, −2.4) = −2.4 (clipped)    ∂ = 0
+        // r=1.1, A=−2: max( 2.2,  2.2) =  2.2 (inside)     ∂ = −A =  2
+        // r=0.5, A=−1: max( 0.5,  0.8) =  0.8 (clipped)    ∂ = 0
+        // mean = (−0.5 + 1 − 2.4 + 2.2 + 0.8)/5 = 0.22
+        let tape = Tape::<f32>::new();
+        let ratio = tape.variable(&Tensor::from_vec(vec![0.5, 1.0, 1.5, 1.1, 0.5], &[5]).unwrap());
+        let adv = tape.constant_slice(&[1.0, -1.0, 2.0, -2.0, -1.0], &[5]);
+        let loss = clipped_surrogate_loss(ratio, adv, 0.2);
+        assert_close(loss.item(), 0.22, "loss");
+        loss.backward();
+        let g = ratio.grad().unwrap();
+        for (i, (&g, w)) in g.data().iter().zip([-0.2, 0.2, 0.0, 0.4, 0.0]).enumerate() {
+            assert_close(g, w, &format!("grad {i}"));
+        }
+    }
+
+    #[test]
+    fn clipped_value_loss_matches_hand_computation() {
+        // V = (1, 2, 0), V_old = (0.5, 1, 0.1), R = (1.5, 1.5, 1), c = 0.2:
+        // i0: (1 − 1.5)² = 0.25 vs (0.5 + 0.2 − 1.5)² = 0.64 → 0.64 (clipped, ∂ = 0)
+        // i1: (2 − 1.5)² = 0.25 vs (1 + 0.2 − 1.5)² = 0.09 → 0.25 (∂ = 2·0.5 = 1)
+        // i2: (0 − 1)² = 1 vs (0.1 − 0.1 − 1)² = 1 → 1 (inside the clip, ∂ = 2·(−1) = −2)
+        let new_v = [1.0, 2.0, 0.0];
+        let run = |mask: &[f32], clip: Option<f32>| {
+            let tape = Tape::<f32>::new();
+            let v = tape.variable(&Tensor::from_vec(new_v.to_vec(), &[3]).unwrap());
+            let old = tape.constant_slice(&[0.5, 1.0, 0.1], &[3]);
+            let ret = tape.constant_slice(&[1.5, 1.5, 1.0], &[3]);
+            let loss = clipped_value_loss(v, old, ret, mask, clip);
+            loss.backward();
+            (loss.item(), v.grad().unwrap().into_vec())
+        };
+        let (loss, grad) = run(&[1.0; 3], Some(0.2));
+        assert_close(loss, (0.64 + 0.25 + 1.0) / 3.0, "clipped");
+        for (g, w) in grad.iter().zip([0.0, 1.0 / 3.0, -2.0 / 3.0]) {
+            assert_close(*g, w, "clipped grad");
+        }
+        // The ATLA mask drops sample 1 and averages over the two others.
+        let (loss, grad) = run(&[1.0, 0.0, 1.0], Some(0.2));
+        assert_close(loss, (0.64 + 1.0) / 2.0, "masked");
+        assert_close(grad[1], 0.0, "masked grad");
+        let (loss, _) = run(&[1.0; 3], None);
+        assert_close(loss, (0.25 + 0.25 + 1.0) / 3.0, "unclipped");
+    }
+
+    #[test]
+    fn advantages_are_normalised_with_the_unbiased_std() {
+        let mut out = Vec::new();
+        // mean 2, unbiased var ((1 + 0 + 1)/2) = 1
+        normalize_advantages(&[1.0, 2.0, 3.0], true, &mut out);
+        for (g, w) in out.iter().zip([-1.0, 0.0, 1.0]) {
+            assert_close(*g, w, "normalised");
+        }
+        normalize_advantages(&[1.0, 2.0, 3.0], false, &mut out);
+        assert_eq!(out, [1.0, 2.0, 3.0]);
+        normalize_advantages(&[5.0], true, &mut out);
+        assert_eq!(out, [0.0]);
+    }
+
+    #[test]
+    fn explained_variance_is_one_for_perfect_and_zero_for_mean_predictions() {
+        assert!((explained_variance(&[1.0, 2.0, 3.0], &[1.0, 2.0, 3.0]) - 1.0).abs() < 1e-12);
+        assert!(explained_variance(&[2.0, 2.0, 2.0], &[1.0, 2.0, 3.0]).abs() < 1e-12);
+        assert!(explained_variance(&[0.0, 1.0], &[1.0, 1.0]).is_nan());
+    }
+
+    #[test]
+    fn config_defaults_serde_and_validation() {
+        let c = PpoConfig::default();
+        assert_eq!(
+            (
+                c.num_steps,
+                c.update_epochs,
+                c.num_minibatches,
+                c.minibatch_size()
+            ),
+            (2048, 10, 32, 64)
+        );
+        let json = serde_json::to_string(&c).unwrap();
+        assert_eq!(serde_json::from_str::<PpoConfig>(&json).unwrap(), c);
+        let partial: PpoConfig =
+            serde_json::from_str(r#"{"target_kl": 0.01, "value_optimizer": "shared"}"#).unwrap();
+        assert_eq!(partial.target_kl, Some(0.01));
+        assert_eq!(partial.value_optimizer, ValueOptimizer::Shared);
+        assert_eq!(partial.gae_bootstrap, GaeBootstrap::Correct);
+        let unknown = serde_json::from_str::<PpoConfig>(r#"{"clip_eps": 0.2}"#).unwrap_err();
+        assert!(unknown.to_string().contains("clip_eps"), "{unknown}");
+        let atla: PpoConfig = serde_json::from_str(r#"{"gae_bootstrap": "atla_code"}"#).unwrap();
+        assert_eq!(atla.gae_bootstrap, GaeBootstrap::AtlaCode);
+        assert!(c.validate().is_ok());
+        for (bad, key) in [
+            (
+                PpoConfig {
+                    num_minibatches: 4096,
+                    ..c.clone()
+                },
+                "num_minibatches",
+            ),
+            (
+                PpoConfig {
+                    gamma: 1.5,
+                    ..c.clone()
+                },
+                "gamma",
+            ),
+            (
+                PpoConfig {
+                    learning_rate: f64::NAN,
+                    ..c.clone()
+                },
+                "learning_rate",
+            ),
+            (
+                PpoConfig {
+                    initial_std: 0.0,
+                    ..c.clone()
+                },
+                "initial_std",
+            ),
+            (
+                PpoConfig {
+                    target_kl: Some(-1.0),
+                    ..c.clone()
+                },
+                "target_kl",
+            ),
+            (
+                PpoConfig {
+                    max_grad_norm: Some(0.0),
+                    ..c.clone()
+                },
+                "max_grad_norm",
+            ),
+        ] {
+            let e = bad.validate().unwrap_err();
+            assert!(
+                matches!(&e, RlError::Config { key: k, .. } if k == key),
+                "{e}"
+            );
+        }
+    }
+
+    #[test]
+    fn first_update_has_unit_ratio_and_changes_the_policy() {
+        // The rollout's log-probs come from the tape-free sampler; the first minibatch on the
+        // tape must reproduce them (ratio 1, approx-KL ≈ 0 before any step).
+        let config = PpoConfig {
+            num_steps: 64,
+            num_minibatches: 1,
+            update_epochs: 1,
+            ..PpoConfig::default()
+        };
+        let mut learner = PpoLearner::new(3, 2, &config, 5).unwrap();
+        let mut buffer = learner.new_buffer();
+        let mut rng = stream_rng(9, Stream::Act, 0);
+        let mut action = [0.0; 2];
+        for t in 0..64 {
+            let obs = [t as f32 / 64.0, 0.5, -0.25];
+            let (lp, v) = learner.sample_action(&obs, &mut rng, &mut action);
+            buffer.push(&obs, &action, lp, -action[0].abs(), v, StepEnd::Continue);
+        }
+        learner.finish_rollout(&mut buffer, &[1.0, 0.5, -0.25]);
+        let before = learner.policy().mean_net().params().get(0).value.clone();
+        let stats = learner.update(&buffer).unwrap();
+        assert!(stats.approx_kl.abs() < 1e-6, "{}", stats.approx_kl);
+        assert_eq!(stats.clip_fraction, 0.0);
+        assert_eq!((stats.epochs, stats.minibatch_steps), (1, 1));
+        let after = &learner.policy().mean_net().params().get(0).value;
+        assert!(before.max_abs_diff(after) > 0.0);
+        assert_eq!(learner.num_updates(), 1);
+    }
+
+    #[test]
+    fn reward_scaler_divides_by_the_return_std_and_clips() {
+        let config = PpoConfig {
+            gamma: 0.5,
+            reward_clip: Some(1.5),
+            ..PpoConfig::default()
+        };
+        let mut scaler = RewardScaler::new(&config).unwrap();
+        // G: 2, then 0.5·2 + 2 = 3 (episode ends), then 2 again.
+        let r0 = scaler.scale(2.0, false).unwrap();
+        let r1 = scaler.scale(2.0, true).unwrap();
+        let rms = scaler.return_stats().unwrap().clone();
+        let want = 2.0 / (rms.var()[0] + NORM_EPS).sqrt();
+        assert_close(r1, want.min(1.5), "scaled");
+        assert_eq!(
+            r0, 1.5,
+            "the first step divides by the prior σ ≈ 0: clipped"
+        );
+        scaler.set_frozen(true);
+        let r2 = scaler.scale(2.0, false).unwrap();
+        assert_eq!(scaler.return_stats().unwrap(), &rms, "frozen statistics");
+        assert_close(
+            r2,
+            (2.0 / (rms.var()[0] + NORM_EPS).sqrt()).min(1.5),
+            "restarted G",
+        );
+        let plain = PpoConfig {
+            norm_reward: false,
+            reward_clip: None,
+            ..PpoConfig::default()
+        };
+        assert_eq!(
+            RewardScaler::new(&plain)
+                .unwrap()
+                .scale(-42.0, false)
+                .unwrap(),
+            -42.0
+        );
+    }
+
+    #[test]
+    fn non_finite_rewards_stop_the_update_with_a_typed_error() {
+        let config = PpoConfig {
+            num_steps: 8,
+            num_minibatches: 2,
+            ..PpoConfig::default()
+        };
+        let mut learner = PpoLearner::new(1, 1, &config, 0).unwrap();
+        let mut buffer = learner.new_buffer();
+        for t in 0..8 {
+            let r = if t == 3 { f32::NAN } else { 0.0 };
+            buffer.push(&[0.0], &[0.0], 0.0, r, 0.0, StepEnd::Continue);
+        }
+        learner.finish_rollout(&mut buffer, &[0.0]);
+        let e = learner.update(&buffer).err().unwrap();
+        assert!(matches!(e, RlError::NonFinite { update: 1, .. }), "{e}");
     }
 }

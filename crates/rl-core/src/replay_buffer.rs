@@ -158,18 +158,36 @@ impl ReplayBuffer {
     /// len)`) and gathers them into `batch`; no allocation.
     pub fn sample_into<R: Rng + ?Sized>(&self, rng: &mut R, batch: &mut ReplayBatch) -> Result<()> {
         if self.len == 0 {
-            return Err(RlError::config("replay buffer", "cannot sample from an empty buffer"));
+            return Err(RlError::config(
+                "replay buffer",
+                "cannot sample from an empty buffer",
+            ));
         }
         check_len("replay batch: obs_dim", self.obs_dim, batch.obs_dim)?;
         check_len("replay batch: act_dim", self.act_dim, batch.act_dim)?;
         let n = batch.batch_size;
-        check_len("replay batch: obs buffer", n * self.obs_dim, batch.obs.len())?;
-        check_len("replay batch: next_obs buffer", n * self.obs_dim, batch.next_obs.len())?;
-        check_len("replay batch: action buffer", n * self.act_dim, batch.act.len())?;
+        check_len(
+            "replay batch: obs buffer",
+            n * self.obs_dim,
+            batch.obs.len(),
+        )?;
+        check_len(
+            "replay batch: next_obs buffer",
+            n * self.obs_dim,
+            batch.next_obs.len(),
+        )?;
+        check_len(
+            "replay batch: action buffer",
+            n * self.act_dim,
+            batch.act.len(),
+        )?;
         for (what, got) in [
             ("replay batch: reward buffer", batch.reward.len()),
             ("replay batch: not_done buffer", batch.not_done.len()),
-            ("replay batch: not_done_no_max buffer", batch.not_done_no_max.len()),
+            (
+                "replay batch: not_done_no_max buffer",
+                batch.not_done_no_max.len(),
+            ),
         ] {
             check_len(what, n, got)?;
         }
@@ -188,7 +206,8 @@ impl ReplayBuffer {
         for (k, &i) in batch.indices.iter().enumerate() {
             assert!(i < self.len, "gather: row {i} of {} stored", self.len);
             batch.obs[k * od..(k + 1) * od].copy_from_slice(&self.obs[i * od..(i + 1) * od]);
-            batch.next_obs[k * od..(k + 1) * od].copy_from_slice(&self.next_obs[i * od..(i + 1) * od]);
+            batch.next_obs[k * od..(k + 1) * od]
+                .copy_from_slice(&self.next_obs[i * od..(i + 1) * od]);
             batch.act[k * ad..(k + 1) * ad].copy_from_slice(&self.act[i * ad..(i + 1) * ad]);
             batch.reward[k] = self.reward[i];
             batch.not_done[k] = self.not_done[i];
@@ -290,7 +309,8 @@ impl ReplayBuffer {
     /// transitions; a wrong dimension, an inconsistent header or a corrupt file is an error.
     pub fn load(path: impl AsRef<Path>, obs_dim: usize, act_dim: usize) -> Result<ReplayBuffer> {
         let path = path.as_ref();
-        let (tensors, meta) = load_safetensors::<f32>(path).map_err(|e| RlError::checkpoint(path, e))?;
+        let (tensors, meta) =
+            load_safetensors::<f32>(path).map_err(|e| RlError::checkpoint(path, e))?;
         let format = |reason: String| RlError::CheckpointFormat {
             path: path.to_path_buf(),
             reason,
@@ -361,7 +381,11 @@ fn check_len(what: &'static str, expected: usize, got: usize) -> Result<()> {
     if expected == got {
         Ok(())
     } else {
-        Err(RlError::Dimension { what, expected, got })
+        Err(RlError::Dimension {
+            what,
+            expected,
+            got,
+        })
     }
 }
 
@@ -375,7 +399,8 @@ mod tests {
     fn add_k(buf: &mut ReplayBuffer, k: usize, terminated: bool, truncated: bool) {
         let o = [k as f32, -(k as f32)];
         let n = [k as f32 + 1.0, -(k as f32) - 1.0];
-        buf.add(&o, &[k as f32 / 10.0], k as f32, &n, terminated, truncated).unwrap();
+        buf.add(&o, &[k as f32 / 10.0], k as f32, &n, terminated, truncated)
+            .unwrap();
     }
 
     #[test]
@@ -391,7 +416,11 @@ mod tests {
         assert_eq!(buf.row(0).0, &[3.0, -3.0]);
         assert!(matches!(
             buf.add(&[0.0], &[0.0], 0.0, &[0.0, 0.0], false, false),
-            Err(RlError::Dimension { what: "replay add: obs", expected: 2, got: 1 })
+            Err(RlError::Dimension {
+                what: "replay add: obs",
+                expected: 2,
+                got: 1
+            })
         ));
     }
 

@@ -1,4 +1,4 @@
-//! On-policy rollout storage and generalised advantage estimation ([GAE], Schulman et al. 2016,
+//! On-policy rollout storage and generalised advantage estimation (\[GAE\], Schulman et al. 2016,
 //! eq. (16)) for PPO, with the ATLA code's bootstrap convention as an option
 //! (`huanzhang12/ATLA_robust_RL`, `src/policy_gradients/steps.py::advantage_and_return`).
 //!
@@ -18,7 +18,7 @@ pub enum GaeBootstrap {
     /// Gymnasium semantics (the default): a termination is not bootstrapped, a time-limit
     /// truncation is bootstrapped from V(s_final) of the truncated observation
     /// ([`StepEnd::Truncated::final_value`]), and the end of the rollout from the value of the
-    /// next observation (`last_value`). This is the unbiased estimator of [GAE] eq. (16).
+    /// next observation (`last_value`). This is the unbiased estimator of \[GAE\] eq. (16).
     #[default]
     Correct,
     /// As coded in ATLA (`steps.py::advantage_and_return` and `value_loss_gae`): every done,
@@ -53,7 +53,7 @@ impl StepEnd {
     }
 }
 
-/// Fixed-length storage of one on-policy rollout (see the [module docs](self)).
+/// Fixed-length storage of one on-policy rollout.
 #[derive(Clone, Debug)]
 pub struct RolloutBuffer {
     capacity: usize,
@@ -105,7 +105,6 @@ impl RolloutBuffer {
     /// # Panics
     /// If the buffer is full or a slice has the wrong length (caller bugs).
     #[track_caller]
-    #[allow(clippy::too_many_arguments)]
     pub fn push(
         &mut self,
         obs: &[f32],
@@ -138,7 +137,7 @@ impl RolloutBuffer {
     }
 
     /// GAE(λ) advantages and returns `R_t = A_t + V_t` (the value target) of the stored steps,
-    /// by the backward recursion of [GAE] eq. (16):
+    /// by the backward recursion of \[GAE\] eq. (16):
     ///
     /// δ_t = r_t + γ·V_next,t − V_t,  A_t = δ_t + γλ·c_t·A_{t+1},
     ///
@@ -340,7 +339,12 @@ impl Minibatches {
     /// # Panics
     /// If the permutation was drawn for another length or the range is empty (caller bugs).
     #[track_caller]
-    pub fn gather<'a>(&'a mut self, buffer: &RolloutBuffer, k: usize, size: usize) -> Minibatch<'a> {
+    pub fn gather<'a>(
+        &'a mut self,
+        buffer: &RolloutBuffer,
+        k: usize,
+        size: usize,
+    ) -> Minibatch<'a> {
         assert_eq!(
             self.perm.len(),
             buffer.len(),

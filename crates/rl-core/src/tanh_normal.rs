@@ -157,7 +157,8 @@ impl<'t, T: Float> TanhNormal<'t, T> {
     /// form of ln(1 − tanh²u) ("Enforcing Action Bound", [SAC] eq. (21)).
     pub fn log_det_jacobian(u: Var<'t, T>) -> Var<'t, T> {
         // 2(ln 2 − u − softplus(−2u)) = −2·(u + softplus(−2u)) + 2 ln 2
-        (u + u.scale(T::from_f64(-2.0)).softplus()).affine(T::from_f64(-2.0), T::from_f64(2.0 * LN_2))
+        (u + u.scale(T::from_f64(-2.0)).softplus())
+            .affine(T::from_f64(-2.0), T::from_f64(2.0 * LN_2))
     }
 
     /// log π(tanh u) = Σ [log N(u; μ, σ) − 2(ln 2 − u − softplus(−2u))] over the last axis
@@ -176,7 +177,10 @@ impl<'t, T: Float> TanhNormal<'t, T> {
         let tape = self.base.mean.tape();
         let e = tape.constant_slice(eps, self.base.mean.shape().dims());
         let u = self.base.mean + self.base.std * e;
-        let gauss = e.square().affine(T::from_f64(-0.5), T::from_f64(-HALF_LN_2PI)) - self.base.log_std;
+        let gauss = e
+            .square()
+            .affine(T::from_f64(-0.5), T::from_f64(-HALF_LN_2PI))
+            - self.base.log_std;
         let log_prob = sum_last(gauss - Self::log_det_jacobian(u));
         TanhSample {
             pre_tanh: u,
@@ -186,38 +190,72 @@ impl<'t, T: Float> TanhNormal<'t, T> {
     }
 }
 
-/// Tape-free twin of [`TanhNormal::rsample`] for one row: from the actor's outputs μ and raw
-/// log-std (squashed into `log_std_bounds`) and the noise ε, writes tanh(μ + σε) into `action`
-/// and returns log π(action).
+/// Tape-free twin of [`TanhNormal::rsample`] for `rows` actor outputs laid out
+/// `[μ (d) | raw log-std (d)]` per row (`heads` is `[rows, 2d]`; the raw log-std is squashed
+/// into `log_std_bounds`) and noise ε (`[rows, d]`): writes a = tanh(μ + σε) into `actions`
+/// (`[rows, d]`) and log π(a) into `log_probs` (`[rows]`).
+///
+/// The work runs in passes over all elements, one transcendental function per pass, so the
+/// library calls of neighbouring elements overlap (a per-element chain tanh → exp → softplus →
+/// tanh is latency-bound and about ten times slower).
 #[track_caller]
 pub fn tanh_normal_sample<T: Float>(
-    mean: &[T],
-    raw_log_std: &[T],
+    heads: &[T],
     eps: &[T],
     log_std_bounds: [f64; 2],
-    action: &mut [T],
-) -> T {
-    let d = mean.len();
+    actions: &mut [T],
+    log_probs: &mut [T],
+) {
+    let rows = log_probs.len();
+    let d = eps.len().checked_div(rows).unwrap_or(0);
     assert!(
-        raw_log_std.len() == d && eps.len() == d && action.len() == d,
-        "tanh_normal_sample: lengths {d}, {}, {}, {}",
-        raw_log_std.len(),
+        heads.len() == rows * 2 * d && eps.len() == rows * d && actions.len() == rows * d,
+        "tanh_normal_sample: {rows} rows, heads {}, eps {}, actions {}",
+        heads.len(),
         eps.len(),
-        action.len()
+        actions.len()
     );
+    if d == 0 {
+        log_probs.iter_mut().for_each(|lp| *lp = T::ZERO);
+        return;
+    }
     let [lo, hi] = log_std_bounds;
     let (half, two, ln2x2) = (T::from_f64(0.5), T::from_f64(2.0), T::from_f64(2.0 * LN_2));
     let c = T::from_f64(HALF_LN_2PI);
-    let mut log_prob = T::ZERO;
-    for i in 0..d {
-        let log_std = squash_log_std_value(raw_log_std[i], lo, hi);
-        let u = mean[i] + log_std.exp() * eps[i];
-        action[i] = u.tanh();
-        let gauss = -(half * eps[i] * eps[i]) - c - log_std;
-        let log_det = ln2x2 - two * (u + softplus(-two * u));
-        log_prob += gauss - log_det;
+    // log σ = squash(raw), held in `actions` for the next two passes.
+    for (a, head) in actions.chunks_exact_mut(d).zip(heads.chunks_exact(2 * d)) {
+        for (a, &raw) in a.iter_mut().zip(&head[d..]) {
+            *a = squash_log_std_value(raw, lo, hi);
+        }
     }
-    log_prob
+    // The Gaussian part Σ(−½ε² − ½ln 2π − log σ); then u = μ + exp(log σ)·ε.
+    for ((lp, a), e) in log_probs
+        .iter_mut()
+        .zip(actions.chunks_exact(d))
+        .zip(eps.chunks_exact(d))
+    {
+        *lp = a.iter().zip(e).fold(T::ZERO, |acc, (&log_std, &e)| {
+            acc + (-(half * e * e) - c - log_std)
+        });
+    }
+    for ((a, head), e) in actions
+        .chunks_exact_mut(d)
+        .zip(heads.chunks_exact(2 * d))
+        .zip(eps.chunks_exact(d))
+    {
+        for ((a, &mu), &e) in a.iter_mut().zip(&head[..d]).zip(e) {
+            *a = mu + a.exp() * e;
+        }
+    }
+    // − Σ 2(ln 2 − u − softplus(−2u)), then a = tanh(u).
+    for (lp, u) in log_probs.iter_mut().zip(actions.chunks_exact(d)) {
+        *lp -= u.iter().fold(T::ZERO, |acc, &u| {
+            acc + (ln2x2 - two * (u + softplus(-two * u)))
+        });
+    }
+    for a in actions.iter_mut() {
+        *a = a.tanh();
+    }
 }
 
 /// softplus(x) = ln(1 + eˣ), as autodiff computes it: max(x, 0) + ln(1 + e^{−|x|}).
@@ -240,7 +278,9 @@ mod tests {
 
     /// scipy.stats.norm.logpdf(x, μ, σ) written out: −(x−μ)²/(2σ²) − ln σ − ½ln 2π.
     fn norm_logpdf(x: f64, mu: f64, sigma: f64) -> f64 {
-        -(x - mu).powi(2) / (2.0 * sigma * sigma) - sigma.ln() - 0.5 * (2.0 * std::f64::consts::PI).ln()
+        -(x - mu).powi(2) / (2.0 * sigma * sigma)
+            - sigma.ln()
+            - 0.5 * (2.0 * std::f64::consts::PI).ln()
     }
 
     #[test]
@@ -256,8 +296,16 @@ mod tests {
         assert!((norm_logpdf(0.0, 0.0, 1.0) + 0.918_938_533_204_672_7).abs() < 1e-15);
         let e0 = norm_logpdf(0.0, 0.0, 1.0) + norm_logpdf(2.0, 1.0, 0.5);
         let e1 = norm_logpdf(1.0, -2.0, 2.0) + norm_logpdf(0.5, 0.5, (-1f64).exp());
-        assert!((lp.data()[0] - e0).abs() < 1e-12, "{} vs {e0}", lp.data()[0]);
-        assert!((lp.data()[1] - e1).abs() < 1e-12, "{} vs {e1}", lp.data()[1]);
+        assert!(
+            (lp.data()[0] - e0).abs() < 1e-12,
+            "{} vs {e0}",
+            lp.data()[0]
+        );
+        assert!(
+            (lp.data()[1] - e1).abs() < 1e-12,
+            "{} vs {e1}",
+            lp.data()[1]
+        );
         // Entropy of N(μ, σ²) per dimension: ½ ln(2πe σ²).
         let h = g.entropy().value();
         let he = |s: f64| 0.5 * (2.0 * std::f64::consts::PI * std::f64::consts::E * s * s).ln();
@@ -272,7 +320,10 @@ mod tests {
         let (mu, ls) = ([0.3, -0.7, 1.2], [-0.5, 0.2, -1.5]);
         let u = [0.9, -2.5, 1.0];
         let tape = Tape::<f64>::new();
-        let d = TanhNormal::new(tape.constant(&t(&mu, &[1, 3])), tape.constant(&t(&ls, &[1, 3])));
+        let d = TanhNormal::new(
+            tape.constant(&t(&mu, &[1, 3])),
+            tape.constant(&t(&ls, &[1, 3])),
+        );
         let got = d.log_prob_pre_tanh(tape.constant(&t(&u, &[1, 3]))).item();
         let expected: f64 = (0..3)
             .map(|i| norm_logpdf(u[i], mu[i], ls[i].exp()) - (1.0 - u[i].tanh().powi(2)).ln())
@@ -290,12 +341,18 @@ mod tests {
             // The naive correction underflows: 1 − tanh²(20) rounds to 0 in f64.
             assert_eq!((1.0 - f64::tanh(u).powi(2)).ln(), f64::NEG_INFINITY);
             let tape = Tape::<f64>::new();
-            let d = TanhNormal::new(tape.constant(&t(&[0.0], &[1])), tape.constant(&t(&[0.0], &[1])));
+            let d = TanhNormal::new(
+                tape.constant(&t(&[0.0], &[1])),
+                tape.constant(&t(&[0.0], &[1])),
+            );
             let got = d.log_prob_pre_tanh(tape.constant(&t(&[u], &[1]))).item();
             // ln(1 − tanh²u) = 2 ln 2 − 2|u| − 2 ln(1 + e^{−2|u|}) exactly.
             let log_det = 2.0 * LN_2 - 2.0 * u.abs() - 2.0 * (-2.0 * u.abs()).exp().ln_1p();
             let expected = norm_logpdf(u, 0.0, 1.0) - log_det;
-            assert!(got.is_finite() && (got - expected).abs() < 1e-9, "u={u}: {got} vs {expected}");
+            assert!(
+                got.is_finite() && (got - expected).abs() < 1e-9,
+                "u={u}: {got} vs {expected}"
+            );
             // And in f32, where tanh saturates much earlier.
             let tape = Tape::<f32>::new();
             let d = TanhNormal::new(
@@ -324,14 +381,16 @@ mod tests {
         let (a, b) = (s.log_prob.value(), direct.value());
         assert!(a.max_abs_diff(&b) < 1e-12);
         // The tape-free twin gives the same actions and log-probs.
+        let mut heads = vec![0.0; 4 * 6];
         for r in 0..4 {
-            let mut act = [0.0; 3];
-            let lp = tanh_normal_sample(mu.row(r), raw.row(r), &eps[3 * r..3 * r + 3], [-5.0, 2.0], &mut act);
-            assert!((lp - a.data()[r]).abs() < 1e-12);
-            assert!(Tensor::from_vec(act.to_vec(), &[3]).unwrap().max_abs_diff(
-                &Tensor::from_vec(s.action.value().row(r).to_vec(), &[3]).unwrap()
-            ) < 1e-15);
+            heads[r * 6..r * 6 + 3].copy_from_slice(mu.row(r));
+            heads[r * 6 + 3..r * 6 + 6].copy_from_slice(raw.row(r));
         }
+        let (mut act, mut lp) = (vec![0.0; 12], vec![0.0; 4]);
+        tanh_normal_sample(&heads, &eps, [-5.0, 2.0], &mut act, &mut lp);
+        let act = Tensor::from_vec(act, &[4, 3]).unwrap();
+        assert!(act.max_abs_diff(&s.action.value()) < 1e-15);
+        assert!(Tensor::from_vec(lp, &[4, 1]).unwrap().max_abs_diff(&a) < 1e-12);
     }
 
     #[test]
@@ -366,14 +425,26 @@ mod tests {
         // Reparameterised sample and its log-prob w.r.t. μ and the raw log-std (through the squash).
         let mut eps = vec![0.0; 6];
         fill_standard_normal(&mut rng, &mut eps);
-        let f = |_: &Tape<f64>, v: &[Var<'_, f64>]| {
-            let d = TanhNormal::new(v[0], squash_log_std(v[1], -5.0, 2.0));
-            let s = d.rsample(&eps);
-            s.log_prob.sum() + (s.action * 0.7).sum()
-        };
-        check_gradients(f, &[mu.clone(), ls.clone()], 1e-6).assert_within(1e-7, "rsample");
-        let entropy = |_: &Tape<f64>, v: &[Var<'_, f64>]| DiagGaussian::new(v[0], v[1]).entropy().sum();
-        check_gradients(entropy, &[mu, ls], 1e-6).assert_within(1e-8, "entropy");
+        check_gradients(
+            |_, v| {
+                let s = sample(v, &eps, 2.0);
+                s.log_prob.sum() + (s.action * 0.7).sum()
+            },
+            &[mu.clone(), ls.clone()],
+            1e-6,
+        )
+        .assert_within(1e-7, "rsample");
+        check_gradients(
+            |_, v| DiagGaussian::new(v[0], v[1]).entropy().sum(),
+            &[mu, ls],
+            1e-6,
+        )
+        .assert_within(1e-8, "entropy");
+    }
+
+    /// The reparameterised sample of TanhNormal(v[0], squash(v[1], −5, hi)) for noise `eps`.
+    fn sample<'t>(v: &[Var<'t, f64>], eps: &[f64], hi: f64) -> TanhSample<'t, f64> {
+        TanhNormal::new(v[0], squash_log_std(v[1], -5.0, hi)).rsample(eps)
     }
 
     #[test]
@@ -381,20 +452,30 @@ mod tests {
         let mut rng = ChaCha8Rng::seed_from_u64(12);
         let mu = Tensor::<f64>::randn(&[3, 2], &mut rng);
         let raw = Tensor::<f64>::randn(&[3, 2], &mut rng);
-        let (tm, tr) = (Tensor::<f64>::randn(&[3, 2], &mut rng), Tensor::<f64>::randn(&[3, 2], &mut rng));
+        let (tm, tr) = (
+            Tensor::<f64>::randn(&[3, 2], &mut rng),
+            Tensor::<f64>::randn(&[3, 2], &mut rng),
+        );
         let mut eps = vec![0.0; 6];
         fill_standard_normal(&mut rng, &mut eps);
         // The per-row log-prob [3, 1] of a reparameterised sample, and the squashed action.
-        let lp = |_: &Tape<f64>, v: &[Var<'_, f64>]| {
-            TanhNormal::new(v[0], squash_log_std(v[1], -5.0, -0.7)).rsample(&eps).log_prob
-        };
-        let (fd, dot) = check_jvp(lp, &[mu.clone(), raw.clone()], &[tm.clone(), tr.clone()], 1e-6, &mut rng);
+        let (inputs, tangents) = ([mu, raw], [tm, tr]);
+        let (fd, dot) = check_jvp(
+            |_, v| sample(v, &eps, -0.7).log_prob,
+            &inputs,
+            &tangents,
+            1e-6,
+            &mut rng,
+        );
         fd.assert_within(1e-7, "JVP of log π");
         dot.assert_within(1e-10, "JVP vs VJP of log π");
-        let act = |_: &Tape<f64>, v: &[Var<'_, f64>]| {
-            TanhNormal::new(v[0], squash_log_std(v[1], -5.0, 2.0)).rsample(&eps).action
-        };
-        let (fd, dot) = check_jvp(act, &[mu, raw], &[tm, tr], 1e-6, &mut rng);
+        let (fd, dot) = check_jvp(
+            |_, v| sample(v, &eps, 2.0).action,
+            &inputs,
+            &tangents,
+            1e-6,
+            &mut rng,
+        );
         fd.assert_within(1e-7, "JVP of the action");
         dot.assert_within(1e-10, "JVP vs VJP of the action");
     }
@@ -417,9 +498,16 @@ mod tests {
         // 3σ bands: sd(mean) = σ/√N, sd(sample std) ≈ σ/√(2N).
         let n = N as f64;
         assert!((mean - mu).abs() < 3.0 * sigma / n.sqrt(), "mean {mean}");
-        assert!((var.sqrt() - sigma).abs() < 3.0 * sigma / (2.0 * n).sqrt(), "std {}", var.sqrt());
+        assert!(
+            (var.sqrt() - sigma).abs() < 3.0 * sigma / (2.0 * n).sqrt(),
+            "std {}",
+            var.sqrt()
+        );
         // The squashed samples: E[tanh u] by quadrature against the Monte-Carlo mean.
-        let a = TanhNormal::new(g.mean(), g.log_std()).rsample(&eps).action.value();
+        let a = TanhNormal::new(g.mean(), g.log_std())
+            .rsample(&eps)
+            .action
+            .value();
         let mc = a.data().iter().sum::<f64>() / n;
         let mc_sd = (a.data().iter().map(|v| (v - mc).powi(2)).sum::<f64>() / n).sqrt() / n.sqrt();
         let steps = 20_000;
@@ -431,7 +519,10 @@ mod tests {
                 u.tanh() * norm_logpdf(u, mu, sigma).exp() * h
             })
             .sum();
-        assert!((mc - exact).abs() < 3.0 * mc_sd, "E[tanh u]: {mc} vs {exact}");
+        assert!(
+            (mc - exact).abs() < 3.0 * mc_sd,
+            "E[tanh u]: {mc} vs {exact}"
+        );
         assert!(a.data().iter().all(|v| v.abs() < 1.0));
     }
 }

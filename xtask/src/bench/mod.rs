@@ -4,7 +4,11 @@
 //! Timings are medians over many samples after a warm-up; thread counts are set by running each
 //! case inside a rayon pool of that size (faer splits products on the current pool).
 
+mod adversary_suite;
 mod autodiff_suite;
+mod envs_suite;
+mod pbrl_suite;
+mod rl_suite;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -141,7 +145,7 @@ pub fn with_threads<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> Re
     Ok(pool.install(f))
 }
 
-const SUITES: &[&str] = &["autodiff"];
+const SUITES: &[&str] = &["autodiff", "rl", "adversary", "pbrl", "envs"];
 
 pub fn run(args: &BenchArgs) -> Result<()> {
     if let Some(s) = &args.suite
@@ -167,6 +171,18 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     let mut records = Vec::new();
     if wanted("autodiff") {
         records.extend(autodiff_suite::run(&args.threads, sampling)?);
+    }
+    if wanted("envs") {
+        records.extend(envs_suite::run(sampling)?);
+    }
+    if wanted("rl") {
+        records.extend(rl_suite::run(&args.threads, sampling)?);
+    }
+    if wanted("adversary") {
+        records.extend(adversary_suite::run(&args.threads, sampling)?);
+    }
+    if wanted("pbrl") {
+        records.extend(pbrl_suite::run(&args.threads, sampling)?);
     }
     print_table(&records);
     if let Some(path) = &args.json {

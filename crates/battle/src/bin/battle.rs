@@ -23,6 +23,25 @@ struct Cli {
 enum Command {
     /// Print the version, the target triple and the compiler that built this binary.
     Version,
+    /// Train a victim policy (SAC, or PPO with --algo ppo) on a task's true reward and evaluate it.
+    TrainVictim(TrainVictimArgs),
+}
+
+/// `battle train-victim`: its own flags are shorthands for `--set task=…`, `--set steps=…` and
+/// `--set algo=…`, applied after the config file and the `--set`s.
+#[derive(Debug, clap::Args)]
+struct TrainVictimArgs {
+    /// Task name (`pendulum`, `point-reach`, `cartpole-continuous`, …).
+    #[arg(long)]
+    task: Option<String>,
+    /// Environment steps of training.
+    #[arg(long)]
+    steps: Option<u64>,
+    /// `sac` (default) or `ppo`.
+    #[arg(long, value_parser = ["sac", "ppo"])]
+    algo: Option<String>,
+    #[command(flatten)]
+    common: battle::CommonArgs,
 }
 
 fn main() -> ExitCode {
@@ -40,6 +59,33 @@ fn main() -> ExitCode {
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Version => println!("{}", battle::version_line()),
+        Command::TrainVictim(mut a) => {
+            let shorthands = [
+                ("task", a.task.map(|t| format!("\"{t}\""))),
+                ("steps", a.steps.map(|s| s.to_string())),
+                ("algo", a.algo.map(|s| format!("\"{s}\""))),
+            ];
+            a.common.set.extend(
+                shorthands
+                    .into_iter()
+                    .filter_map(|(k, v)| v.map(|v| format!("{k}={v}"))),
+            );
+            let (config, run) =
+                battle::start::<battle::train_victim::TrainVictimConfig>(&a.common)?;
+            let summary = battle::train_victim::run(&config, run.path())?;
+            run.write_summary(&summary)?;
+            let line = battle::summary_line(
+                "train-victim",
+                &[
+                    ("task", &summary.task),
+                    ("return_mean", &format!("{:.2}", summary.eval.return_mean)),
+                    ("success_rate", &summary.eval.success_rate),
+                    ("wall_s", &format!("{:.1}", summary.wall_s)),
+                ],
+                run.path(),
+            );
+            println!("{line}");
+        }
     }
     Ok(())
 }

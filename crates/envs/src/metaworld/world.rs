@@ -40,6 +40,16 @@ const GRIPPER: Group = Group::GROUP_1;
 const STATIC: Group = Group::GROUP_2;
 /// Collision group of moving object parts.
 const OBJECT: Group = Group::GROUP_3;
+/// Collision group of the probe sphere an object link carries to meet its end stops.
+const STOP_PROBE: Group = Group::GROUP_4;
+/// Collision group of the static end stops of object joints.
+const END_STOP: Group = Group::GROUP_5;
+/// Radius of the end-stop probe (m).
+const PROBE_RADIUS: f32 = 0.005;
+/// Half-size of an end-stop box (m).
+const STOP_HALF: f32 = 0.01;
+/// Distance of a hinge's end-stop probe from the hinge axis (m).
+pub const HINGE_PROBE_RADIUS: f32 = 0.1;
 
 /// Half-extents of one claw-plus-pad box in world axes (m): claw and pad are two 6 mm-thick boxes
 /// side by side in MuJoCo; here one 9 mm box covers both.
@@ -60,18 +70,22 @@ pub const STATIC_BOXES: [([f32; 3], [f32; 3]); 5] = [
 ];
 
 /// Kind of a one-DoF object joint.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum JointKind {
-    /// Prismatic along the (world) axis; `q` in metres.
+    /// Prismatic along the axis; `q` in metres.
     Slide,
-    /// Revolute about the (world) axis through the link origin; `q` in radians.
+    /// Revolute about the axis through the link origin; `q` in radians. The link's centre of mass
+    /// must be its origin (rapier rotates a body about its centre of mass).
     Hinge,
 }
 
-/// MuJoCo-style soft joint limit: outside `range` an acceleration-level spring-damper
-/// (`k = 2500 s⁻²`, `b = 100 s⁻¹`, `solreflimit (0.02, 1)`) pushes the joint back, so a strong push
-/// overshoots the nominal limit as in MuJoCo; rigid rapier limits `overshoot` further out bound
-/// the excursion.
+/// A one-DoF object joint (slide or hinge) along a world axis (x, y or z), realised with rapier's locked axes,
+/// with MuJoCo-style viscous damping and soft limits: outside `range` an acceleration-level
+/// spring-damper (`k = 2500 s⁻²`, `b = 100 s⁻¹`, MuJoCo's `solreflimit (0.02, 1)`) pushes the joint
+/// back, so a strong push overshoots the nominal limit as in MuJoCo; rigid limits `overshoot`
+/// further out bound the excursion. The rigid limits are contacts (solved with the gripper's
+/// contacts, so a pinned object still stops the hand): a probe sphere on the link meets two static
+/// end-stop boxes on the base.
 #[derive(Debug, Clone, Copy)]
 pub struct ObjectJoint {
     /// The moving link.
@@ -80,7 +94,7 @@ pub struct ObjectJoint {
     pub base: RigidBodyHandle,
     /// Slide or hinge.
     pub kind: JointKind,
-    /// Joint axis in world (= base) coordinates.
+    /// Joint axis: a world unit axis (`Vector::X`, `Y` or `Z`); the base is never rotated.
     pub axis: Vector,
     /// Link origin relative to the base origin at `q = 0`.
     pub rest_offset: Vector,
@@ -88,9 +102,10 @@ pub struct ObjectJoint {
     pub range: [f64; 2],
     /// How far beyond the soft range `[lo, hi]` the rigid limits sit (below `lo`, above `hi`).
     pub overshoot: [f64; 2],
-    /// Viscous joint damping (N·s/m or N·m·s/rad).
+    /// Viscous joint damping (N·s/m or N·m·s/rad), applied as rapier body damping `c/inertia`.
     pub damping: f64,
-    /// Inertia along the joint (kg or kg·m²) incl. armature, scaling the soft-limit spring.
+    /// Inertia along the joint (kg or kg·m²) incl. armature, scaling the soft-limit spring and
+    /// the damping; it should equal the link body's mass or inertia about the axis.
     pub inertia: f64,
 }
 
@@ -100,25 +115,48 @@ impl ObjectJoint {
     /// Soft-limit damping (s⁻¹).
     pub const LIMIT_DAMPING: f64 = 100.0;
 
-    /// The rapier joint realising the rigid outer limits (contacts between link and base off).
-    pub fn rapier_joint(&self) -> GenericJoint {
-        let limits = [
-            (self.range[0] - self.overshoot[0]) as f32,
-            (self.range[1] + self.overshoot[1]) as f32,
-        ];
+    /// Restricts the link's motion to the joint's one DoF with rapier's locked axes (cheaper than
+    /// a joint constraint and drift-free).
+    fn lock_axes(&self, bodies: &mut RigidBodySet) {
+        let free = [self.axis.x != 0.0, self.axis.y != 0.0, self.axis.z != 0.0];
+        // Joint damping as rapier's implicit body damping `v ← v/(1 + dt·c/m)`: an explicit
+        // `−c·q̇` is unstable for light links (c·dt/I > 2; the faucet handle has 2.1).
+        let rate = (self.damping / self.inertia) as f32;
+        let link = &mut bodies[self.link];
         match self.kind {
-            JointKind::Slide => PrismaticJointBuilder::new(self.axis)
-                .local_anchor1(self.rest_offset)
-                .limits(limits)
-                .contacts_enabled(false)
-                .build()
-                .into(),
-            JointKind::Hinge => RevoluteJointBuilder::new(self.axis)
-                .local_anchor1(self.rest_offset)
-                .limits(limits)
-                .contacts_enabled(false)
-                .build()
-                .into(),
+            JointKind::Slide => {
+                link.set_enabled_translations(free[0], free[1], free[2], true);
+                link.set_enabled_rotations(false, false, false, true);
+                link.set_linear_damping(rate);
+            }
+            JointKind::Hinge => {
+                link.set_enabled_translations(false, false, false, true);
+                link.set_enabled_rotations(free[0], free[1], free[2], true);
+                link.set_angular_damping(rate);
+            }
+        }
+    }
+
+    fn set_coordinate(&self, bodies: &mut RigidBodySet, q: f64) {
+        let base = bodies[self.base].translation() + self.rest_offset;
+        let pose = match self.kind {
+            JointKind::Slide => Pose::from_translation(base + self.axis * q as f32),
+            JointKind::Hinge => {
+                Pose::from_parts(base, Rotation::from_axis_angle(self.axis, q as f32))
+            }
+        };
+        bodies[self.link].set_position(pose, true);
+    }
+
+    /// Where the end-stop probe sits on the link at `q` relative to the link's rest origin:
+    /// the link origin for a slide, [`HINGE_PROBE_RADIUS`] off the axis for a hinge.
+    fn probe_offset(&self, q: f64) -> Vector {
+        match self.kind {
+            JointKind::Slide => self.axis * q as f32,
+            JointKind::Hinge => {
+                let arm = self.axis.any_orthonormal_vector() * HINGE_PROBE_RADIUS;
+                Rotation::from_axis_angle(self.axis, q as f32) * arm
+            }
         }
     }
 
@@ -132,7 +170,7 @@ impl ObjectJoint {
                 f64::from(d.dot(self.axis))
             }
             JointKind::Hinge => {
-                let r = base.rotation().inverse() * *link.rotation();
+                let r = *link.rotation();
                 let s = Vector::new(r.x, r.y, r.z).dot(self.axis);
                 2.0 * f64::from(s).atan2(f64::from(r.w))
             }
@@ -148,9 +186,10 @@ impl ObjectJoint {
         }
     }
 
-    /// Generalised force of damping plus soft limit at `(q, q̇)`.
+    /// Generalised force of the soft limit at `(q, q̇)` (zero inside the range). The viscous
+    /// damping is not part of it: it is applied implicitly by rapier's body damping.
     pub fn generalized_force(&self, q: f64, qdot: f64) -> f64 {
-        let mut f = -self.damping * qdot;
+        let mut f = 0.0;
         let [lo, hi] = self.range;
         if q < lo {
             let a = Self::LIMIT_STIFFNESS * (lo - q) - Self::LIMIT_DAMPING * qdot;
@@ -162,7 +201,7 @@ impl ObjectJoint {
         f
     }
 
-    /// Applies damping and soft-limit force for the coming substep (replaces the link's forces).
+    /// Applies the soft-limit force for the coming substep (replaces the link's forces).
     fn apply(&self, bodies: &mut RigidBodySet) {
         let f = self.generalized_force(self.q(bodies), self.qdot(bodies)) as f32;
         let link = &mut bodies[self.link];
@@ -176,16 +215,8 @@ impl ObjectJoint {
 
     /// Puts the link at coordinate `q` at rest (the base must already be placed).
     pub fn place(&self, bodies: &mut RigidBodySet, q: f64) {
-        let base = *bodies[self.base].position();
-        let (t, r) = match self.kind {
-            JointKind::Slide => (self.rest_offset + self.axis * q as f32, Rotation::IDENTITY),
-            JointKind::Hinge => (
-                self.rest_offset,
-                Rotation::from_axis_angle(self.axis, q as f32),
-            ),
-        };
+        self.set_coordinate(bodies, q);
         let link = &mut bodies[self.link];
-        link.set_position(base * Pose::from_parts(t, r), true);
         link.set_linvel(Vector::ZERO, true);
         link.set_angvel(Vector::ZERO, true);
         link.reset_forces(false);
@@ -264,11 +295,16 @@ impl World {
     }
 
     /// Adds a fixed body at `pos` with static colliders `(centre, half)` (relative to the body).
-    pub fn add_fixed_body(&mut self, pos: [f32; 3], boxes: &[([f32; 3], [f32; 3])]) -> RigidBodyHandle {
-        let body = self
-            .physics
-            .bodies
-            .insert(RigidBodyBuilder::fixed().translation(Vector::from_array(pos)).build());
+    pub fn add_fixed_body(
+        &mut self,
+        pos: [f32; 3],
+        boxes: &[([f32; 3], [f32; 3])],
+    ) -> RigidBodyHandle {
+        let body = self.physics.bodies.insert(
+            RigidBodyBuilder::fixed()
+                .translation(Vector::from_array(pos))
+                .build(),
+        );
         for &(c, h) in boxes {
             let PhysicsWorld {
                 colliders, bodies, ..
@@ -278,22 +314,41 @@ impl World {
         body
     }
 
-    /// Adds a dynamic object link at `pos` carrying `colliders` (moving-object collision group,
-    /// friction combined by max), with `extra_mass` added to the colliders' own masses.
+    /// Adds a static collider (static collision group, friction combined by max) to `body`.
+    pub fn add_static_collider(&mut self, body: RigidBodyHandle, collider: ColliderBuilder) {
+        let c = collider
+            .friction_combine_rule(CoefficientCombineRule::Max)
+            .collision_groups(InteractionGroups::new(
+                STATIC,
+                GRIPPER | OBJECT,
+                InteractionTestMode::And,
+            ))
+            .build();
+        let PhysicsWorld {
+            colliders, bodies, ..
+        } = &mut self.physics;
+        colliders.insert_with_parent(c, body, bodies);
+    }
+
+    /// Adds a dynamic object link at `pos` carrying `colliders` (moving-object collision group:
+    /// contacts with the gripper only; friction combined by max), with `extra` mass properties
+    /// (local frame) added to the colliders' own.
     pub fn add_object_link(
         &mut self,
         pos: Vector,
         colliders: Vec<ColliderBuilder>,
-        extra_mass: f32,
+        extra: MassProperties,
     ) -> RigidBodyHandle {
         let body = self.physics.bodies.insert(
             RigidBodyBuilder::dynamic()
                 .translation(pos)
-                .additional_mass(extra_mass)
+                .additional_mass_properties(extra)
                 .can_sleep(false)
                 .build(),
         );
-        let groups = InteractionGroups::new(OBJECT, GRIPPER | STATIC, InteractionTestMode::And);
+        // Object links touch only the gripper: their joint keeps them off the static scene, and
+        // skipping those pairs (a drawer sits inside its case) halves the narrow phase.
+        let groups = InteractionGroups::new(OBJECT, GRIPPER, InteractionTestMode::And);
         for c in colliders {
             let c = c
                 .friction_combine_rule(CoefficientCombineRule::Max)
@@ -307,11 +362,47 @@ impl World {
         body
     }
 
-    /// Registers the scene's object joint and creates its rapier joint.
+    /// Registers the scene's object joint, locks the link's other degrees of freedom
+    /// and adds its end stops.
     pub fn set_object_joint(&mut self, joint: ObjectJoint) {
-        self.physics
-            .impulse_joints
-            .insert(joint.base, joint.link, joint.rapier_joint(), true);
+        joint.lock_axes(&mut self.physics.bodies);
+        let PhysicsWorld {
+            colliders, bodies, ..
+        } = &mut self.physics;
+        let probe = ColliderBuilder::ball(PROBE_RADIUS)
+            .density(0.0)
+            .collision_groups(InteractionGroups::new(
+                STOP_PROBE,
+                END_STOP,
+                InteractionTestMode::And,
+            ))
+            .build();
+        let probe = colliders.insert_with_parent(probe, joint.link, bodies);
+        let probe_local = match joint.kind {
+            JointKind::Slide => Vector::ZERO,
+            JointKind::Hinge => joint.probe_offset(0.0),
+        };
+        colliders[probe].set_position_wrt_parent(Pose::from_translation(probe_local));
+        // Clearance of probe and stop centres, as a joint coordinate.
+        let reach = f64::from(PROBE_RADIUS + STOP_HALF)
+            / match joint.kind {
+                JointKind::Slide => 1.0,
+                JointKind::Hinge => f64::from(HINGE_PROBE_RADIUS),
+            };
+        for q in [
+            joint.range[0] - joint.overshoot[0] - reach,
+            joint.range[1] + joint.overshoot[1] + reach,
+        ] {
+            let stop = ColliderBuilder::cuboid(STOP_HALF, STOP_HALF, STOP_HALF)
+                .translation(joint.rest_offset + joint.probe_offset(q))
+                .collision_groups(InteractionGroups::new(
+                    END_STOP,
+                    STOP_PROBE,
+                    InteractionTestMode::And,
+                ))
+                .build();
+            colliders.insert_with_parent(stop, joint.base, bodies);
+        }
         self.object = Some(joint);
     }
 
@@ -392,7 +483,11 @@ impl World {
     /// Tool centre point: midpoint of the two fingertip sites, `hand + (0, (q_r + q_l)/2, −0.045)`.
     pub fn tcp_center(&self) -> [f64; 3] {
         let h = self.hand_pos();
-        [h[0], h[1] + 0.5 * (self.fingers[0] + self.fingers[1]), h[2] - 0.045]
+        [
+            h[0],
+            h[1] + 0.5 * (self.fingers[0] + self.fingers[1]),
+            h[2] - 0.045,
+        ]
     }
 
     /// Gripper opening `clip(‖rightEE − leftEE‖ / 0.1, 0, 1)`: 1 open, ≈ 0.3 closed.

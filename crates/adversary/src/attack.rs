@@ -1,0 +1,79 @@
+//! The [`Attack`] trait: one interface through which the BATTLE loop drives every attack — BATTLE
+//! itself, SA-RL, PA-AD and the random floor — the same way.
+
+use crate::actor::{Intention, Victim};
+use crate::budget::Budget;
+use crate::error::AdversaryError;
+use rand_chacha::ChaCha8Rng;
+use rl_core::{ActMode, ReplayBuffer};
+use std::path::Path;
+
+/// One environment step as an attack sees it (for on-policy attacks that learn from rollouts).
+#[derive(Clone, Copy, Debug)]
+pub struct AttackStep<'a> {
+    /// s (unperturbed).
+    pub obs: &'a [f32],
+    /// The perturbation δ that was applied.
+    pub delta: &'a [f32],
+    /// The attacker's reward for this step (e.g. the learned preference reward r̂).
+    pub reward: f32,
+    /// s'.
+    pub next_obs: &'a [f32],
+    /// The episode ended by termination.
+    pub terminated: bool,
+    /// The episode ended by the time limit.
+    pub truncated: bool,
+}
+
+/// What an attack may use when it updates.
+pub struct UpdateContext<'a> {
+    /// The global environment step.
+    pub step: u64,
+    /// The shared replay buffer (BATTLE samples its batches from it).
+    pub replay: &'a ReplayBuffer,
+    /// The fixed victim.
+    pub victim: &'a dyn Victim<f32>,
+    /// The intention policy, where the attack has one (BATTLE).
+    pub intention: Option<Intention<'a, f32>>,
+    /// The run's RNG stream for this attack's updates.
+    pub rng: &'a mut ChaCha8Rng,
+}
+
+/// Named losses and statistics of one update, for logging.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct AttackLosses {
+    /// (name, value) pairs, e.g. `("inner_loss", 0.31)`.
+    pub values: Vec<(&'static str, f64)>,
+}
+
+impl AttackLosses {
+    /// The value of `name`, if reported.
+    pub fn get(&self, name: &str) -> Option<f64> {
+        self.values
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|&(_, v)| v)
+    }
+}
+
+/// An observation attack against a fixed victim.
+pub trait Attack {
+    /// Short name (`battle`, `sa-rl`, `pa-ad`, `random`).
+    fn name(&self) -> &'static str;
+    /// The budget set every perturbation lies in.
+    fn budget(&self) -> &Budget;
+    /// Writes the perturbation δ for `obs` (always inside the budget set).
+    fn perturb(&mut self, obs: &[f32], mode: ActMode, rng: &mut ChaCha8Rng, delta: &mut [f32]);
+    /// Records one environment step (on-policy attacks collect their rollouts here).
+    fn observe(&mut self, step: &AttackStep<'_>);
+    /// Runs whatever updates the attack's schedule calls for at `ctx.step`; returns their losses
+    /// when it updated.
+    fn update(
+        &mut self,
+        ctx: &mut UpdateContext<'_>,
+    ) -> Result<Option<AttackLosses>, AdversaryError>;
+    /// Writes the attack's full state under `dir` (safetensors + JSON, atomically).
+    fn save(&self, dir: &Path) -> Result<(), AdversaryError>;
+    /// Restores the state written by [`Attack::save`].
+    fn load(&mut self, dir: &Path) -> Result<(), AdversaryError>;
+}

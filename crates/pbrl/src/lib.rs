@@ -1,0 +1,58 @@
+//! Preference-based RL as \[PEBBLE\] (Lee, Smith & Abbeel 2021, arXiv 2106.05091) and B-Pref
+//! (Lee et al. 2021, arXiv 2111.03026) run it, the backbone of \[RAT\]'s intention policy
+//! (`ChangWinde/RAT` `reward_model.py`, `train_RAT_mani.py`; spec: algorithm.md §2–3).
+//!
+//! * [`TrajectoryStore`], [`QueryBatch`], [`PreferenceBuffer`]: segments and labelled pairs;
+//! * [`RewardEnsemble`]: r̂ψ trained with the Bradley–Terry loss (\[RAT\] eq. (2));
+//! * [`Teacher`]: [`ScriptedTeacher`] (with the B-Pref noise models), [`FileTeacher`];
+//! * [`select_queries`]: uniform, disagreement, entropy and k-center query selection;
+//! * [`state_entropy_reward`]: the k-NN intrinsic reward of unsupervised pre-training;
+//! * [`run_pebble`]: the loop.
+//!
+//! ```
+//! use pbrl::{Answer, ScriptedTeacher, Teacher, TeacherConfig, TeacherContext, TrajectoryStore, SegmentStarts};
+//! use rand::SeedableRng;
+//! let mut store = TrajectoryStore::new(1, 1, 10).unwrap();
+//! for t in 0..20 {
+//!     store.add(&[t as f32], &[0.0], t as f64, t == 19);
+//! }
+//! let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(0);
+//! let batch = store.sample_pairs(4, 5, SegmentStarts::All, 0, &mut rng).unwrap();
+//! let mut teacher = ScriptedTeacher::new(TeacherConfig::scripted()).unwrap();
+//! let answers = teacher.answer(&batch, &TeacherContext::default(), &mut rng).unwrap();
+//! for (i, a) in answers.iter().enumerate() {
+//!     let [r0, r1] = batch.returns(i);
+//!     assert_eq!(*a, if r0 < r1 { Answer::Prefer1 } else { Answer::Prefer0 });
+//! }
+//! ```
+#![warn(missing_docs)]
+
+mod error;
+mod pebble;
+mod preference;
+mod query;
+mod reward_model;
+mod state_entropy;
+mod teacher;
+
+pub use error::{PbrlError, Result};
+pub use pebble::{
+    FeedbackBudget, FeedbackRound, PebbleConfig, PebbleProgress, PebbleReport, PebbleStats,
+    RewardTracePoint, run_pebble,
+};
+pub use preference::{
+    Answer, LabelCounts, PreferenceBuffer, Query, QueryBatch, SegmentStarts, StoredPair,
+    TrajectoryStore,
+};
+pub use query::{
+    QuerySelection, disagreement_scores, entropy_scores, kcenter_greedy, select_queries, top_m,
+};
+pub use reward_model::{RewardEnsemble, RewardModelConfig, RewardTrainStats};
+pub use state_entropy::{
+    KNN_CHUNK, RunningMeanStd, RunningStatUpdate, kth_nearest_distances, pairwise_sq_distances,
+    state_entropy_reward,
+};
+pub use teacher::{
+    FileTeacher, LabelLine, NOISE_MODELS, ScriptedTeacher, Teacher, TeacherConfig, TeacherContext,
+    TeacherSpec, ThresholdSchedule, read_labels, write_labels, write_pending_queries,
+};

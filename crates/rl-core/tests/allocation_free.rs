@@ -1,0 +1,102 @@
+//! Steady-state SAC work touches no heap: after warm-up, an update (critic, actor, temperature,
+//! target EMA), a minibatch draw and an action allocate nothing, on any thread, inside a rayon
+//! pool of one or two threads. (Called from outside a pool, every `rayon::join` goes through the
+//! global pool's injector queue, which allocates a block per 63 jobs.)
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rl_core::{ActMode, Policy, ReplayBatch, ReplayBuffer, SacAgent, SacConfig};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+/// Allocations are counted, on every thread, while this is set.
+static REGION: AtomicBool = AtomicBool::new(false);
+
+struct Counting;
+
+// SAFETY: forwards every call unchanged to `System`; the counter neither allocates nor panics.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        if REGION.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
+        if REGION.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc_zeroed(l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        if REGION.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn sac_update_sampling_and_acting_allocate_nothing_in_steady_state() {
+    for threads in [1, 2] {
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        let n = pool.install(steady_state_allocations);
+        assert_eq!(
+            n, 0,
+            "{threads} thread(s): allocations in 20 steady-state steps"
+        );
+    }
+}
+
+/// Allocations during 20 steps (sample, update, two actions) after 3 warm-up steps.
+fn steady_state_allocations() -> u64 {
+    let (od, ad, b) = (11, 3, 128);
+    let config = SacConfig {
+        hidden_dim: 64,
+        hidden_depth: 2,
+        batch_size: b,
+        ..SacConfig::default()
+    };
+    let mut agent = SacAgent::new(od, ad, config, 0).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(0);
+    let mut buf = ReplayBuffer::new(1000, od, ad).unwrap();
+    for k in 0..1000 {
+        let o = autodiff::Tensor::<f32>::randn(&[od], &mut rng);
+        let a = autodiff::Tensor::<f32>::uniform(&[ad], -1.0, 1.0, &mut rng);
+        buf.add(o.data(), a.data(), 0.1, o.data(), k % 100 == 99, false)
+            .unwrap();
+    }
+    let mut batch = ReplayBatch::new(b, od, ad);
+    let mut action = vec![0.0f32; ad];
+    let obs = vec![0.1f32; od];
+    let mut work = |step: u64| {
+        buf.sample_into(&mut rng, &mut batch).unwrap();
+        agent.update(&batch, step).unwrap();
+        agent.act(&obs, ActMode::Sample, &mut rng, &mut action);
+        agent.act(&obs, ActMode::Deterministic, &mut rng, &mut action);
+    };
+    for step in 0..3 {
+        work(step);
+    }
+    let before = ALLOCS.load(Ordering::SeqCst);
+    REGION.store(true, Ordering::SeqCst);
+    for step in 3..23 {
+        work(step);
+    }
+    REGION.store(false, Ordering::SeqCst);
+    ALLOCS.load(Ordering::SeqCst) - before
+}
