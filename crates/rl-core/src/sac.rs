@@ -5,10 +5,14 @@
 //!
 //! Conventions: the agent acts in [-1, 1]^|A| (wrap bounded environments in
 //! [`envs::RescaleAction`], as the official code wraps Meta-World in `NormalizedBoxEnv`).
-//! Q1 and Q2 run on the two cores: each has its own tape and the critic step, the target and the
-//! actor step's Q(s, a(θ)) run the two networks in `rayon::join`. The actor step is exact: each
-//! Q-row depends on its own action only, so ∂min(Q1,Q2)/∂a is assembled row by row from the two
-//! networks' input gradients (ties split evenly, as `torch.min`'s backward).
+//!
+//! Parallelism (two cores, bit-identical results on any thread count): the critic step runs Q1
+//! and Q2 on their own tapes in `rayon::join`, and so does the target's Q̄1(s', a'), Q̄2(s', a').
+//! The actor passes split the batch rows into two fixed halves, each on its own tapes, joined:
+//! rows are independent, so the actor step runs as a whole per half, backward pass included.
+//! Its Q(s, a(θ)) couples Q1 and Q2 only through a, so ∂min(Q1, Q2)/∂a is assembled exactly,
+//! row by row, from the two networks' input gradients (ties split evenly, as `torch.min`'s
+//! backward), with the critic frozen (no critic weight gradients).
 
 use crate::error::{Result, RlError};
 use crate::policy::{ActMode, Policy};
@@ -269,7 +273,11 @@ impl Workspace {
         self.q_out = [vec![0.0; b], vec![0.0; b]];
         self.target = vec![0.0; b];
         for (i, h) in self.halves.iter_mut().enumerate() {
-            (h.start, h.rows) = if i == 0 { (0, b / 2) } else { (b / 2, b - b / 2) };
+            (h.start, h.rows) = if i == 0 {
+                (0, b / 2)
+            } else {
+                (b / 2, b - b / 2)
+            };
             let n = h.rows;
             h.sa_param = std::array::from_fn(|_| {
                 let mut s = ParamStore::new();
@@ -553,8 +561,30 @@ impl SacAgent {
         let (obs0, obs1) = batch.next_obs.split_at(split * od);
         let actor = &*actor;
         rayon::join(
-            || target_action(actor, obs0, eps0, bounds, out0, act0, lp0, &mut h0.actor_scratch),
-            || target_action(actor, obs1, eps1, bounds, out1, act1, lp1, &mut h1.actor_scratch),
+            || {
+                target_action(
+                    actor,
+                    obs0,
+                    eps0,
+                    bounds,
+                    out0,
+                    act0,
+                    lp0,
+                    &mut h0.actor_scratch,
+                )
+            },
+            || {
+                target_action(
+                    actor,
+                    obs1,
+                    eps1,
+                    bounds,
+                    out1,
+                    act1,
+                    lp1,
+                    &mut h1.actor_scratch,
+                )
+            },
         );
         concat_rows(&mut ws.sa_next, &batch.next_obs, &ws.next_act, od, ad);
         // Q̄1(s', a') ‖ Q̄2(s', a').
@@ -769,11 +799,20 @@ fn actor_half(
             .copy_from_slice(p1.get(0).value.data());
     }
     for i in 0..2 {
-        q_and_input_grad(&critic[i], &mut q_tapes[i], &mut sa_param[i], &mut q_out[i], ones);
+        q_and_input_grad(
+            &critic[i],
+            &mut q_tapes[i],
+            &mut sa_param[i],
+            &mut q_out[i],
+            ones,
+        );
     }
     clear_simd_upper();
     // ∂/∂a of −Σ min(Q1, Q2) / B; torch.min's backward splits ties evenly.
-    let (j1, j2) = (sa_param[0].get(0).grad.data(), sa_param[1].get(0).grad.data());
+    let (j1, j2) = (
+        sa_param[0].get(0).grad.data(),
+        sa_param[1].get(0).grad.data(),
+    );
     let [o1, o2] = &*q_out;
     let d = od + ad;
     let mut min_q_sum = 0.0f64;

@@ -62,7 +62,11 @@ fn sac_update_sampling_and_acting_allocate_nothing_in_steady_state() {
     }
 }
 
-/// Allocations during 20 steps (sample, update, two actions) after 3 warm-up steps.
+/// Warm-up steps: every pool thread must have run each kind of product once (faer's packing
+/// buffers are thread-local and created at a thread's first product).
+const WARMUP: u64 = 10;
+
+/// Allocations during 20 steps (sample, update, two actions) after the warm-up.
 fn steady_state_allocations() -> u64 {
     let (od, ad, b) = (11, 3, 128);
     let config = SacConfig {
@@ -89,12 +93,12 @@ fn steady_state_allocations() -> u64 {
         agent.act(&obs, ActMode::Sample, &mut rng, &mut action);
         agent.act(&obs, ActMode::Deterministic, &mut rng, &mut action);
     };
-    for step in 0..3 {
+    for step in 0..WARMUP {
         work(step);
     }
     let before = ALLOCS.load(Ordering::SeqCst);
     REGION.store(true, Ordering::SeqCst);
-    for step in 3..23 {
+    for step in WARMUP..WARMUP + 20 {
         work(step);
     }
     REGION.store(false, Ordering::SeqCst);
