@@ -31,7 +31,7 @@ pub use ppo::{
 };
 pub use replay_buffer::{RELABEL_CHUNK, ReplayBatch, ReplayBuffer};
 pub use rollout_buffer::{GaeBootstrap, Minibatch, Minibatches, RolloutBuffer, StepEnd};
-pub use sac::{SacAgent, SacConfig, UpdateStats};
+pub use sac::{PAR_MIN_MACS, SacAgent, SacConfig, UpdateStats};
 pub use sac_train::{
     EvalRecord, SacTrainConfig, SacTrainer, TrainProgress, TrainReport, train_sac,
 };

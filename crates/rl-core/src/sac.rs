@@ -6,13 +6,14 @@
 //! Conventions: the agent acts in [-1, 1]^|A| (wrap bounded environments in
 //! [`envs::RescaleAction`], as the official code wraps Meta-World in `NormalizedBoxEnv`).
 //!
-//! Parallelism (two cores, bit-identical results on any thread count): the critic step runs Q1
-//! and Q2 on their own tapes in `rayon::join`, and so does the target's Q̄1(s', a'), Q̄2(s', a').
-//! The actor passes split the batch rows into two fixed halves, each on its own tapes, joined:
-//! rows are independent, so the actor step runs as a whole per half, backward pass included.
-//! Its Q(s, a(θ)) couples Q1 and Q2 only through a, so ∂min(Q1, Q2)/∂a is assembled exactly,
-//! row by row, from the two networks' input gradients (ties split evenly, as `torch.min`'s
-//! backward), with the critic frozen (no critic weight gradients).
+//! Parallelism (two cores; bit-identical results on any thread count): each update splits the
+//! batch rows into two fixed halves, each with its own tapes, run in `rayon::join`. Rows are
+//! independent, so a half runs the whole critic step (target included) and later the whole
+//! actor step on its rows, backward passes included, and the halves' gradients are summed
+//! before each Adam step (Q1 ‖ Q2). The actor step's Q(s, a(θ)) couples Q1 and Q2 only through
+//! a, so ∂min(Q1, Q2)/∂a is assembled exactly, row by row, from the two networks' input
+//! gradients (ties split evenly, as `torch.min`'s backward), with the critic frozen (no critic
+//! weight gradients).
 
 use crate::error::{Result, RlError};
 use crate::policy::{ActMode, Policy};
@@ -214,28 +215,28 @@ pub struct UpdateStats {
     pub temp: f32,
 }
 
+/// The smallest per-half forward work (multiply–accumulates of the actor, Q1 and Q2 over half a
+/// batch) for which the two halves of an update run on two threads: 2²² ≈ 4.2 M, a half's
+/// whole update then being about half a millisecond of work. A pendulum-sized agent (2×64
+/// networks, batch 256: 1.7 M) stays on one thread, where it measured twice as fast as on two;
+/// the victim (3×256, batch 512 or 1024: 110 M or 219 M) splits.
+pub const PAR_MIN_MACS: usize = 1 << 22;
+
 /// Reusable buffers and tapes of the updates and of acting (not part of the agent's state).
 ///
-/// The actor's passes split the batch into two fixed halves, rows [0, ⌊B/2⌋) and [⌊B/2⌋, B),
-/// each with its own tapes, run in `rayon::join`: the rows are independent, the split is the
-/// same on any number of threads, and the actor step (whose Q(s, a(θ)) couples Q1 and Q2 through
-/// a) parallelises as a whole, backward pass included.
+/// Updates split the batch into two fixed halves, rows [0, ⌊B/2⌋) and [⌊B/2⌋, B), each with its
+/// own tapes and buffers, run in `rayon::join`: rows are independent, so each half does the
+/// whole critic step (target included) and the whole actor step (whose Q(s, a(θ)) couples Q1 and
+/// Q2 through a) on its rows, backward passes included; the two halves' gradients are then
+/// summed. The split is the same on any number of threads, and half a batch's activations stay
+/// in a core's L2 cache.
 #[derive(Default)]
 struct Workspace {
     batch: usize,
     halves: [Half; 2],
-    /// The critic step's tapes, one per Q network (full batch).
-    q_tapes: [Tape<f32>; 2],
     temp_tape: Tape<f32>,
+    /// ε of the batch, row-major (the target's ε', then the actor step's ε).
     eps: Vec<f32>,
-    actor_out: Vec<f32>,
-    next_act: Vec<f32>,
-    next_log_prob: Vec<f32>,
-    sa_next: Vec<f32>,
-    sa: Vec<f32>,
-    q_scratch: [MlpScratch<f32>; 2],
-    q_out: [Vec<f32>; 2],
-    target: Vec<f32>,
     act_out: Vec<f32>,
     act_eps: Vec<f32>,
     act_scratch: MlpScratch<f32>,
@@ -248,11 +249,21 @@ struct Half {
     start: usize,
     rows: usize,
     actor_tape: Tape<f32>,
-    actor_scratch: MlpScratch<f32>,
+    /// Q1's and Q2's tapes: the critic step's, then the actor step's frozen passes.
     q_tapes: [Tape<f32>; 2],
+    actor_scratch: MlpScratch<f32>,
+    q_scratch: [MlpScratch<f32>; 2],
+    /// The actor's outputs [μ | raw log σ] on s'.
+    actor_out: Vec<f32>,
+    next_act: Vec<f32>,
+    next_log_prob: Vec<f32>,
+    /// concat(s', a'), then concat(s, a).
+    sa: Vec<f32>,
+    /// Q̄1, Q̄2 on (s', a'), then Q1, Q2 on (s, a(θ)).
+    q_out: [Vec<f32>; 2],
+    target: Vec<f32>,
     /// (s, a(θ)) as a one-tensor store per Q network, so ∂Q/∂(s, a) is read allocation-free.
     sa_param: [ParamStore<f32>; 2],
-    q_out: [Vec<f32>; 2],
     ones: Vec<f32>,
     act_grad: Vec<f32>,
 }
@@ -265,13 +276,6 @@ impl Workspace {
         let d = obs_dim + act_dim;
         self.batch = b;
         self.eps = vec![0.0; b * act_dim];
-        self.actor_out = vec![0.0; b * 2 * act_dim];
-        self.next_act = vec![0.0; b * act_dim];
-        self.next_log_prob = vec![0.0; b];
-        self.sa_next = vec![0.0; b * d];
-        self.sa = vec![0.0; b * d];
-        self.q_out = [vec![0.0; b], vec![0.0; b]];
-        self.target = vec![0.0; b];
         for (i, h) in self.halves.iter_mut().enumerate() {
             (h.start, h.rows) = if i == 0 {
                 (0, b / 2)
@@ -279,12 +283,17 @@ impl Workspace {
                 (b / 2, b - b / 2)
             };
             let n = h.rows;
+            h.actor_out = vec![0.0; n * 2 * act_dim];
+            h.next_act = vec![0.0; n * act_dim];
+            h.next_log_prob = vec![0.0; n];
+            h.sa = vec![0.0; n * d];
+            h.q_out = [vec![0.0; n], vec![0.0; n]];
+            h.target = vec![0.0; n];
             h.sa_param = std::array::from_fn(|_| {
                 let mut s = ParamStore::new();
                 s.push("sa", Tensor::zeros(&[n, d]));
                 s
             });
-            h.q_out = [vec![0.0; n], vec![0.0; n]];
             h.ones = vec![1.0; n];
             h.act_grad = vec![0.0; n * act_dim];
         }
@@ -314,6 +323,8 @@ pub struct SacAgent {
     pub(crate) rng: ChaCha8Rng,
     /// Updates done so far.
     pub(crate) updates: u64,
+    /// Multiply–accumulates per row of one forward pass of the actor, Q1 and Q2.
+    forward_macs: usize,
     ws: Workspace,
 }
 
@@ -346,6 +357,8 @@ impl SacAgent {
             mlp_config(obs_dim, 2 * act_dim, &config),
             &mut init,
         );
+        let forward_macs =
+            actor.config().macs_per_sample() + 2 * critic[0].config().macs_per_sample();
         let mut log_temp = ParamStore::new();
         log_temp.push(
             "log_temp",
@@ -367,6 +380,7 @@ impl SacAgent {
             log_temp,
             rng: stream_rng(seed, Stream::Update, 0),
             updates: 0,
+            forward_macs,
             ws: Workspace::default(),
         })
     }
@@ -458,11 +472,21 @@ impl SacAgent {
     /// `agent/sac.py:update` does; PEBBLE's `update_after_reset` passes its loop index instead).
     /// The critic learns from `batch.reward` as stored (a relabelled r̂ for PEBBLE).
     ///
-    /// After the first call with a given batch size it allocates nothing when run inside a rayon
-    /// pool (`pool.install`); called from outside one, rayon's injector queue allocates a block
-    /// every 63 `join`s. Results do not depend on how rayon schedules the work, nor on the
-    /// number of threads (autodiff sums every element in a fixed order).
+    /// The two row halves run in parallel when the pool has two threads and a half's work is at
+    /// least [`PAR_MIN_MACS`] (else one after the other: the same computation). Called from
+    /// outside a rayon pool, a parallel update is handed to the global pool as one job. After the first call with a given batch size it
+    /// allocates nothing inside a pool (`pool.install`); from outside, rayon's injector queue
+    /// allocates a block every 63 jobs. Results do not depend on how rayon schedules the work,
+    /// nor on the number of threads (the row halves are fixed and autodiff sums every element in
+    /// a fixed order).
     pub fn update(&mut self, batch: &ReplayBatch, step: u64) -> Result<UpdateStats> {
+        if self.parallel(batch.batch_size) && rayon::current_thread_index().is_none() {
+            return rayon::scope(|_| self.update_on_pool(batch, step));
+        }
+        self.update_on_pool(batch, step)
+    }
+
+    fn update_on_pool(&mut self, batch: &ReplayBatch, step: u64) -> Result<UpdateStats> {
         self.check_batch(batch)?;
         self.updates += 1;
         let critic_loss = self.update_critic(batch)?;
@@ -538,6 +562,7 @@ impl SacAgent {
         let (b, od, ad) = (batch.batch_size, self.obs_dim, self.act_dim);
         let temp = self.temp();
         let gamma = self.config.discount as f32;
+        let parallel = self.parallel(b);
         let bounds = self.config.log_std_bounds;
         let Self {
             actor,
@@ -550,75 +575,41 @@ impl SacAgent {
             ..
         } = self;
         ws.ensure(b, od, ad);
-        // a' ~ π(·|s') (no gradient: the target is detached), log π(a'|s') summed over |A|.
+        // ε' for a' ~ π(·|s'), one reparameterised sample per row.
         fill_standard_normal(rng, &mut ws.eps);
+        // Per half: the target y and the backward pass of Σ_rows (Q_i − y)² / B for each Q_i.
+        let (actor, critic_ref, target, eps) = (&*actor, &*critic, &*critic_target, &ws.eps);
         let [h0, h1] = &mut ws.halves;
-        let split = h1.start;
-        let (out0, out1) = ws.actor_out.split_at_mut(split * 2 * ad);
-        let (act0, act1) = ws.next_act.split_at_mut(split * ad);
-        let (lp0, lp1) = ws.next_log_prob.split_at_mut(split);
-        let (eps0, eps1) = ws.eps.split_at(split * ad);
-        let (obs0, obs1) = batch.next_obs.split_at(split * od);
-        let actor = &*actor;
-        rayon::join(
+        let (l0, l1) = join(
+            parallel,
             || {
-                target_action(
-                    actor,
-                    obs0,
-                    eps0,
-                    bounds,
-                    out0,
-                    act0,
-                    lp0,
-                    &mut h0.actor_scratch,
+                critic_half(
+                    actor, critic_ref, target, h0, batch, eps, temp, gamma, bounds,
                 )
             },
             || {
-                target_action(
-                    actor,
-                    obs1,
-                    eps1,
-                    bounds,
-                    out1,
-                    act1,
-                    lp1,
-                    &mut h1.actor_scratch,
+                critic_half(
+                    actor, critic_ref, target, h1, batch, eps, temp, gamma, bounds,
                 )
             },
         );
-        concat_rows(&mut ws.sa_next, &batch.next_obs, &ws.next_act, od, ad);
-        // Q̄1(s', a') ‖ Q̄2(s', a').
-        let [t1, t2] = &*critic_target;
-        let [s1, s2] = &mut ws.q_scratch;
-        let [o1, o2] = &mut ws.q_out;
-        let sa_next = &ws.sa_next;
-        rayon::join(
-            || t1.predict_into(sa_next, b, o1, s1),
-            || t2.predict_into(sa_next, b, o2, s2),
-        );
-        clear_simd_upper();
-        for r in 0..b {
-            let target_v = o1[r].min(o2[r]) - temp * ws.next_log_prob[r];
-            ws.target[r] = batch.reward[r] + batch.not_done_no_max[r] * gamma * target_v;
-        }
-        // MSE(Q1, y) ‖ MSE(Q2, y), each on its own tape.
-        concat_rows(&mut ws.sa, &batch.obs, &batch.act, od, ad);
-        let [q1, q2] = critic;
-        let [tape1, tape2] = &mut ws.q_tapes;
-        let (sa, target) = (&ws.sa, &ws.target);
-        let (l1, l2) = rayon::join(
-            || critic_mse_grad(q1, tape1, sa, target, b),
-            || critic_mse_grad(q2, tape2, sa, target, b),
-        );
-        let loss = l1 + l2;
+        let loss = l0 + l1;
         finite("critic loss", *updates, loss)?;
+        // Q1 ‖ Q2: the two halves' gradients summed, then the Adam step.
+        let [q1, q2] = critic;
         let [opt1, opt2] = critic_optim;
-        let (r1, r2) = rayon::join(
-            || {
+        let ([t01, t02], [t11, t12]) = (&mut h0.q_tapes, &mut h1.q_tapes);
+        let (r1, r2) = join(
+            parallel,
+            move || {
+                t01.write_param_grads(q1.params_mut());
+                t11.add_param_grads(q1.params_mut());
                 clear_simd_upper();
                 opt1.step(q1.params_mut())
             },
-            || {
+            move || {
+                t02.write_param_grads(q2.params_mut());
+                t12.add_param_grads(q2.params_mut());
                 clear_simd_upper();
                 opt2.step(q2.params_mut())
             },
@@ -648,6 +639,7 @@ impl SacAgent {
         let bounds = self.config.log_std_bounds;
         let target_entropy = self.config.target_entropy_for(ad);
         let learn_temp = self.config.learnable_temperature;
+        let parallel = self.parallel(b);
         let Self {
             actor,
             critic,
@@ -665,7 +657,8 @@ impl SacAgent {
         // backward pass of Σ_rows [temp·log π − min(Q1, Q2)] / B, each on its own tapes.
         let (actor_ref, critic, eps) = (&*actor, &*critic, &ws.eps);
         let [h0, h1] = &mut ws.halves;
-        let ((lp0, q0), (lp1, q1)) = rayon::join(
+        let ((lp0, q0), (lp1, q1)) = join(
+            parallel,
             || actor_half(actor_ref, critic, h0, &batch.obs, eps, b, temp, bounds),
             || actor_half(actor_ref, critic, h1, &batch.obs, eps, b, temp, bounds),
         );
@@ -708,9 +701,11 @@ impl SacAgent {
     /// The target EMA θ̄ ← τ·θ + (1 − τ)·θ̄ of both Q networks (`utils.soft_update_params`).
     pub fn soft_update_targets(&mut self) {
         let tau = self.config.critic_tau as f32;
+        let parallel = self.parallel(self.ws.batch.max(self.config.batch_size));
         let [t1, t2] = &mut self.critic_target;
         let [q1, q2] = &self.critic;
-        rayon::join(
+        join(
+            parallel,
             || t1.params_mut().soft_update_from(q1.params(), tau),
             || t2.params_mut().soft_update_from(q2.params(), tau),
         );
@@ -719,6 +714,13 @@ impl SacAgent {
     /// True if every parameter of every network and the temperature are finite.
     pub fn all_finite(&self) -> bool {
         self.param_stores().iter().all(|s| s.all_finite())
+    }
+
+    /// Whether an update of `b` rows runs its two halves on two threads: only when the pool has
+    /// them and half the rows' forward passes (actor + Q1 + Q2) reach [`PAR_MIN_MACS`]; below,
+    /// handing work to the other thread costs more than it saves.
+    fn parallel(&self, b: usize) -> bool {
+        rayon::current_num_threads() > 1 && (b / 2) * self.forward_macs >= PAR_MIN_MACS
     }
 }
 
@@ -730,24 +732,72 @@ fn concat_rows(dst: &mut [f32], x: &[f32], y: &[f32], xd: usize, yd: usize) {
     }
 }
 
-/// a' = tanh(μ + σε) and log π(a'|s') for the rows `obs` (tape-free).
+/// [RAT] eq. (3) on the rows of `half`: a' = tanh(μ + σε') and log π(a'|s') (tape-free), the
+/// target y = r + not_done_no_max·γ·(min(Q̄1, Q̄2)(s', a') − temp·log π(a'|s')), then for each
+/// Q_i the backward pass of Σ_rows (Q_i(s, a) − y)² / B on its own tape (F.mse_loss over the
+/// whole batch, summed over the halves). Returns the half's share of MSE(Q1, y) + MSE(Q2, y).
 #[allow(clippy::too_many_arguments)]
-fn target_action(
+fn critic_half(
     actor: &Mlp<f32>,
-    obs: &[f32],
+    critic: &[Mlp<f32>; 2],
+    critic_target: &[Mlp<f32>; 2],
+    half: &mut Half,
+    batch: &ReplayBatch,
     eps: &[f32],
+    temp: f32,
+    gamma: f32,
     bounds: [f64; 2],
-    out: &mut [f32],
-    action: &mut [f32],
-    log_prob: &mut [f32],
-    scratch: &mut MlpScratch<f32>,
-) {
-    if log_prob.is_empty() {
-        return;
+) -> f32 {
+    let Half {
+        start,
+        rows,
+        q_tapes,
+        actor_scratch,
+        q_scratch,
+        actor_out,
+        next_act,
+        next_log_prob,
+        sa,
+        q_out,
+        target,
+        ..
+    } = half;
+    let (start, rows, b) = (*start, *rows, batch.batch_size);
+    q_tapes.iter_mut().for_each(Tape::reset);
+    if rows == 0 {
+        return 0.0;
     }
-    actor.predict_into(obs, log_prob.len(), out, scratch);
+    let (od, ad) = (batch.obs_dim, batch.act_dim);
+    fn rows_of(v: &[f32], start: usize, rows: usize, width: usize) -> &[f32] {
+        &v[start * width..(start + rows) * width]
+    }
+    let row = |v, w| rows_of(v, start, rows, w);
+    let next_obs = row(&batch.next_obs, od);
+    // a' ~ π(·|s') (no gradient: the target is detached), log π(a'|s') summed over |A|.
+    actor.predict_into(next_obs, rows, actor_out, actor_scratch);
     clear_simd_upper();
-    tanh_normal_sample(out, eps, bounds, action, log_prob);
+    tanh_normal_sample(actor_out, row(eps, ad), bounds, next_act, next_log_prob);
+    concat_rows(sa, next_obs, next_act, od, ad);
+    for i in 0..2 {
+        critic_target[i].predict_into(sa, rows, &mut q_out[i], &mut q_scratch[i]);
+    }
+    clear_simd_upper();
+    let (reward, not_done_no_max) = (row(&batch.reward, 1), row(&batch.not_done_no_max, 1));
+    for r in 0..rows {
+        let target_v = q_out[0][r].min(q_out[1][r]) - temp * next_log_prob[r];
+        target[r] = reward[r] + not_done_no_max[r] * gamma * target_v;
+    }
+    // Σ_rows (Q_i(s, a) − y)² / B for Q1 and Q2, each on its own tape.
+    concat_rows(sa, row(&batch.obs, od), row(&batch.act, ad), od, ad);
+    let mut loss = 0.0;
+    for (q, tape) in critic.iter().zip(q_tapes.iter()) {
+        let pred = q.forward(tape, tape.constant_slice(sa, &[rows, od + ad]));
+        let err = pred - tape.constant_slice(target, &[rows, 1]);
+        let l = err.square().sum() * (1.0 / b as f32);
+        loss += l.item();
+        l.backward();
+    }
+    loss
 }
 
 /// [RAT] eq. (4) on the rows of `half`: a = tanh(μ + σε) from its own actor tape, Q1(s, a) and
@@ -836,27 +886,6 @@ fn actor_half(
     (log_prob_sum, min_q_sum)
 }
 
-/// F.mse_loss(Q(s, a), y) with its parameter gradients written into `q`'s store.
-fn critic_mse_grad(
-    q: &mut Mlp<f32>,
-    tape: &mut Tape<f32>,
-    sa: &[f32],
-    target: &[f32],
-    b: usize,
-) -> f32 {
-    tape.reset();
-    let tape = &*tape;
-    let d = sa.len() / b;
-    let pred = q.forward(tape, tape.constant_slice(sa, &[b, d]));
-    let loss = (pred - tape.constant_slice(target, &[b, 1]))
-        .square()
-        .mean();
-    let value = loss.item();
-    loss.backward();
-    tape.write_param_grads(q.params_mut());
-    value
-}
-
 /// Q(s, a) into `q_out` and ∂Q(s, a)_r/∂(s, a)_r into the gradient of `sa`'s only parameter,
 /// with the Q network frozen (only input gradients are computed).
 fn q_and_input_grad(
@@ -889,6 +918,21 @@ fn clear_simd_upper() {
         // intrinsic is known to the compiler, which keeps no live value in the upper halves
         // across it.
         unsafe { std::arch::x86_64::_mm256_zeroupper() }
+    }
+}
+
+/// `rayon::join(a, b)` when `parallel`, else `(a(), b())`: the same computation either way.
+fn join<A, B, RA, RB>(parallel: bool, a: A, b: B) -> (RA, RB)
+where
+    A: FnOnce() -> RA + Send,
+    B: FnOnce() -> RB + Send,
+    RA: Send,
+    RB: Send,
+{
+    if parallel {
+        rayon::join(a, b)
+    } else {
+        (a(), b())
     }
 }
 

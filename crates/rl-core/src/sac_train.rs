@@ -80,6 +80,30 @@ impl Default for SacTrainConfig {
     }
 }
 
+impl SacTrainConfig {
+    /// Checks every value's domain (and the agent's config).
+    pub fn validate(&self) -> Result<()> {
+        self.sac.validate()?;
+        if self.learning_starts == 0 {
+            // The first update needs a stored transition (pytorch_sac updates from step ≥ 1).
+            return Err(RlError::config("learning_starts", "must be at least 1"));
+        }
+        if self.eval_frequency > 0 && self.num_eval_episodes == 0 {
+            return Err(RlError::config(
+                "num_eval_episodes",
+                "must be at least 1 when eval_frequency > 0",
+            ));
+        }
+        if self.checkpoint_every > 0 && self.checkpoint_dir.is_none() {
+            return Err(RlError::config(
+                "checkpoint_dir",
+                "checkpoint_every > 0 needs a directory",
+            ));
+        }
+        Ok(())
+    }
+}
+
 /// What the progress callback sees: after every finished training episode and every evaluation.
 #[derive(Clone, Debug)]
 pub struct TrainProgress<'a> {
@@ -177,6 +201,7 @@ impl SacTrainer {
     /// A fresh run on `env` (whose action space must be [-1, 1]^|A|: wrap it in
     /// [`envs::RescaleAction`]) seeded by `seed`.
     pub fn new(env: &dyn Env, config: SacTrainConfig, seed: u64) -> Result<SacTrainer> {
+        config.validate()?;
         check_env(env)?;
         let (od, ad) = (env.observation_dim(), env.action_dim());
         let agent = SacAgent::new(od, ad, config.sac.clone(), seed)?;
@@ -514,12 +539,7 @@ pub fn train_sac(
     seed: u64,
     progress: &mut dyn FnMut(&TrainProgress),
 ) -> Result<(SacAgent, TrainReport)> {
-    if config.checkpoint_every > 0 && config.checkpoint_dir.is_none() {
-        return Err(RlError::config(
-            "checkpoint_dir",
-            "checkpoint_every > 0 needs a directory",
-        ));
-    }
+    config.validate()?;
     let mut trainer = match &config.resume_from {
         Some(dir) => {
             let mut t = SacTrainer::load(dir, env)?;
@@ -534,4 +554,70 @@ pub fn train_sac(
     };
     trainer.run_until(env, config.num_train_steps, progress)?;
     Ok(trainer.finish())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use envs::{EnvOptions, RescaleAction, make};
+
+    #[test]
+    fn config_defaults_serde_and_validation() {
+        let c = SacTrainConfig::default();
+        assert_eq!(
+            (c.num_train_steps, c.num_seed_steps, c.learning_starts),
+            (1_000_000, 5000, 5000)
+        );
+        assert_eq!(
+            (
+                c.eval_frequency,
+                c.num_eval_episodes,
+                c.replay_buffer_capacity
+            ),
+            (10_000, 10, 1_000_000)
+        );
+        let json = serde_json::to_string(&c).unwrap();
+        assert_eq!(serde_json::from_str::<SacTrainConfig>(&json).unwrap(), c);
+        assert!(serde_json::from_str::<SacTrainConfig>(r#"{"num_train_step": 5}"#).is_err());
+        let bad = |c: SacTrainConfig, key: &str| match c.validate() {
+            Err(RlError::Config { key: k, .. }) => assert_eq!(k, key),
+            other => panic!("{key}: {other:?}"),
+        };
+        bad(
+            SacTrainConfig {
+                learning_starts: 0,
+                ..c.clone()
+            },
+            "learning_starts",
+        );
+        bad(
+            SacTrainConfig {
+                checkpoint_every: 10,
+                ..c.clone()
+            },
+            "checkpoint_dir",
+        );
+        bad(
+            SacTrainConfig {
+                num_eval_episodes: 0,
+                ..c.clone()
+            },
+            "num_eval_episodes",
+        );
+    }
+
+    #[test]
+    fn environments_outside_the_unit_box_are_refused() {
+        let raw = make("pendulum", &EnvOptions::default()).unwrap();
+        let c = SacTrainConfig {
+            num_train_steps: 10,
+            replay_buffer_capacity: 10,
+            ..SacTrainConfig::default()
+        };
+        assert!(
+            matches!(SacTrainer::new(&*raw, c.clone(), 0), Err(RlError::Config { key, .. }) if key == "env")
+        );
+        let wrapped = RescaleAction::new(raw).unwrap();
+        assert!(SacTrainer::new(&wrapped, c, 0).is_ok());
+    }
 }

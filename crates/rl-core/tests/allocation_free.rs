@@ -54,6 +54,10 @@ fn sac_update_sampling_and_acting_allocate_nothing_in_steady_state() {
             .num_threads(threads)
             .build()
             .unwrap();
+        // faer's packing buffers are thread-local, created at a thread's first product: create
+        // them on every pool thread first (a worker may otherwise run its first product only
+        // later, whenever it first steals one).
+        pool.broadcast(|_| first_product());
         let n = pool.install(steady_state_allocations);
         assert_eq!(
             n, 0,
@@ -62,9 +66,16 @@ fn sac_update_sampling_and_acting_allocate_nothing_in_steady_state() {
     }
 }
 
-/// Warm-up steps: every pool thread must have run each kind of product once (faer's packing
-/// buffers are thread-local and created at a thread's first product).
-const WARMUP: u64 = 10;
+/// Warm-up steps (the tapes and workspaces grow to size in the first).
+const WARMUP: u64 = 3;
+
+/// A batch-64 forward pass of a 64-wide MLP: 64×64×64 products through autodiff's GEMM.
+fn first_product() {
+    let mut rng = ChaCha8Rng::seed_from_u64(1);
+    let mlp = autodiff::Mlp::<f32>::new("m", autodiff::MlpConfig::relu(64, 64, 1, 64), &mut rng);
+    let y = mlp.predict(&autodiff::Tensor::ones(&[64, 64]));
+    assert!(y.all_finite());
+}
 
 /// Allocations during 20 steps (sample, update, two actions) after the warm-up.
 fn steady_state_allocations() -> u64 {

@@ -231,6 +231,12 @@ pub fn run(threads: &[usize], s: Sampling) -> Result<Vec<Record>> {
         }
         let allocs = with_threads(t, || -> Result<f64> {
             let (mut agent, b) = setup(1024)?;
+            // faer's packing buffers are thread-local: create them on every pool thread first.
+            rayon::broadcast(|_| {
+                let mut rng = ChaCha8Rng::seed_from_u64(3);
+                let mlp = autodiff::Mlp::<f32>::new("m", MlpConfig::relu(64, 64, 1, 64), &mut rng);
+                std::hint::black_box(mlp.predict(&autodiff::Tensor::ones(&[64, 64])));
+            });
             for step in 0..3 {
                 agent.update(&b, step).map_err(|e| anyhow!("{e}"))?;
             }
