@@ -50,6 +50,7 @@ mod rescale_action;
 mod running_mean_std;
 mod space;
 mod time_limit;
+pub mod visual;
 
 pub use cartpole_continuous::CartPoleContinuous;
 pub use env::{Env, Step};
@@ -58,6 +59,7 @@ pub use info::Info;
 pub use metaworld::{MetaWorld, Task};
 pub use normalize_observation::{NormalizeConfig, NormalizeObservation};
 pub use pendulum::Pendulum;
+pub use visual::{Geometry, Shape, Visual, VisualPose, VisualRole};
 pub use point_reach::PointReach;
 pub use registry::{EnvOptions, make, task_names};
 pub use rescale_action::RescaleAction;
