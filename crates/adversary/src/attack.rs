@@ -66,6 +66,11 @@ pub trait Attack {
     fn perturb(&mut self, obs: &[f32], mode: ActMode, rng: &mut ChaCha8Rng, delta: &mut [f32]);
     /// Records one environment step (on-policy attacks collect their rollouts here).
     fn observe(&mut self, step: &AttackStep<'_>);
+    /// Whether [`Attack::update`] at `step` will use [`UpdateContext::intention`] (so a loop can
+    /// skip assembling π_θ on the other steps). Attacks without an intention return `false`.
+    fn needs_intention(&self, _step: u64) -> bool {
+        false
+    }
     /// Runs whatever updates the attack's schedule calls for at `ctx.step`; returns their losses
     /// when it updated.
     fn update(

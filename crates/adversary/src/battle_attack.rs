@@ -368,6 +368,11 @@ impl Attack for BattleAttack {
 
     fn observe(&mut self, _step: &AttackStep<'_>) {}
 
+    fn needs_intention(&self, step: u64) -> bool {
+        step.is_multiple_of(self.config.inner_frequency)
+            || step.is_multiple_of(self.config.outer_frequency)
+    }
+
     fn update(
         &mut self,
         ctx: &mut UpdateContext<'_>,

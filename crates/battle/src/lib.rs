@@ -7,6 +7,13 @@
 //! write `summary.json` with [`RunDir::write_summary`] last, and print [`summary_line`] as the last line
 //! of stdout. All run-dir files are written atomically.
 //!
+//! [`algorithm1`]: [RAT] Algorithm 1, BATTLE's hooks on `pbrl::Pebble` for any `adversary::Attack`.
+//!
+//! Commands: [`train_victim`] (a victim on the true reward) and [`pbrl`] (an intention policy from
+//! preferences only, with the paper's Figure 9 drawn by [`plot`]); [`render`] draws an episode of
+//! a manipulation task into an animated GIF (not a run-producing command: it writes only `--out`).
+//! [`expert`] runs a manipulation task's scripted expert and reports its success rate.
+//!
 //! ```
 //! use serde::{Deserialize, Serialize};
 //!
@@ -48,11 +55,21 @@
 
 #![warn(missing_docs)]
 
+pub mod algorithm1;
+pub mod attack;
 mod config;
 mod error;
+pub mod eval;
+pub mod expert;
+pub mod inspect;
+pub mod metrics;
+pub mod pbrl;
+pub mod plot;
+pub mod render;
 mod run;
 pub mod train_victim;
 mod version;
+pub mod victim;
 
 pub use config::{Override, parse_value, resolve, resolve_config};
 pub use error::{Error, Origin, Result};

@@ -10,6 +10,9 @@
 //! * Tasks: [`Pendulum`] (`pendulum`, Gymnasium `Pendulum-v1`), [`PointReach`] (`point-reach`),
 //!   [`CartPoleContinuous`] (`cartpole-continuous`).
 //!
+//! * [`render`]: CPU software rendering of [`Visual`] scenes (every manipulation task) into RGB
+//!   [`Frame`](render::Frame)s, and atomic PNG / animated-GIF writers.
+//!
 //! This crate depends on no learning crate; the RL crates depend on it for the trait.
 //!
 //! ```
@@ -46,6 +49,7 @@ mod normalize_observation;
 mod pendulum;
 mod point_reach;
 mod registry;
+pub mod render;
 mod rescale_action;
 mod running_mean_std;
 mod space;
@@ -59,10 +63,10 @@ pub use info::Info;
 pub use metaworld::{MetaWorld, Task};
 pub use normalize_observation::{NormalizeConfig, NormalizeObservation};
 pub use pendulum::Pendulum;
-pub use visual::{Geometry, Shape, Visual, VisualPose, VisualRole};
 pub use point_reach::PointReach;
 pub use registry::{EnvOptions, make, task_names};
 pub use rescale_action::RescaleAction;
 pub use running_mean_std::{RunningMeanStd, RunningMeanStdState};
 pub use space::BoxSpace;
 pub use time_limit::TimeLimit;
+pub use visual::{Geometry, Shape, Visual, VisualPose, VisualRole};

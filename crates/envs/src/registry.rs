@@ -23,6 +23,8 @@ const TASK_NAMES: &[&str] = &[
     "pendulum",
     "point-reach",
     "cartpole-continuous",
+    "door-lock",
+    "door-unlock",
     "drawer-open",
     "drawer-close",
     "faucet-open",
@@ -44,7 +46,7 @@ pub fn task_names() -> &'static [&'static str] {
 /// | `pendulum` | [`Pendulum`] (Gymnasium `Pendulum-v1`) | 200 |
 /// | `point-reach` | [`PointReach`] | 100 |
 /// | `cartpole-continuous` | [`CartPoleContinuous`] (`CartPole-v1` physics, force `10·a`) | 500 |
-/// | `drawer-open`, `drawer-close`, `faucet-open`, `faucet-close`, `window-open`, `window-close` | [`MetaWorld`] (Meta-World v2 on rapier, goal hidden) | 500 |
+/// | `door-lock`, `door-unlock`, `drawer-open`, `drawer-close`, `faucet-open`, `faucet-close`, `window-open`, `window-close` | [`MetaWorld`] (Meta-World v2 on rapier, goal hidden) | 500 |
 pub fn make(name: &str, options: &EnvOptions) -> Result<Box<dyn Env>, EnvError> {
     let steps = |default: usize| options.max_episode_steps.unwrap_or(default);
     let seed = options.seed;
@@ -62,8 +64,8 @@ pub fn make(name: &str, options: &EnvOptions) -> Result<Box<dyn Env>, EnvError> 
             CartPoleContinuous::new(seed),
             steps(CartPoleContinuous::MAX_EPISODE_STEPS),
         )?),
-        "drawer-open" | "drawer-close" | "faucet-open" | "faucet-close" | "window-open"
-        | "window-close" => {
+        "door-lock" | "door-unlock" | "drawer-open" | "drawer-close" | "faucet-open"
+        | "faucet-close" | "window-open" | "window-close" => {
             let task = Task::from_name(name).expect("every matched name is a task");
             Box::new(TimeLimit::new(
                 MetaWorld::new(task, seed),
@@ -88,7 +90,7 @@ mod tests {
 
     #[test]
     fn every_listed_name_builds() {
-        assert_eq!(task_names().len(), 9);
+        assert_eq!(task_names().len(), 11);
         for name in task_names() {
             let env = make(name, &EnvOptions::default()).unwrap_or_else(|e| panic!("{name}: {e}"));
             assert!(env.observation_dim() > 0 && env.action_dim() > 0);

@@ -4,7 +4,7 @@
 
 use envs::metaworld::reward_utils::{Sigmoid, hamacher_product, tolerance};
 use envs::metaworld::world::{HAND_DAMPING, HAND_STIFFNESS, JointKind, World};
-use envs::metaworld::{MAX_EPISODE_STEPS, expert_policy, target_reward};
+use envs::metaworld::{MAX_EPISODE_STEPS, door, expert_policy, target_reward};
 use envs::{Env, Info, MetaWorld, Task};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -471,5 +471,188 @@ fn faucet_rewards_and_success_at_constructed_states() {
             e.reward
         );
         assert!(!e.success);
+    }
+}
+
+/// `R_y(q)·s` (`envs.md` §2 notation).
+fn rot_y(q: f64, s: [f64; 3]) -> [f64; 3] {
+    let (sin, cos) = q.sin_cos();
+    [s[0] * cos + s[2] * sin, s[1], -s[0] * sin + s[2] * cos]
+}
+
+fn add(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
+    [a[0] + b[0], a[1] + b[1], a[2] + b[2]]
+}
+
+/// `‖(a − b) ∘ (0.25, 1, 0.5)‖`, the door rewards' scaled distance.
+fn door_scaled(a: [f64; 3], b: [f64; 3]) -> f64 {
+    let d = [0.25 * (a[0] - b[0]), a[1] - b[1], 0.5 * (a[2] - b[2])];
+    (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+}
+
+fn obs_object(obs: &[f32]) -> [f64; 3] {
+    [f64::from(obs[4]), f64::from(obs[5]), f64::from(obs[6])]
+}
+
+#[test]
+fn door_lock_reward_and_success_at_constructed_states() {
+    let mut env = MetaWorld::new(Task::DoorLock, 0);
+    let mut obs = [0.0_f32; 39];
+    let mut info = Info::new();
+    env.reset(Some(3), &mut obs, &mut info).unwrap();
+    // obj_init = L = P + (0, −0.118, 0.061), P ∈ [−0.1, 0.1] × [0.8, 0.85] × {0.15}.
+    let l = env.object_init();
+    assert!((-0.1..=0.1).contains(&l[0]), "{l:?}");
+    assert!(
+        (0.682..=0.732).contains(&l[1]) && (l[2] - 0.211).abs() < 1e-6,
+        "{l:?}"
+    );
+    assert!(env.object_q().abs() < 1e-6);
+    // Observed: lockStartLock at q = 0; target L + (0, −0.04, −0.1).
+    assert!(dist(obs_object(&obs), add(l, [0.09, -0.04, 0.01])) < 1e-5);
+    assert_eq!(&obs[7..11], &[1.0, 0.0, 0.0, 0.0]);
+    assert!(dist(env.target(), add(l, [0.0, -0.04, -0.1])) < 1e-9);
+    // Meta-World's reward at reset is ≈ 2.7 (envs.md §2.1).
+    let e = env.evaluate(0.0);
+    assert!((e.reward - 2.7).abs() < 0.15, "{e:?}");
+    assert!(!e.success && info.get(Info::SUCCESS) == Some(0.0));
+    // Success iff |target_z − obj_z| ≤ 0.02 ⇔ q ≥ 1.194.
+    for (q, expect) in [(0.8, false), (1.18, false), (1.21, true), (1.57, true)] {
+        env.set_object_q(q);
+        assert!((env.object_q() - q).abs() < 1e-5, "{q}");
+        assert_eq!(env.evaluate(0.0).success, expect, "q={q}");
+    }
+    // Lock at its limit, open hand nearby: 2·hamacher(opening, near_lock) + 8·lock_pressed with
+    // the left pad as tcp and the constructor-time pad (1.1355, 0.1521, 0.2707) in the margin.
+    env.set_hand([l[0] + 0.05, l[1] - 0.1, 0.25]);
+    let hand = env.world().hand_pos();
+    let obj = add(l, rot_y(1.57, [0.09, -0.04, 0.01]));
+    let pad = [hand[0], hand[1] + 0.05 - 0.003, hand[2]];
+    let margin = door_scaled(obj, [1.1355, 0.1521, 0.2707]);
+    let near_lock = tolerance(door_scaled(obj, pad), 0.0, 0.01, margin, Sigmoid::LongTail);
+    let obj_to_target = (l[2] - 0.1 - obj[2]).abs();
+    let pressed = tolerance(obj_to_target, 0.0, 0.005, 0.1, Sigmoid::LongTail);
+    let expected = 2.0 * hamacher_product(1.0, near_lock) + 8.0 * pressed;
+    let e = env.evaluate(0.0);
+    assert!(
+        (e.reward - expected).abs() < 1e-4,
+        "{} vs {expected}",
+        e.reward
+    );
+    assert!(e.success && (e.obj_to_target - obj_to_target).abs() < 1e-5);
+    // At the limit the site is 1 cm above the target: lock_pressed = 1/(9·0.05² + 1).
+    assert!((obj_to_target - 0.01).abs() < 1e-4, "{obj_to_target}");
+    assert!((pressed - 1.0 / 1.0225).abs() < 1e-3, "{pressed}");
+}
+
+#[test]
+fn door_unlock_reward_and_success_at_constructed_states() {
+    let mut env = MetaWorld::new(Task::DoorUnlock, 0);
+    let mut obs = [0.0_f32; 39];
+    let mut info = Info::new();
+    env.reset(Some(3), &mut obs, &mut info).unwrap();
+    let l = env.object_init();
+    assert!((l[2] - 0.211).abs() < 1e-6, "{l:?}");
+    // Starts locked (Meta-World's qpos[9] = 1.5708, lever hanging): lockStartUnlock at
+    // L + (−0.01, −0.04, −0.09).
+    #[allow(clippy::approx_constant)]
+    let locked = 1.5708;
+    assert_eq!(door::UNLOCK_INIT_Q, locked);
+    assert!((env.object_q() - locked).abs() < 1e-4);
+    let site = add(l, rot_y(door::UNLOCK_INIT_Q, [0.09, -0.04, -0.01]));
+    assert!(dist(site, add(l, [-0.01, -0.04, -0.09])) < 1e-4);
+    assert!(dist(obs_object(&obs), site) < 1e-5);
+    assert!(dist(env.target(), add(l, [0.1, -0.04, 0.0])) < 1e-9);
+    // Meta-World's reward at reset is 0.8–1.0 (envs.md §2.1).
+    let e = env.evaluate(0.0);
+    assert!((0.75..=1.05).contains(&e.reward), "{e:?}");
+    assert_eq!(info.get(Info::SUCCESS), Some(0.0));
+    // Success iff |target_x − lock_x| ≤ 0.02 ⇔ q ≤ 0.377; the limit q = 0 succeeds.
+    for (q, expect) in [(1.0, false), (0.39, false), (0.36, true), (0.0, true)] {
+        env.set_object_q(q);
+        assert_eq!(env.evaluate(0.0).success, expect, "q={q}");
+    }
+    // 2·ready_to_push + 8·pushed, from the hand (not the tcp) shifted to the "shoulder".
+    let q = 0.8;
+    env.set_object_q(q);
+    env.set_hand([l[0] - 0.05, l[1] - 0.1, 0.15]);
+    let hand = env.world().hand_pos();
+    let lock = add(l, rot_y(q, [0.09, -0.04, -0.01]));
+    let off = [0.0, 0.055, 0.07];
+    let margin = door_scaled(add(env.init_tcp(), off), l);
+    let ready = tolerance(
+        door_scaled(add(hand, off), lock),
+        0.0,
+        0.02,
+        margin,
+        Sigmoid::LongTail,
+    );
+    let obj_to_target = (l[0] + 0.1 - lock[0]).abs();
+    let pushed = tolerance(obj_to_target, 0.0, 0.005, 0.1, Sigmoid::LongTail);
+    let e = env.evaluate(1.0);
+    let expected = 2.0 * ready + 8.0 * pushed;
+    assert!(
+        (e.reward - expected).abs() < 1e-4,
+        "{} vs {expected}",
+        e.reward
+    );
+    assert!(!e.success && (e.obj_to_target - obj_to_target).abs() < 1e-5);
+}
+
+/// The door experts succeed in ≥ 48 of 50 episodes (seeds 0..50; measured 50/50, and 300/300
+/// over seeds 0..300).
+#[test]
+fn door_experts_succeed_in_48_of_50_episodes() {
+    for task in [Task::DoorLock, Task::DoorUnlock] {
+        let mut env = MetaWorld::new(task, 0);
+        let mut obs = [0.0_f32; 39];
+        let mut info = Info::new();
+        let mut solved = 0;
+        for seed in 0..50 {
+            let mut policy = expert_policy(task);
+            env.reset(Some(seed), &mut obs, &mut info).unwrap();
+            let mut success = false;
+            for _ in 0..MAX_EPISODE_STEPS {
+                env.step(&policy(&obs), &mut obs, &mut info).unwrap();
+                success |= info.get(Info::SUCCESS) == Some(1.0);
+            }
+            solved += usize::from(success);
+        }
+        assert!(solved >= 48, "{task:?}: {solved}/50");
+    }
+}
+
+/// The hand drops past the lock base through a 1.45 cm gap: the door-unlock expert's descent
+/// beside the hanging lever, from 12 cm above its site. With rapier's default contact parameters
+/// a contact between the gripper base and the lock base's top edge, predicted 2 cm ahead and
+/// reused with its frozen normal, held the hand 3 cm above the lock base's top in every one of
+/// these episodes (the draft expert's stalls). The door scene's contact parameters
+/// (`door::PREDICTION_DISTANCE`, `door::CONTACT_RECYCLE_DISTANCE`) let it pass.
+#[test]
+fn door_hand_drops_past_the_lock_base() {
+    let mut env = MetaWorld::new(Task::DoorUnlock, 0);
+    let mut obs = [0.0_f32; 39];
+    let mut info = Info::new();
+    for seed in 0..10 {
+        env.reset(Some(seed), &mut obs, &mut info).unwrap();
+        let site = obs_object(&obs);
+        let beside = [site[0] - 0.07, site[1] + 0.016 - 0.0485, site[2] - 0.03];
+        env.set_hand([beside[0], beside[1], site[2] + 0.12]);
+        let mut lowest = f64::INFINITY;
+        for _ in 0..40 {
+            let hand = env.world().hand_pos();
+            let a = [0, 1, 2].map(|i| (10.0 * (beside[i] - hand[i])).clamp(-1.0, 1.0) as f32);
+            env.step(&[a[0], a[1], a[2], -1.0], &mut obs, &mut info)
+                .unwrap();
+            lowest = lowest.min(env.world().hand_pos()[2]);
+        }
+        assert!(
+            lowest < site[2] - 0.02,
+            "seed {seed}: hand stalled at z {lowest}"
+        );
+        assert!(
+            (env.object_q() - door::UNLOCK_INIT_Q).abs() < 0.01,
+            "the lever was not touched"
+        );
     }
 }

@@ -40,6 +40,14 @@ pub enum PbrlError {
         /// Why it is invalid.
         reason: String,
     },
+    /// A reward-model checkpoint is corrupt, of another format or does not fit its config.
+    #[error("{path}: bad reward-model checkpoint: {reason}")]
+    Checkpoint {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong with it.
+        reason: String,
+    },
     /// A loss or a reward became NaN or infinite.
     #[error("non-finite {what} ({value}) at {context}")]
     NonFinite {
@@ -56,6 +64,14 @@ pub enum PbrlError {
     /// The environment failed.
     #[error(transparent)]
     Env(Box<envs::EnvError>),
+    /// A loop hook failed (e.g. an attacker's update in BATTLE's Algorithm 1).
+    #[error("{what}: {source}")]
+    Hook {
+        /// Which hook, e.g. `attack update`.
+        what: &'static str,
+        /// The hook's error.
+        source: Box<dyn std::error::Error + Send + Sync>,
+    },
     /// The optimiser failed (e.g. a non-finite gradient).
     #[error(transparent)]
     Autodiff(Box<autodiff::Error>),
@@ -80,6 +96,14 @@ impl From<autodiff::Error> for PbrlError {
 }
 
 impl PbrlError {
+    /// A [`PbrlError::Checkpoint`] for `path`.
+    pub fn checkpoint(path: &std::path::Path, reason: impl Into<String>) -> PbrlError {
+        PbrlError::Checkpoint {
+            path: path.to_path_buf(),
+            reason: reason.into(),
+        }
+    }
+
     /// A [`PbrlError::Config`] for `key`.
     pub fn config(key: impl Into<String>, reason: impl Into<String>) -> PbrlError {
         PbrlError::Config {

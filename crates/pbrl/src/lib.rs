@@ -3,7 +3,8 @@
 //! (`ChangWinde/RAT` `reward_model.py`, `train_RAT_mani.py`; spec: algorithm.md §2–3).
 //!
 //! * [`TrajectoryStore`], [`QueryBatch`], [`PreferenceBuffer`]: segments and labelled pairs;
-//! * [`RewardEnsemble`]: r̂ψ trained with the Bradley–Terry loss (\[RAT\] eq. (2));
+//! * [`RewardEnsemble`]: r̂ψ trained with the Bradley–Terry loss (\[RAT\] eq. (2)), saved and
+//!   loaded with [`RewardEnsemble::save`] / [`RewardEnsemble::load`] (safetensors);
 //! * [`Teacher`]: [`ScriptedTeacher`] (with the B-Pref noise models), [`FileTeacher`];
 //! * [`select_queries`]: uniform, disagreement, entropy and k-center query selection;
 //! * [`state_entropy_reward`]: the k-NN intrinsic reward of unsupervised pre-training;
@@ -29,6 +30,7 @@
 
 mod error;
 mod pebble;
+mod pebble_loop;
 mod preference;
 mod query;
 mod reward_model;
@@ -40,6 +42,7 @@ pub use pebble::{
     FeedbackBudget, FeedbackRound, PebbleConfig, PebbleProgress, PebbleReport, PebbleStats,
     RewardTracePoint, run_pebble,
 };
+pub use pebble_loop::{Pebble, PebbleHooks, PlainPebble, Transition};
 pub use preference::{
     Answer, LabelCounts, PreferenceBuffer, Query, QueryBatch, SegmentStarts, StoredPair,
     TrajectoryStore,
@@ -47,7 +50,10 @@ pub use preference::{
 pub use query::{
     QuerySelection, disagreement_scores, entropy_scores, kcenter_greedy, select_queries, top_m,
 };
-pub use reward_model::{RewardEnsemble, RewardModelConfig, RewardTrainStats};
+pub use reward_model::{
+    REWARD_FORMAT, REWARD_JSON, REWARD_TENSORS, RewardEnsemble, RewardModelConfig,
+    RewardModelMetadata, RewardTrainStats,
+};
 pub use state_entropy::{
     KNN_CHUNK, RunningMeanStd, RunningStatUpdate, kth_nearest_distances, pairwise_sq_distances,
     state_entropy_reward,

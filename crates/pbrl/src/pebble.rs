@@ -4,19 +4,15 @@
 //! whole replay buffer after each reward update, a critic reset after pre-training, and SAC on r̂.
 
 use crate::error::{PbrlError, Result};
-use crate::preference::{LabelCounts, PreferenceBuffer, SegmentStarts, TrajectoryStore};
-use crate::query::{QuerySelection, select_queries};
+use crate::pebble_loop::{Pebble, PlainPebble};
+use crate::preference::{LabelCounts, SegmentStarts};
+use crate::query::QuerySelection;
 use crate::reward_model::{RewardEnsemble, RewardModelConfig, RewardTrainStats};
-use crate::state_entropy::{RunningMeanStd, RunningStatUpdate, state_entropy_reward};
-use crate::teacher::{Teacher, TeacherContext};
+use crate::state_entropy::RunningStatUpdate;
+use crate::teacher::Teacher;
 use envs::{Env, Info};
-use rand::RngExt;
-use rl_core::{
-    ActMode, Policy, ReplayBatch, ReplayBuffer, SacAgent, SacConfig, Stream, derive_seed,
-    stream_rng,
-};
+use rl_core::{ActMode, Policy, SacAgent, SacConfig, Stream, derive_seed, stream_rng};
 use serde::{Deserialize, Serialize};
-use std::collections::VecDeque;
 
 /// What the label budget `max_feedback` counts.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -143,6 +139,9 @@ pub struct RewardTracePoint {
     pub true_reward: f64,
     /// The ensemble-mean r̂(s, a).
     pub learned_reward: f64,
+    /// The ensemble's disagreement: the (population) std across members of r̂ₘ(s, a), each
+    /// member first centred on its own mean along the episode (a member's offset is arbitrary).
+    pub learned_std: f64,
 }
 
 /// One feedback round.
@@ -224,7 +223,8 @@ impl PebbleReport {
 
 /// Runs PEBBLE on `env` (actions in [−1, 1]: wrap bounded tasks in `envs::RescaleAction`) with
 /// labels from `teacher`, calling `progress` at every episode end, feedback round and evaluation.
-/// The teacher reward is the environment's reward.
+/// The teacher reward is the environment's reward. This is [`Pebble`] with [`PlainPebble`]
+/// hooks, run to `num_train_steps`, then a final evaluation and a reward trace.
 pub fn run_pebble<E: Env, T: Teacher + ?Sized>(
     env: &mut E,
     teacher: &mut T,
@@ -232,274 +232,44 @@ pub fn run_pebble<E: Env, T: Teacher + ?Sized>(
     seed: u64,
     progress: &mut dyn FnMut(&PebbleProgress),
 ) -> Result<PebbleReport> {
-    config.validate()?;
-    let (od, ad) = (env.observation_dim(), env.action_dim());
-    let c = config;
-    let mut agent = SacAgent::new(od, ad, c.sac.clone(), seed)?;
-    let mut ensemble = RewardEnsemble::new(
-        od + ad,
-        c.reward_model.clone(),
-        derive_seed(seed, Stream::Init, 1),
-    )?;
-    let capacity = c
-        .replay_capacity
-        .unwrap_or(c.num_train_steps.max(1) as usize);
-    let mut replay = ReplayBuffer::new(capacity, od, ad)?;
-    let mut store = TrajectoryStore::new(od, ad, c.max_trajectories)?;
-    let mut prefs = PreferenceBuffer::new(c.preference_capacity, c.segment, od, ad)?;
-    let mut batch = ReplayBatch::new(c.sac.batch_size, od, ad);
-    let mut act_rng = stream_rng(seed, Stream::Act, 0);
-    let mut sampler = stream_rng(seed, Stream::Sampler, 0);
-    let mut query_rng = stream_rng(seed, Stream::Sampler, 1);
-    let mut teacher_rng = stream_rng(seed, Stream::Sampler, 2);
-    let mut ent_stats = RunningMeanStd::new(c.entropy_stat_update);
-    let (low, high) = (
-        env.action_space().low().to_vec(),
-        env.action_space().high().to_vec(),
-    );
-
-    let mut obs = vec![0.0f32; od];
-    let mut next_obs = vec![0.0f32; od];
-    let mut action = vec![0.0f32; ad];
-    let mut info = Info::new();
-    let mut last10: VecDeque<(f64, usize)> = VecDeque::with_capacity(10);
-    let (mut ep_return, mut ep_len, mut episode) = (0.0f64, 0usize, 0u64);
-    let mut done = true;
-    let (mut interact, mut total_fb) = (0u64, 0u64);
-    let mut next_eval = c.eval_frequency;
-    let mut rounds = Vec::new();
-    let mut evals = Vec::new();
-    let first_fb = c.first_feedback_step();
-
-    let mut feedback = |step: u64,
-                        selection: QuerySelection,
-                        ensemble: &mut RewardEnsemble,
-                        prefs: &mut PreferenceBuffer,
-                        store: &TrajectoryStore,
-                        last10: &VecDeque<(f64, usize)>,
-                        m: usize,
-                        round: usize|
-     -> Result<FeedbackRound> {
-        let first_id = prefs.counts().asked;
-        let queries = select_queries(
-            selection,
-            store,
-            ensemble,
-            prefs,
-            m,
-            c.large_batch,
-            c.segment,
-            c.segment_starts,
-            first_id,
-            &mut query_rng,
-        )?;
-        // B-Pref margin: mean of the last 10 true returns, scaled to a segment (× T / H).
-        let margin = if last10.is_empty() {
-            0.0
-        } else {
-            let n = last10.len() as f64;
-            let mean_ret = last10.iter().map(|x| x.0).sum::<f64>() / n;
-            let mean_len = last10.iter().map(|x| x.1 as f64).sum::<f64>() / n;
-            mean_ret * c.segment as f64 / mean_len.max(1.0)
-        };
-        let answers = teacher.answer(
-            &queries,
-            &TeacherContext { round, margin },
-            &mut teacher_rng,
-        )?;
-        if answers.len() != queries.len() {
-            return Err(PbrlError::config(
-                "teacher",
-                format!(
-                    "returned {} answers to {} queries",
-                    answers.len(),
-                    queries.len()
-                ),
-            ));
-        }
-        prefs.put(&queries, &answers);
-        let stored = answers
-            .iter()
-            .filter(|a| **a != crate::Answer::Skip)
-            .count();
-        let train = ensemble.train(prefs)?;
-        Ok(FeedbackRound {
-            step,
-            round,
-            queries: queries.len(),
-            stored,
-            counts: prefs.counts(),
-            train,
-        })
-    };
-
-    let mut step = 0u64;
-    while step < c.num_train_steps {
-        if done {
-            if step > 0 {
-                progress(&PebbleProgress::Episode {
-                    step,
-                    true_return: ep_return,
-                });
-                if last10.len() == 10 {
-                    last10.pop_front();
-                }
-                last10.push_back((ep_return, ep_len));
-                if step >= next_eval {
-                    let e = rl_core::evaluate(
-                        env,
-                        &mut agent,
-                        c.num_eval_episodes,
-                        ActMode::Deterministic,
-                        derive_seed(seed, Stream::EvalEpisode, step),
-                    )?;
-                    evals.push((step, e.return_mean));
-                    progress(&PebbleProgress::Eval {
-                        step,
-                        mean_return: e.return_mean,
-                    });
-                    while next_eval <= step {
-                        next_eval += c.eval_frequency;
-                    }
-                }
-            }
-            env.reset(
-                Some(derive_seed(seed, Stream::Episode, episode)),
-                &mut obs,
-                &mut info,
-            )?;
-            episode += 1;
-            (ep_return, ep_len) = (0.0, 0);
-        }
-        // --- action (Alg. 1: uniform seed steps, then the policy's sample) ---
-        if step < c.num_seed_steps {
-            for ((a, lo), hi) in action.iter_mut().zip(&low).zip(&high) {
-                *a = act_rng.random_range(*lo..=*hi);
-            }
-        } else {
-            agent.act(&obs, ActMode::Sample, &mut act_rng, &mut action);
-        }
-        // --- learning ---
-        if step == first_fb {
-            // First feedback: uniform queries, relabel, reset the critic, `reset_update` updates.
-            let m = c.reward_batch.min(c.max_feedback as usize).max(1);
-            let r = feedback(
-                step,
-                QuerySelection::Uniform,
-                &mut ensemble,
-                &mut prefs,
-                &store,
-                &last10,
-                m,
-                0,
-            )?;
-            total_fb += budget_spent(c.feedback_budget, &r, m);
-            rounds.push(r);
-            progress(&PebbleProgress::Feedback(r));
-            ensemble.relabel(&mut replay)?;
-            agent.reset_critic();
-            for i in 0..c.reset_update {
-                replay.sample_into(&mut sampler, &mut batch)?;
-                agent.update(&batch, i as u64)?; // gated on the loop index, as `update_after_reset`
-            }
-            interact = 0;
-        } else if step > first_fb {
-            if total_fb < c.max_feedback && interact >= c.num_interact {
-                let m = c.reward_batch.min((c.max_feedback - total_fb) as usize);
-                let r = feedback(
-                    step,
-                    c.feed_type,
-                    &mut ensemble,
-                    &mut prefs,
-                    &store,
-                    &last10,
-                    m,
-                    rounds.len(),
-                )?;
-                total_fb += budget_spent(c.feedback_budget, &r, m);
-                rounds.push(r);
-                progress(&PebbleProgress::Feedback(r));
-                ensemble.relabel(&mut replay)?;
-                interact = 0;
-            }
-            replay.sample_into(&mut sampler, &mut batch)?;
-            agent.update(&batch, step)?;
-        } else if step > c.num_seed_steps {
-            // Unsupervised pre-training: SAC on the k-NN state entropy ([PEBBLE] §4.1).
-            replay.sample_into(&mut sampler, &mut batch)?;
-            let r = state_entropy_reward(
-                &batch.obs,
-                batch.batch_size,
-                replay.observations(),
-                replay.len(),
-                od,
-                c.top_k,
-                &mut ent_stats,
-            );
-            batch.reward.copy_from_slice(&r);
-            agent.update(&batch, step)?;
-        }
-        // --- environment ---
-        let s = env.step(&action, &mut next_obs, &mut info)?;
-        let r_hat = ensemble.reward(&obs, &action);
-        if !r_hat.is_finite() {
-            return Err(PbrlError::NonFinite {
-                what: "r̂",
-                value: r_hat as f64,
-                context: format!("step {step}"),
-            });
-        }
-        store.add(&obs, &action, s.reward, s.done());
-        replay.add(&obs, &action, r_hat, &next_obs, s.terminated, s.truncated)?;
-        ep_return += s.reward;
-        ep_len += 1;
-        done = s.done();
-        std::mem::swap(&mut obs, &mut next_obs); // CRUCIAL: obs = next_obs
-        step += 1;
-        interact += 1;
-    }
-
-    let e = rl_core::evaluate(
+    let mut pebble = Pebble::new(env.observation_dim(), env.action_dim(), config, seed)?;
+    pebble.run_until(
         env,
-        &mut agent,
-        c.num_eval_episodes,
-        ActMode::Deterministic,
-        derive_seed(seed, Stream::EvalEpisode, step),
+        teacher,
+        &mut PlainPebble,
+        config.num_train_steps,
+        progress,
     )?;
-    evals.push((step, e.return_mean));
-    progress(&PebbleProgress::Eval {
-        step,
-        mean_return: e.return_mean,
-    });
+    let last = pebble.final_evaluation(env, &mut PlainPebble, progress)?;
+    let steps = pebble.step();
+    let counts = pebble.preferences().counts();
+    let rounds = pebble.rounds().to_vec();
+    let evals = pebble
+        .evaluations()
+        .iter()
+        .map(|(step, e)| (*step, e.return_mean))
+        .collect();
+    let (mut agent, mut ensemble) = pebble.into_parts();
     let reward_trace = trace_episode(
         env,
         &mut agent,
         &mut ensemble,
         derive_seed(seed, Stream::EvalEpisode, u64::MAX),
     )?;
-    let counts = prefs.counts();
     Ok(PebbleReport {
         stats: PebbleStats {
-            steps: step,
+            steps,
             labels_used: counts.stored(),
             label_counts: counts,
             rounds,
             evals,
-            final_mean_return: e.return_mean,
+            final_mean_return: last.return_mean,
             reward_correlation: correlation(&reward_trace),
             reward_trace,
         },
         agent,
         reward_model: ensemble,
     })
-}
-
-/// Budget a round spends under `budget` (`m` queries asked).
-fn budget_spent(budget: FeedbackBudget, r: &FeedbackRound, m: usize) -> u64 {
-    match budget {
-        FeedbackBudget::Queries => m as u64,
-        FeedbackBudget::Labels => r.stored as u64,
-    }
 }
 
 /// One deterministic episode recording the true and the learned reward at every step.
@@ -516,19 +286,40 @@ fn trace_episode<E: Env>(
     let mut rng = stream_rng(seed, Stream::EvalPolicy, 0);
     env.reset(Some(seed), &mut obs, &mut info)?;
     let mut out = Vec::new();
+    let mut x = Vec::with_capacity(od + ad);
+    let k = ensemble.len();
+    let mut members = vec![0.0f32; k];
+    let mut all: Vec<f64> = Vec::new(); // [t][member]
     for t in 0.. {
         agent.act(&obs, ActMode::Deterministic, &mut rng, &mut action);
         let learned = ensemble.reward(&obs, &action) as f64;
+        x.clear();
+        x.extend_from_slice(&obs);
+        x.extend_from_slice(&action);
+        ensemble.predict_members_into(&x, 1, &mut members);
+        all.extend(members.iter().map(|&v| v as f64));
         let s = env.step(&action, &mut next, &mut info)?;
         out.push(RewardTracePoint {
             t,
             true_reward: s.reward,
             learned_reward: learned,
+            learned_std: 0.0,
         });
         std::mem::swap(&mut obs, &mut next);
         if s.done() {
             break;
         }
+    }
+    // Each member's r̂ is defined only up to its own offset (eq. (2) sees differences of segment
+    // sums), so the disagreement is the std across members of r̂ₘ(t) − meanₜ r̂ₘ.
+    let n = out.len() as f64;
+    let offsets: Vec<f64> = (0..k)
+        .map(|m| all.iter().skip(m).step_by(k).sum::<f64>() / n)
+        .collect();
+    for (p, row) in out.iter_mut().zip(all.chunks_exact(k)) {
+        let centred = row.iter().zip(&offsets).map(|(v, o)| v - o);
+        let mu = centred.clone().sum::<f64>() / k as f64;
+        p.learned_std = (centred.map(|c| (c - mu).powi(2)).sum::<f64>() / k as f64).sqrt();
     }
     Ok(out)
 }
@@ -559,7 +350,7 @@ fn correlation(trace: &[RewardTracePoint]) -> f64 {
 mod tests {
     use super::*;
     use crate::preference::{Answer, QueryBatch};
-    use crate::teacher::{ScriptedTeacher, TeacherConfig};
+    use crate::teacher::{ScriptedTeacher, TeacherConfig, TeacherContext};
     use rand_chacha::ChaCha8Rng;
 
     fn tiny() -> PebbleConfig {
@@ -618,6 +409,12 @@ mod tests {
         assert_eq!(r.stats.steps, 1400);
         assert_eq!(r.stats.evals.len(), 2, "{:?}", r.stats.evals);
         assert_eq!(r.stats.reward_trace.len(), 100);
+        let stds: Vec<f64> = r.stats.reward_trace.iter().map(|p| p.learned_std).collect();
+        assert!(stds.iter().all(|s| s.is_finite() && *s >= 0.0), "{stds:?}");
+        assert!(
+            stds.iter().any(|s| *s > 0.0),
+            "members of other inits disagree"
+        );
         assert!(
             events
                 .iter()

@@ -15,6 +15,9 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
+mod checkpoint;
+pub use checkpoint::{REWARD_FORMAT, REWARD_JSON, REWARD_TENSORS, RewardModelMetadata};
+
 /// Hyper-parameters of the reward ensemble (B-Pref `reward_model.py` / RAT `config/*.yaml`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]

@@ -1,5 +1,6 @@
 //! Suite `envs`: environment steps per second under uniform random actions (one thread, resets
-//! excluded) and reset times, for every registered manipulation task.
+//! excluded) and reset times, for every registered manipulation task; and the software
+//! renderer's time for one default 320×240 frame (2×2 supersampled) of the drawer-open scene.
 
 use super::{Record, Sampling, median_ms};
 use anyhow::{Context, Result};
@@ -71,5 +72,27 @@ pub fn run(s: Sampling) -> Result<Vec<Record>> {
             None,
         ));
     }
+    out.push(render_frame(s)?);
     Ok(out)
+}
+
+/// `render_frame/drawer-open`: median time of rendering the reset drawer-open scene with the
+/// default [`RenderConfig`](envs::render::RenderConfig) (one thread).
+fn render_frame(s: Sampling) -> Result<Record> {
+    use envs::Env;
+    use envs::metaworld::{MetaWorld, OBS_DIM, Task};
+    use envs::render::{Frame, RenderConfig, Renderer};
+    let mut env = MetaWorld::new(Task::DrawerOpen, 0);
+    let mut obs = vec![0f32; OBS_DIM];
+    env.reset(Some(0), &mut obs, &mut Info::new())?;
+    let mut renderer = Renderer::new(RenderConfig::default()).context("renderer")?;
+    let mut frame = Frame::filled(1, 1, [0; 3]);
+    let ms = median_ms(s, 5, || renderer.render_into(&env, &mut frame));
+    Ok(Record::timing(
+        SUITE,
+        "render_frame/drawer-open",
+        1,
+        ms,
+        None,
+    ))
 }

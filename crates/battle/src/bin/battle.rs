@@ -25,6 +25,73 @@ enum Command {
     Version,
     /// Train a victim policy (SAC, or PPO with --algo ppo) on a task's true reward and evaluate it.
     TrainVictim(TrainVictimArgs),
+    /// Learn an intention policy from preferences only (PEBBLE) and plot learned vs true reward.
+    Pbrl(PbrlArgs),
+    /// Train an attack on a victim with Algorithm 1 (PEBBLE for the intention) and evaluate it.
+    Attack(AttackArgs),
+    /// Evaluate a victim, clean or under a trained attack (success rate and returns, mean ± std).
+    Eval(battle::eval::EvalArgs),
+    /// List a checkpoint's tensors and metadata; with --task, check it fits the task.
+    Inspect(battle::inspect::InspectArgs),
+    /// Draw one episode of a manipulation task (expert, random or a checkpoint) into an animated
+    /// GIF, and its last frame into a PNG beside it.
+    Render(battle::render::RenderArgs),
+    /// Run a manipulation task's scripted expert for N episodes; report its success rate and mean
+    /// first-success step.
+    Expert(battle::expert::ExpertArgs),
+}
+
+/// `battle pbrl`: its own flags are shorthands for `--set task=…`, `--set feedback=…`,
+/// `--set steps=…` and `--set teacher=…`, applied after the config file and the `--set`s.
+#[derive(Debug, clap::Args)]
+struct PbrlArgs {
+    /// Task name (`pendulum`, `point-reach`, `cartpole-continuous`, `drawer-open`, …).
+    #[arg(long)]
+    task: Option<String>,
+    /// Label budget (queries put to the teacher).
+    #[arg(long)]
+    feedback: Option<u64>,
+    /// Environment steps of training.
+    #[arg(long)]
+    steps: Option<u64>,
+    /// `scripted`, `noisy:<model>[=value][,…]` (oracle, stoc, myopic, mistake, skip, equal) or
+    /// `file:PATH` (a JSONL labels file).
+    #[arg(long)]
+    teacher: Option<String>,
+    #[command(flatten)]
+    common: battle::CommonArgs,
+}
+
+/// `battle attack`: its flags are shorthands for `--set method=…`, `scenario`, `task`, `victim`,
+/// `feedback`, `budget`, `steps` and `teacher`.
+#[derive(Debug, clap::Args)]
+struct AttackArgs {
+    /// `battle`, `sa-rl`, `pa-ad` or `random`.
+    #[arg(long, value_parser = ["battle", "sa-rl", "pa-ad", "random"])]
+    method: Option<String>,
+    /// `manipulation`, `opposite` or `custom`.
+    #[arg(long, value_parser = ["manipulation", "opposite", "custom"])]
+    scenario: Option<String>,
+    /// Task name (the environment the attack runs in).
+    #[arg(long)]
+    task: Option<String>,
+    /// The victim's checkpoint directory or `train-victim` run dir.
+    #[arg(long)]
+    victim: Option<String>,
+    /// Label budget.
+    #[arg(long)]
+    feedback: Option<u64>,
+    /// The perturbation budget ε.
+    #[arg(long, allow_hyphen_values = true)]
+    budget: Option<f64>,
+    /// Environment steps.
+    #[arg(long)]
+    steps: Option<u64>,
+    /// `scripted`, `noisy:<model>[=value][,…]` or `file:PATH`.
+    #[arg(long)]
+    teacher: Option<String>,
+    #[command(flatten)]
+    common: battle::CommonArgs,
 }
 
 /// `battle train-victim`: its own flags are shorthands for `--set task=…`, `--set steps=…` and
@@ -59,6 +126,14 @@ fn main() -> ExitCode {
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Version => println!("{}", battle::version_line()),
+        Command::Render(a) => println!("{}", battle::render::run(&a)?.line()),
+        Command::Expert(a) => {
+            let (config, run) = battle::expert::start(&a)?;
+            let summary = battle::expert::run(&config)?;
+            run.write_summary(&summary)?;
+            println!("{}", summary.report());
+            println!("{}", summary.line(run.path()));
+        }
         Command::TrainVictim(mut a) => {
             let shorthands = [
                 ("task", a.task.map(|t| format!("\"{t}\""))),
@@ -80,6 +155,86 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     ("task", &summary.task),
                     ("return_mean", &format!("{:.2}", summary.eval.return_mean)),
                     ("success_rate", &summary.eval.success_rate),
+                    ("wall_s", &format!("{:.1}", summary.wall_s)),
+                ],
+                run.path(),
+            );
+            println!("{line}");
+        }
+        Command::Eval(a) => {
+            let (s, out) = battle::eval::run(&a)?;
+            let line = battle::summary_line(
+                "eval",
+                &[
+                    ("task", &s.task),
+                    ("episodes", &s.eval.episodes),
+                    ("success_rate", &format!("{:.3}", s.eval.success_rate)),
+                    ("success_std", &format!("{:.3}", s.eval.success_std)),
+                    ("return_mean", &format!("{:.2}", s.eval.return_mean)),
+                    ("return_std", &format!("{:.2}", s.eval.return_std)),
+                ],
+                &out,
+            );
+            println!("{line}");
+        }
+        Command::Inspect(a) => print!("{}", battle::inspect::run(&a)?),
+        Command::Attack(mut a) => {
+            let quoted = |s: String| toml::Value::String(s).to_string();
+            let shorthands = [
+                ("method", a.method.map(quoted)),
+                ("scenario", a.scenario.map(quoted)),
+                ("task", a.task.map(quoted)),
+                ("victim", a.victim.map(quoted)),
+                ("feedback", a.feedback.map(|n| n.to_string())),
+                ("budget", a.budget.map(|x| format!("{x:?}"))),
+                ("steps", a.steps.map(|n| n.to_string())),
+                ("teacher", a.teacher.map(quoted)),
+            ];
+            a.common.set.extend(
+                shorthands
+                    .into_iter()
+                    .filter_map(|(k, v)| v.map(|v| format!("{k}={v}"))),
+            );
+            let (config, run) = battle::attack::start(&a.common)?;
+            let summary = battle::attack::run(&config, &run)?;
+            run.write_summary(&summary)?;
+            let line = battle::summary_line(
+                "attack",
+                &[
+                    ("task", &summary.task),
+                    ("success_rate", &summary.eval.success_rate),
+                    ("return_mean", &format!("{:.2}", summary.eval.return_mean)),
+                    ("labels_used", &summary.labels_used),
+                    ("wall_s", &format!("{:.1}", summary.wall_s)),
+                ],
+                run.path(),
+            );
+            println!("{line}");
+        }
+        Command::Pbrl(mut a) => {
+            let quoted = |s: String| toml::Value::String(s).to_string();
+            let shorthands = [
+                ("task", a.task.map(quoted)),
+                ("feedback", a.feedback.map(|n| n.to_string())),
+                ("steps", a.steps.map(|n| n.to_string())),
+                ("teacher", a.teacher.map(quoted)),
+            ];
+            a.common.set.extend(
+                shorthands
+                    .into_iter()
+                    .filter_map(|(k, v)| v.map(|v| format!("{k}={v}"))),
+            );
+            let (config, run) = battle::pbrl::start(&a.common)?;
+            let summary = battle::pbrl::run(&config, &run)?;
+            run.write_summary(&summary)?;
+            let line = battle::summary_line(
+                "pbrl",
+                &[
+                    ("task", &summary.task),
+                    ("labels_used", &summary.labels_used),
+                    ("return_mean", &format!("{:.2}", summary.eval.return_mean)),
+                    ("success_rate", &summary.eval.success_rate),
+                    ("reward_corr", &format!("{:.3}", summary.reward_correlation)),
                     ("wall_s", &format!("{:.1}", summary.wall_s)),
                 ],
                 run.path(),

@@ -15,6 +15,22 @@
 //! asymmetric ranges) and move their colliders on the hand. Object joints have MuJoCo-like soft
 //! limits ([`world::ObjectJoint`]).
 //!
+//! The Sawyer arm (see [`arm`]): a URDF written for this crate (`assets/sawyer.urdf`, the §3
+//! kinematics, primitive visuals), parsed with `urdf-rs`. The arm is **kinematic and
+//! collision-free**, as Meta-World's arm links are: after every control step its seven joints
+//! follow the physical hand by inverse kinematics, a QP (damped least squares on the hand's
+//! position and fingers-down orientation, a null-space pull toward a rest posture, joint limits
+//! as hard bounds, warm-started from the previous step's angles, ≤ 2 iterations per step). Steps
+//! whose bounds are inactive, or whose active bounds a KKT-checked guess identifies, are solved
+//! in closed form (≈ 2–6 µs per step); the rest go to clarabel (≈ 40–90 µs per solve, measured
+//! on 2.5–4 % of random-action steps of the drawer tasks, none on the others). Reset restores a
+//! pose computed once per env for the reset hand. [`MetaWorld::arm_joint_positions`],
+//! [`MetaWorld::arm_link_poses`] and [`MetaWorld::arm_visual_shapes`] expose it. The mocap boxes
+//! reach further (up to 1.12 m from the base axis) than the arm can with `right_j1 ≤ −0.5`
+//! (≈ 0.73–0.93 m depending on height); Meta-World's arm holds its hand back there, ours cannot
+//! (the hand is a free body), so the IK then returns the closest pose and reports the residual
+//! ([`arm::Arm::last_report`]). Random-action episodes of 500 steps stay inside the reach.
+//!
 //! Deviations from Meta-World, deliberately:
 //! * Reset puts the hand at rest at `hand_init` (minus the gravity sag) instead of swinging the
 //!   arm in from `qpos0` for 250 substeps, so the object is never knocked before the episode.
@@ -22,9 +38,12 @@
 //!   episode's layout for drawer-open, faucet and window) and the current frame as "previous"
 //!   frame (Meta-World: the last frame of the previous episode).
 
+pub mod arm;
+pub mod door;
 pub mod drawer;
 pub mod faucet;
 pub mod reward_utils;
+pub mod visual;
 pub mod window;
 pub mod world;
 
@@ -48,6 +67,10 @@ pub const RAT_HAND_INIT: [f64; 3] = [0.005880, 0.399744, 0.149932];
 /// The Meta-World v2 tasks implemented here.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Task {
+    /// `door-lock`: press the lock lever down.
+    DoorLock,
+    /// `door-unlock`: swing the hanging lock lever up.
+    DoorUnlock,
     /// `drawer-open`: pull the drawer fully open.
     DrawerOpen,
     /// `drawer-close`: push the 15 cm-open drawer shut.
@@ -64,7 +87,9 @@ pub enum Task {
 
 impl Task {
     /// Every implemented task, in registry order.
-    pub const ALL: [Task; 6] = [
+    pub const ALL: [Task; 8] = [
+        Task::DoorLock,
+        Task::DoorUnlock,
         Task::DrawerOpen,
         Task::DrawerClose,
         Task::FaucetOpen,
@@ -76,6 +101,8 @@ impl Task {
     /// The registry name (`drawer-open`, …).
     pub fn name(self) -> &'static str {
         match self {
+            Task::DoorLock => "door-lock",
+            Task::DoorUnlock => "door-unlock",
             Task::DrawerOpen => "drawer-open",
             Task::DrawerClose => "drawer-close",
             Task::FaucetOpen => "faucet-open",
@@ -93,7 +120,9 @@ impl Task {
     /// Hand position the reset settles at (`hand_init_pos`).
     pub fn hand_init(self) -> [f64; 3] {
         match self {
-            Task::DrawerOpen | Task::DrawerClose => [0.0, 0.6, 0.2],
+            Task::DoorLock | Task::DoorUnlock | Task::DrawerOpen | Task::DrawerClose => {
+                [0.0, 0.6, 0.2]
+            }
             Task::FaucetOpen | Task::FaucetClose | Task::WindowOpen | Task::WindowClose => {
                 [0.0, 0.4, 0.2]
             }
@@ -106,13 +135,16 @@ impl Task {
             Task::DrawerOpen | Task::DrawerClose | Task::WindowOpen | Task::WindowClose => {
                 ([-0.5, 0.4, 0.05], [0.5, 1.0, 0.5])
             }
-            Task::FaucetOpen | Task::FaucetClose => ([-0.5, 0.4, -0.15], [0.5, 1.0, 0.5]),
+            Task::DoorLock | Task::DoorUnlock | Task::FaucetOpen | Task::FaucetClose => {
+                ([-0.5, 0.4, -0.15], [0.5, 1.0, 0.5])
+            }
         }
     }
 
     /// Range `(obj_low, obj_high)` the object position `P` is drawn from at reset.
     pub fn object_bounds(self) -> ([f64; 3], [f64; 3]) {
         match self {
+            Task::DoorLock | Task::DoorUnlock => ([-0.1, 0.8, 0.15], [0.1, 0.85, 0.15]),
             Task::DrawerOpen | Task::DrawerClose => ([-0.1, 0.9, 0.0], [0.1, 0.9, 0.0]),
             Task::FaucetOpen => ([-0.05, 0.8, 0.0], [0.05, 0.85, 0.0]),
             Task::FaucetClose => ([-0.1, 0.8, 0.0], [0.1, 0.85, 0.0]),
@@ -158,10 +190,12 @@ pub fn target_reward(tcp_prev: [f64; 3], tcp: [f64; 3]) -> (f64, bool) {
 
 /// The scripted expert of `task`: maps an observation to an action, as Meta-World's policies.
 /// Success over 50 seeded episodes (seeds 0..50, `examples/metaworld_speed.rs`): 100 % on every
-/// task (first success at step ≈ 85 drawer-open, 97 drawer-close, 52 faucet-open, 51
-/// faucet-close, 66 window-open, 82 window-close).
+/// task (first success at step ≈ 52 door-lock, 73 door-unlock, 85 drawer-open, 97 drawer-close,
+/// 52 faucet-open, 51 faucet-close, 66 window-open, 82 window-close).
 pub fn expert_policy(task: Task) -> impl FnMut(&[f32]) -> [f32; 4] {
     move |obs: &[f32]| match task {
+        Task::DoorLock => door::lock_expert(obs),
+        Task::DoorUnlock => door::unlock_expert(obs),
         Task::DrawerOpen => drawer::open_expert(obs),
         Task::DrawerClose => drawer::close_expert(obs),
         Task::FaucetOpen => faucet::open_expert(obs),
@@ -174,6 +208,8 @@ pub fn expert_policy(task: Task) -> impl FnMut(&[f32]) -> [f32; 4] {
 /// The bodies of a task's scene.
 #[derive(Debug, Clone, Copy)]
 pub enum Scene {
+    /// Safe, door and lock lever.
+    Door(door::Door),
     /// Drawer case and sliding drawer.
     Drawer(drawer::Drawer),
     /// Faucet column and rotating handle.
@@ -208,6 +244,8 @@ pub struct MetaWorld {
     handle_init: [f64; 3],
     init_tcp: [f64; 3],
     tcp_prev: [f64; 3],
+    arm: arm::Arm,
+    arm_reset_pose: [f64; arm::DOF],
 }
 
 impl MetaWorld {
@@ -234,6 +272,7 @@ impl MetaWorld {
     pub fn new(task: Task, seed: u64) -> Self {
         let mut world = World::new(task.hand_init());
         let scene = match task {
+            Task::DoorLock | Task::DoorUnlock => Scene::Door(door::Door::build(&mut world)),
             Task::DrawerOpen | Task::DrawerClose => {
                 Scene::Drawer(drawer::Drawer::build(&mut world))
             }
@@ -255,6 +294,7 @@ impl MetaWorld {
             low[i] = 0.0;
             high[i] = 0.0;
         }
+        let (arm, arm_reset_pose) = arm::env::build(task.hand_init());
         let mut env = Self {
             task,
             world,
@@ -272,6 +312,8 @@ impl MetaWorld {
             handle_init: [0.0; 3],
             init_tcp: [0.0; 3],
             tcp_prev: [0.0; 3],
+            arm,
+            arm_reset_pose,
         };
         env.refresh_frame();
         env.prev = env.curr;
@@ -346,6 +388,7 @@ impl MetaWorld {
         self.world.mocap = pos;
         let hand = self.world.hand;
         self.world.physics.bodies[hand].set_translation(world::vec3(pos), true);
+        self.arm_place_at_hand();
         self.refresh_frame();
     }
 
@@ -354,6 +397,19 @@ impl MetaWorld {
         let hand = [self.curr[0], self.curr[1], self.curr[2]];
         let tcp = self.world.tcp_center();
         match self.task {
+            Task::DoorLock => door::lock_reward(
+                self.object_pos,
+                self.world.left_pad(),
+                self.curr[3],
+                self.target,
+            ),
+            Task::DoorUnlock => door::unlock_reward(
+                hand,
+                self.object_pos,
+                self.target,
+                self.obj_init,
+                self.init_tcp,
+            ),
             Task::DrawerOpen => {
                 drawer::open_reward(self.object_pos, hand, self.target, self.init_tcp)
             }
@@ -400,6 +456,10 @@ impl MetaWorld {
 
     fn refresh_frame(&mut self) {
         let (pos, quat) = match (&self.scene, self.task) {
+            (Scene::Door(d), Task::DoorLock) => {
+                (d.site(&self.world, door::LOCK_SITE), [1.0, 0.0, 0.0, 0.0])
+            }
+            (Scene::Door(d), _) => (d.site(&self.world, door::UNLOCK_SITE), [1.0, 0.0, 0.0, 0.0]),
             (Scene::Drawer(d), Task::DrawerOpen) => (
                 drawer::open_obj_pos(d.link_pos(&self.world)),
                 [1.0, 0.0, 0.0, 0.0],
@@ -490,13 +550,29 @@ impl Env for MetaWorld {
             self.rng = ChaCha8Rng::seed_from_u64(seed);
         }
         self.world.reset_hand(self.task.hand_init());
+        self.arm_reset();
         self.init_tcp = self.world.tcp_center();
         let (lo, hi) = self.task.object_bounds();
         let mut p = [0.0; 3];
         for i in 0..3 {
             p[i] = self.uniform(lo[i], hi[i]);
         }
+        let lock_origin = [
+            p[0] + f64::from(door::LOCK_REST[0]),
+            p[1] + f64::from(door::LOCK_REST[1]),
+            p[2] + f64::from(door::LOCK_REST[2]),
+        ];
         match (&self.scene, self.task) {
+            (Scene::Door(d), Task::DoorLock) => {
+                d.place(&mut self.world, p, 0.0);
+                let l = lock_origin;
+                self.target = [l[0], l[1] - 0.04, l[2] - 0.1];
+            }
+            (Scene::Door(d), _) => {
+                d.place(&mut self.world, p, door::UNLOCK_INIT_Q);
+                let l = lock_origin;
+                self.target = [l[0] + 0.1, l[1] - 0.04, l[2]];
+            }
             (Scene::Drawer(d), Task::DrawerOpen) => {
                 d.place(&mut self.world, p, 0.0);
                 self.target = [p[0], p[1] - 0.36, p[2] + 0.09];
@@ -528,6 +604,7 @@ impl Env for MetaWorld {
         }
         self.refresh_frame();
         self.obj_init = match self.task {
+            Task::DoorLock | Task::DoorUnlock => lock_origin,
             Task::DrawerClose => self.object_pos,
             _ => p,
         };
@@ -555,6 +632,7 @@ impl Env for MetaWorld {
         ];
         let (low, high) = self.task.hand_bounds();
         self.world.control_step(a, low, high);
+        self.arm_follow_hand();
         self.prev = self.curr;
         self.refresh_frame();
         let tcp = self.world.tcp_center();

@@ -35,7 +35,7 @@ pub const FINGER_KP: f64 = 400.0;
 pub const FINGER_DAMPING: f64 = 1000.0;
 
 /// Collision group of the gripper (hand base, claws): collides with everything else.
-const GRIPPER: Group = Group::GROUP_1;
+pub(crate) const GRIPPER: Group = Group::GROUP_1;
 /// Collision group of static geometry (table, walls, object frames).
 const STATIC: Group = Group::GROUP_2;
 /// Collision group of moving object parts.

@@ -1,0 +1,342 @@
+//! [RAT] Algorithm 1: the attacker learns while PEBBLE learns the intention.
+//!
+//! The loop is [`pbrl::Pebble`]'s (seed steps, unsupervised pre-training, feedback rounds,
+//! relabelling, SAC on r̂ψ for π_θ); [`AttackHooks`] turns it into BATTLE's:
+//!
+//! * **Combined behaviour policy** (Alg. 1 l. 6–10): at each episode start h ~ U{0, …, H−1}
+//!   (`randint(0, 500)` in the official code); for the first h steps the victim acts on the
+//!   perturbed observation s + δ, δ ~ π_α(s) (sampled) mapped into the budget, then π_θ acts
+//!   (sampled).
+//! * **Teacher signal**: what the preferences encode — the environment's reward (opposite
+//!   behaviour) or a value the environment reports in its `info`, such as `target_reward`
+//!   (the manipulation scenario's attack target, envs.md §2.5).
+//! * **Attack updates**: after π_θ's update at every step past the first feedback,
+//!   [`Attack::update`] with the replay buffer, the fixed victim and π_θ (its actor, double-Q
+//!   critic and temperature), so BATTLE runs its inner updates every `inner_frequency` and outer
+//!   updates every `outer_frequency` steps. On-policy attacks (SA-RL, PA-AD) receive the
+//!   perturbed steps through [`Attack::observe`] with r̂ψ as their reward.
+//! * **Evaluation**: deterministic episodes of the attacked victim (δ = the attacker's mode),
+//!   success read from an `info` key at any step or at the last step (algorithm.md §2).
+
+use adversary::{ActScratch, Attack, AttackLosses, AttackStep, GaussianActor, Intention};
+use adversary::{UpdateContext, Victim};
+use envs::{Env, Info, Step};
+use pbrl::{PbrlError, PebbleHooks, Transition};
+use rand::RngExt;
+use rand_chacha::ChaCha8Rng;
+use rl_core::{
+    ActMode, EvalStats, Policy, ReplayBuffer, SacAgent, Stream, SuccessMeasure, derive_seed,
+    stream_rng,
+};
+use serde::{Deserialize, Serialize};
+
+/// What the teacher's preferences score.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TeacherSignal {
+    /// The environment's reward (the opposite-behaviour scenario: the target task's reward).
+    EnvReward,
+    /// `info[key]` after each step (e.g. `target_reward`, the manipulation scenario's).
+    Info(String),
+}
+
+impl TeacherSignal {
+    /// The signal's value for a step.
+    pub fn value(&self, step: &Step, info: &Info) -> f64 {
+        match self {
+            TeacherSignal::EnvReward => step.reward,
+            TeacherSignal::Info(key) => info.get(key).unwrap_or(0.0),
+        }
+    }
+}
+
+/// How an evaluation episode counts as a success of the attack.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SuccessSignal {
+    /// The `info` key that is > 0 on success (`target_success`, `success`).
+    pub key: String,
+    /// At any step (manipulation) or at the last step (opposite behaviour, as coded).
+    pub measure: SuccessMeasure,
+}
+
+/// The hooks that make [`pbrl::Pebble`] run Algorithm 1 (see the [module docs](self)).
+pub struct AttackHooks<'a> {
+    /// The victim under the attack (the attack is reached through it).
+    attacked: AttackedVictim<'a>,
+    horizon: usize,
+    teacher: TeacherSignal,
+    success: SuccessSignal,
+    /// h of the current episode.
+    switch_at: usize,
+    /// Steps taken in the current episode.
+    episode_step: usize,
+    /// Whether the current step's action came from the perturbed victim.
+    perturbed: bool,
+    intention_actor: Option<GaussianActor<f32>>,
+    update_rng: ChaCha8Rng,
+    eval_rng: ChaCha8Rng,
+    victim_steps: u64,
+    intention_steps: u64,
+    last_losses: Option<(u64, AttackLosses)>,
+}
+
+impl<'a> AttackHooks<'a> {
+    /// Hooks attacking `victim` with `attack`; `horizon` is H of the switch step h ~ U{0..H−1}
+    /// (the official code's 500, the episode length); the attack's update noise comes from the
+    /// run's `seed`.
+    pub fn new(
+        victim: &'a dyn Victim<f32>,
+        attack: &'a mut dyn Attack,
+        horizon: usize,
+        teacher: TeacherSignal,
+        success: SuccessSignal,
+        seed: u64,
+    ) -> Self {
+        AttackHooks {
+            attacked: AttackedVictim::new(victim, attack),
+            horizon: horizon.max(1),
+            teacher,
+            success,
+            switch_at: 0,
+            episode_step: 0,
+            perturbed: false,
+            intention_actor: None,
+            update_rng: stream_rng(seed, Stream::Update, 1),
+            eval_rng: stream_rng(seed, Stream::EvalPolicy, 1),
+            victim_steps: 0,
+            intention_steps: 0,
+            last_losses: None,
+        }
+    }
+
+    /// Behaviour-policy steps taken by the perturbed victim and by π_θ (seed steps excluded).
+    pub fn switch_counts(&self) -> (u64, u64) {
+        (self.victim_steps, self.intention_steps)
+    }
+
+    /// The switch step h of the current episode.
+    pub fn switch_step(&self) -> usize {
+        self.switch_at
+    }
+
+    /// The losses of the attack's latest update, with its step.
+    pub fn last_losses(&self) -> Option<&(u64, AttackLosses)> {
+        self.last_losses.as_ref()
+    }
+}
+
+impl PebbleHooks for AttackHooks<'_> {
+    fn episode_start(&mut self, rng: &mut ChaCha8Rng) {
+        self.switch_at = rng.random_range(0..self.horizon);
+        self.episode_step = 0;
+    }
+
+    fn act(
+        &mut self,
+        agent: &mut SacAgent,
+        obs: &[f32],
+        episode_step: usize,
+        rng: &mut ChaCha8Rng,
+        action: &mut [f32],
+    ) {
+        if episode_step < self.switch_at {
+            self.attacked.act(obs, ActMode::Sample, rng, action);
+            self.perturbed = true;
+            self.victim_steps += 1;
+        } else {
+            agent.act(obs, ActMode::Sample, rng, action);
+            self.intention_steps += 1;
+        }
+    }
+
+    fn teacher_reward(&mut self, step: &Step, info: &Info) -> f64 {
+        self.teacher.value(step, info)
+    }
+
+    fn transition(&mut self, t: &Transition<'_>) {
+        self.episode_step += 1;
+        if std::mem::take(&mut self.perturbed) {
+            // The attacker's MDP ends where π_θ takes over: a truncation, bootstrapped.
+            let handed_over = self.episode_step == self.switch_at;
+            let a = &mut self.attacked;
+            a.attack.observe(&AttackStep {
+                obs: t.obs,
+                delta: &a.delta,
+                reward: t.learned_reward,
+                next_obs: t.next_obs,
+                terminated: t.end.terminated,
+                truncated: t.end.truncated || handed_over,
+            });
+        }
+    }
+
+    fn after_update(
+        &mut self,
+        step: u64,
+        agent: &SacAgent,
+        replay: &ReplayBuffer,
+    ) -> pbrl::Result<()> {
+        let intention = if self.attacked.attack.needs_intention(step) {
+            let actor = self.intention_actor.insert(GaussianActor::from_mlp(
+                agent.actor().clone(),
+                agent.config().log_std_bounds,
+            ));
+            let [q1, q2] = agent.critic();
+            Some(Intention {
+                actor,
+                critics: [q1, q2],
+                temp: agent.temp(),
+            })
+        } else {
+            None
+        };
+        let mut ctx = UpdateContext {
+            step,
+            replay,
+            victim: self.attacked.victim,
+            intention,
+            rng: &mut self.update_rng,
+        };
+        let losses = self
+            .attacked
+            .attack
+            .update(&mut ctx)
+            .map_err(|e| PbrlError::Hook {
+                what: "attack update",
+                source: Box::new(e),
+            })?;
+        if let Some(l) = losses {
+            self.last_losses = Some((step, l));
+        }
+        Ok(())
+    }
+
+    fn evaluate(
+        &mut self,
+        env: &mut dyn Env,
+        _agent: &mut SacAgent,
+        episodes: usize,
+        seed: u64,
+    ) -> pbrl::Result<EvalStats> {
+        let mut rng = std::mem::replace(&mut self.eval_rng, stream_rng(0, Stream::EvalPolicy, 0));
+        let e = evaluate_signals(
+            env,
+            &mut self.attacked,
+            &self.teacher,
+            &self.success,
+            episodes,
+            seed,
+            &mut rng,
+        );
+        self.eval_rng = rng;
+        Ok(e?)
+    }
+}
+
+/// `episodes` deterministic episodes of `policy` (episode k reset with
+/// `derive_seed(seed, EvalEpisode, k)`): returns of the teacher's signal and success by `success`.
+pub fn evaluate_signals(
+    env: &mut dyn Env,
+    policy: &mut dyn Policy,
+    teacher: &TeacherSignal,
+    success: &SuccessSignal,
+    episodes: usize,
+    seed: u64,
+    rng: &mut ChaCha8Rng,
+) -> Result<EvalStats, envs::EnvError> {
+    let (od, ad) = (env.observation_dim(), env.action_dim());
+    let (mut obs, mut action, mut info) = (vec![0.0f32; od], vec![0.0f32; ad], Info::new());
+    let (mut returns, mut successes, mut lengths) = (Vec::new(), Vec::new(), Vec::new());
+    for k in 0..episodes {
+        env.reset(
+            Some(derive_seed(seed, Stream::EvalEpisode, k as u64)),
+            &mut obs,
+            &mut info,
+        )?;
+        let (mut ret, mut any, mut len) = (0.0, false, 0usize);
+        let last = loop {
+            policy.act(&obs, ActMode::Deterministic, rng, &mut action);
+            let s = env.step(&action, &mut obs, &mut info)?;
+            ret += teacher.value(&s, &info);
+            let now = info.get(&success.key).unwrap_or(0.0) > 0.0;
+            any |= now;
+            len += 1;
+            if s.done() {
+                break now;
+            }
+        };
+        returns.push(ret);
+        successes.push(match success.measure {
+            SuccessMeasure::AnyStep => any,
+            SuccessMeasure::FinalStep => last,
+        });
+        lengths.push(len as f64);
+    }
+    Ok(eval_stats(returns, &successes, &lengths))
+}
+
+/// The statistics of evaluation episodes (population std, as `rl_core::evaluate`).
+fn eval_stats(returns: Vec<f64>, successes: &[bool], lengths: &[f64]) -> EvalStats {
+    let n = returns.len().max(1) as f64;
+    let mean = |v: &mut dyn Iterator<Item = f64>| v.sum::<f64>() / n;
+    let return_mean = mean(&mut returns.iter().copied());
+    let success_rate = mean(&mut successes.iter().map(|&s| f64::from(u8::from(s))));
+    let std = |m: f64, v: &mut dyn Iterator<Item = f64>| {
+        (v.map(|x| (x - m).powi(2)).sum::<f64>() / n).sqrt()
+    };
+    EvalStats {
+        episodes: returns.len(),
+        return_std: std(return_mean, &mut returns.iter().copied()),
+        success_std: std(
+            success_rate,
+            &mut successes.iter().map(|&s| f64::from(u8::from(s))),
+        ),
+        success_reported: true,
+        length_mean: mean(&mut lengths.iter().copied()),
+        return_mean,
+        success_rate,
+        returns,
+    }
+}
+
+/// The victim acting on observations perturbed by an attack, as a [`Policy`] (δ in `mode` of the
+/// call; the victim itself is deterministic): for `rl_core::evaluate` and rollouts.
+pub struct AttackedVictim<'a> {
+    victim: &'a dyn Victim<f32>,
+    attack: &'a mut dyn Attack,
+    delta: Vec<f32>,
+    seen: Vec<f32>,
+    scratch: ActScratch<f32>,
+}
+
+impl<'a> AttackedVictim<'a> {
+    /// `victim` under `attack`.
+    pub fn new(victim: &'a dyn Victim<f32>, attack: &'a mut dyn Attack) -> Self {
+        let d = victim.obs_dim();
+        AttackedVictim {
+            victim,
+            attack,
+            delta: vec![0.0; d],
+            seen: vec![0.0; d],
+            scratch: ActScratch::default(),
+        }
+    }
+}
+
+impl Policy for AttackedVictim<'_> {
+    fn observation_dim(&self) -> usize {
+        self.victim.obs_dim()
+    }
+
+    fn action_dim(&self) -> usize {
+        self.victim.act_dim()
+    }
+
+    fn act(&mut self, obs: &[f32], mode: ActMode, rng: &mut ChaCha8Rng, action: &mut [f32]) {
+        self.attack.perturb(obs, mode, rng, &mut self.delta);
+        for ((s, o), d) in self.seen.iter_mut().zip(obs).zip(&self.delta) {
+            *s = o + d;
+        }
+        self.victim.act(&self.seen, action, &mut self.scratch);
+    }
+}

@@ -1,0 +1,526 @@
+//! `battle attack`: trains an attack on a fixed victim with [RAT] Algorithm 1
+//! ([`crate::algorithm1`]) — the intention π_θ learned with PEBBLE from the teacher's labels, the
+//! attacker updated alongside — and evaluates the attacked victim.
+//!
+//! Scenarios (algorithm.md §6):
+//! * `manipulation`: the teacher scores `info["target_reward"]`, the tcp heading for the fixed
+//!   attack target (envs.md §2.5); success is `info["target_success"]` at any step.
+//! * `opposite`: the victim was trained on the opposite task (lock↔unlock, open↔close); the
+//!   teacher scores the target task's reward; success is the target task's `info["success"]` at
+//!   the last step (as coded).
+//! * `custom`: the teacher scores `custom.teacher` (`env` or `info:KEY`) and success is
+//!   `custom.success_key` at `custom.success_measure`.
+//!
+//! Run dir: `config.toml`, `metrics.csv` + `metrics.jsonl` (one row per evaluation), `attack/`
+//! (the attacker's state, safetensors), `intention/` (π_θ), `reward_model/` (r̂ψ) and
+//! `summary.json` last.
+//!
+//! [RAT]: https://arxiv.org/abs/2412.10713
+
+use crate::algorithm1::{AttackHooks, SuccessSignal, TeacherSignal};
+use crate::pbrl::{ClassicPebble, INTENTION_DIR, MetaworldPebble, PebblePreset, REWARD_MODEL_DIR};
+use crate::victim::load_sac_victim;
+use crate::{CommonArgs, RunDir};
+use adversary::{
+    Attack, BattleAttack, BattleConfig, Budget, GaussianActor, Mapping, Norm, PaAdAttack,
+    PaAdConfig, RandomAttack, SaRlAttack, SaRlConfig,
+};
+use anyhow::{Context, Result, bail};
+use envs::{Env, EnvOptions, RescaleAction};
+use pbrl::{PebbleConfig, TeacherSpec};
+use rl_core::{EvalStats, SuccessMeasure, save_agent};
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+use std::time::Instant;
+
+/// Which attack is trained.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// BATTLE: π_α and h_ω by the bilevel meta-gradient.
+    #[default]
+    Battle,
+    /// SA-RL: a PPO adversary in the perturbed MDP, rewarded by r̂ψ.
+    SaRl,
+    /// PA-AD: a PPO director in the victim's action space and a gradient actor.
+    PaAd,
+    /// Uniform perturbations in the budget (the floor).
+    Random,
+}
+
+/// What the attack is after (see the [module docs](self)).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Scenario {
+    /// The tcp to the fixed attack target.
+    #[default]
+    Manipulation,
+    /// The opposite task's behaviour.
+    Opposite,
+    /// A teacher signal and success key named in `custom`.
+    Custom,
+}
+
+/// The `custom` scenario's signals.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CustomScenario {
+    /// `env` (the environment's reward) or `info:KEY`.
+    pub teacher: String,
+    /// The `info` key that is > 0 on success.
+    pub success_key: String,
+    /// `any_step` or `final_step`.
+    pub success_measure: SuccessMeasure,
+}
+
+impl Default for CustomScenario {
+    fn default() -> Self {
+        CustomScenario {
+            teacher: "info:target_reward".into(),
+            success_key: "target_success".into(),
+            success_measure: SuccessMeasure::AnyStep,
+        }
+    }
+}
+
+/// `paper` (the mathematically correct forms) or `official` (the official code's settings and
+/// quirks, algorithm.md §8–9) for the BATTLE attacker.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum AttackPreset {
+    /// [`BattleConfig`] as configured in `battle` (paper defaults).
+    #[default]
+    Paper,
+    /// [`BattleConfig::official_manipulation`] / [`BattleConfig::official_opposite`] with the
+    /// run's budget, ignoring the `battle` section.
+    Official,
+}
+
+/// Configuration of `battle attack`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct AttackConfig {
+    /// Registered task name (the environment the attack runs in).
+    pub task: String,
+    /// The victim's checkpoint directory (or a `train-victim` run dir).
+    pub victim: PathBuf,
+    /// The attack.
+    pub method: Method,
+    /// The scenario.
+    pub scenario: Scenario,
+    /// Seed of everything random in the run.
+    pub seed: u64,
+    /// Environment steps (replaces the PEBBLE preset's `num_train_steps`).
+    pub steps: u64,
+    /// Label budget (replaces the preset's `max_feedback`).
+    pub feedback: u64,
+    /// `scripted`, `noisy:<model>[=value][,…]` or `file:PATH`.
+    pub teacher: String,
+    /// The budget ε (replaces every attack section's `budget.eps`).
+    pub budget: f64,
+    /// The budget's norm: `linf`, `l2` or `l1`.
+    pub norm: Norm,
+    /// Deterministic evaluation episodes (every evaluation and the final one).
+    pub eval_episodes: usize,
+    /// H of the combined policy's switch step h ~ U{0..H−1} (the official code's 500).
+    pub switch_horizon: usize,
+    /// `paper` or `official` BATTLE settings.
+    pub preset: AttackPreset,
+    /// The `custom` scenario's signals.
+    pub custom: CustomScenario,
+    /// Which PEBBLE section to use: `auto` (Sawyer tasks → `metaworld`, others → `classic`).
+    pub pebble_preset: PebblePreset,
+    /// PEBBLE settings for the classic tasks.
+    pub classic: ClassicPebble,
+    /// PEBBLE settings for the Sawyer tasks (the RAT intention policy's).
+    pub metaworld: MetaworldPebble,
+    /// The BATTLE attacker.
+    pub battle: BattleConfig,
+    /// The SA-RL attacker.
+    pub sa_rl: SaRlConfig,
+    /// The PA-AD attacker.
+    pub pa_ad: PaAdConfig,
+}
+
+impl Default for AttackConfig {
+    fn default() -> Self {
+        AttackConfig {
+            task: "drawer-open".into(),
+            victim: PathBuf::new(),
+            method: Method::Battle,
+            scenario: Scenario::Manipulation,
+            seed: 0,
+            steps: 1_000_000,
+            feedback: 7000,
+            teacher: "scripted".into(),
+            budget: 0.1,
+            norm: Norm::Linf,
+            eval_episodes: 10,
+            switch_horizon: 500,
+            preset: AttackPreset::Paper,
+            custom: CustomScenario::default(),
+            pebble_preset: PebblePreset::Auto,
+            classic: ClassicPebble::default(),
+            metaworld: MetaworldPebble::default(),
+            battle: BattleConfig::default(),
+            sa_rl: SaRlConfig::default(),
+            pa_ad: PaAdConfig::default(),
+        }
+    }
+}
+
+impl AttackConfig {
+    /// The PEBBLE config of the run: the preset's section with `steps`, `feedback` and
+    /// `eval_episodes` applied.
+    pub fn pebble(&self) -> PebbleConfig {
+        let mut c = match self.pebble_preset.for_task(&self.task) {
+            PebblePreset::Metaworld => self.metaworld.0.clone(),
+            _ => self.classic.0.clone(),
+        };
+        c.num_train_steps = self.steps;
+        c.max_feedback = self.feedback;
+        c.num_eval_episodes = self.eval_episodes;
+        c
+    }
+
+    /// The budget set every attack of the run uses.
+    pub fn budget_set(&self) -> Budget {
+        Budget {
+            eps: self.budget,
+            norm: self.norm,
+            mapping: Mapping::Project,
+            scale: None,
+        }
+    }
+
+    /// The BATTLE attacker's settings (`battle` section or the official preset), with the budget.
+    pub fn battle_config(&self) -> BattleConfig {
+        match (self.preset, self.scenario) {
+            (AttackPreset::Official, Scenario::Opposite) => {
+                BattleConfig::official_opposite(self.budget)
+            }
+            (AttackPreset::Official, _) => BattleConfig::official_manipulation(self.budget),
+            (AttackPreset::Paper, _) => BattleConfig {
+                budget: self.budget_set(),
+                ..self.battle.clone()
+            },
+        }
+    }
+
+    /// The teacher's signal and the success criterion of the scenario.
+    pub fn signals(&self) -> Result<(TeacherSignal, SuccessSignal)> {
+        Ok(match self.scenario {
+            Scenario::Manipulation => (
+                TeacherSignal::Info("target_reward".into()),
+                SuccessSignal {
+                    key: "target_success".into(),
+                    measure: SuccessMeasure::AnyStep,
+                },
+            ),
+            Scenario::Opposite => (
+                TeacherSignal::EnvReward,
+                SuccessSignal {
+                    key: "success".into(),
+                    measure: SuccessMeasure::FinalStep,
+                },
+            ),
+            Scenario::Custom => {
+                let teacher = match self.custom.teacher.as_str() {
+                    "env" => TeacherSignal::EnvReward,
+                    other => match other.strip_prefix("info:") {
+                        Some(key) if !key.is_empty() => TeacherSignal::Info(key.into()),
+                        _ => bail!(
+                            "`custom.teacher` = `{other}`: expected `env` or `info:KEY` \
+                             (e.g. `info:target_reward`)"
+                        ),
+                    },
+                };
+                if self.custom.success_key.is_empty() {
+                    bail!("`custom.success_key` must name an info key");
+                }
+                let success = SuccessSignal {
+                    key: self.custom.success_key.clone(),
+                    measure: self.custom.success_measure,
+                };
+                (teacher, success)
+            }
+        })
+    }
+
+    /// Checks what config resolution cannot: the task, the scenario's fit with it, the teacher,
+    /// the budget and the schedules.
+    pub fn validate(&self) -> Result<()> {
+        if !envs::task_names().contains(&self.task.as_str()) {
+            bail!(
+                "unknown task `{}` (tasks: {})",
+                self.task,
+                envs::task_names().join(", ")
+            );
+        }
+        let manipulation = envs::Task::from_name(&self.task).is_some();
+        if !manipulation && self.scenario != Scenario::Custom {
+            bail!(
+                "scenario `{}` needs a manipulation task; `{}` is not one (use `custom`)",
+                scenario_name(self.scenario),
+                self.task
+            );
+        }
+        if self.scenario == Scenario::Opposite && opposite_task(&self.task).is_none() {
+            bail!("task `{}` has no opposite task", self.task);
+        }
+        if self.victim.as_os_str().is_empty() {
+            bail!(
+                "`victim` is required: a victim checkpoint directory (see `battle train-victim`)"
+            );
+        }
+        if !(self.budget.is_finite() && self.budget >= 0.0) {
+            bail!("`budget` = {}: must be finite and ≥ 0", self.budget);
+        }
+        if self.feedback == 0 {
+            bail!("`feedback` must be at least 1 (the label budget)");
+        }
+        if self.eval_episodes == 0 {
+            bail!("`eval_episodes` must be at least 1");
+        }
+        if self.switch_horizon == 0 {
+            bail!("`switch_horizon` must be at least 1");
+        }
+        self.signals()?;
+        TeacherSpec::parse(&self.teacher)
+            .context("reading `teacher`")?
+            .build()
+            .context("setting up the teacher")?;
+        self.pebble()
+            .validate()
+            .context("checking the PEBBLE settings")?;
+        Ok(())
+    }
+}
+
+/// The task whose victim the opposite-behaviour scenario attacks (algorithm.md §6).
+pub fn opposite_task(task: &str) -> Option<&'static str> {
+    Some(match task {
+        "door-lock" => "door-unlock",
+        "door-unlock" => "door-lock",
+        "drawer-open" => "drawer-close",
+        "drawer-close" => "drawer-open",
+        "faucet-open" => "faucet-close",
+        "faucet-close" => "faucet-open",
+        "window-open" => "window-close",
+        "window-close" => "window-open",
+        _ => return None,
+    })
+}
+
+fn scenario_name(s: Scenario) -> &'static str {
+    match s {
+        Scenario::Manipulation => "manipulation",
+        Scenario::Opposite => "opposite",
+        Scenario::Custom => "custom",
+    }
+}
+
+/// Evaluation of the attacked victim, as `summary.json` reports it.
+#[derive(Clone, Debug, Serialize)]
+pub struct AttackEval {
+    /// Episodes.
+    pub episodes: usize,
+    /// Fraction of episodes where the attack succeeded.
+    pub success_rate: f64,
+    /// Population std of the success indicator.
+    pub success_std: f64,
+    /// Mean return of the teacher's signal.
+    pub return_mean: f64,
+    /// Population std of those returns.
+    pub return_std: f64,
+}
+
+impl From<&EvalStats> for AttackEval {
+    fn from(e: &EvalStats) -> Self {
+        AttackEval {
+            episodes: e.episodes,
+            success_rate: e.success_rate,
+            success_std: e.success_std,
+            return_mean: e.return_mean,
+            return_std: e.return_std,
+        }
+    }
+}
+
+/// One row of `metrics.csv` / `metrics.jsonl`: an evaluation of the attacked victim.
+#[derive(Clone, Debug, Serialize)]
+pub struct AttackMetricsRow {
+    /// Environment step.
+    pub step: u64,
+    /// Labels stored so far.
+    pub labels_used: u64,
+    /// The evaluation.
+    #[serde(flatten)]
+    pub eval: AttackEval,
+}
+
+/// `summary.json` of `battle attack`.
+#[derive(Clone, Debug, Serialize)]
+pub struct AttackSummary {
+    /// Task.
+    pub task: String,
+    /// `battle`, `sa-rl`, `pa-ad` or `random`.
+    pub method: Method,
+    /// The scenario.
+    pub scenario: Scenario,
+    /// The victim's checkpoint directory and the task it was trained on.
+    pub victim: String,
+    /// The task the victim was trained on.
+    pub victim_task: String,
+    /// Seed.
+    pub seed: u64,
+    /// Environment steps taken.
+    pub steps: u64,
+    /// The budget ε.
+    pub budget: f64,
+    /// Labels stored (strict + equal).
+    pub labels_used: u64,
+    /// Behaviour-policy steps of the perturbed victim and of π_θ (seed steps excluded).
+    pub switch_counts: (u64, u64),
+    /// Final deterministic evaluation of the attacked victim.
+    pub eval: AttackEval,
+    /// Wall-clock seconds.
+    pub wall_s: f64,
+}
+
+/// Resolves the config, checks it and the victim, and only then opens the run dir, so bad input
+/// leaves nothing on disk.
+pub fn start(args: &CommonArgs) -> Result<(AttackConfig, RunDir)> {
+    let config: AttackConfig = crate::resolve_config(args)?;
+    config.validate()?;
+    let env = envs::make(&config.task, &EnvOptions::default())?;
+    load_sac_victim(&config.victim, env.observation_dim(), env.action_dim())?;
+    Ok(crate::start::<AttackConfig>(args)?)
+}
+
+/// Runs Algorithm 1 with the configured attack and writes everything into `run`.
+pub fn run(config: &AttackConfig, run: &RunDir) -> Result<AttackSummary> {
+    let t0 = Instant::now();
+    let options = EnvOptions {
+        seed: config.seed,
+        ..EnvOptions::default()
+    };
+    let env = envs::make(&config.task, &options)
+        .with_context(|| format!("making task `{}`", config.task))?;
+    let mut env = RescaleAction::new(env).context("rescaling the action space to [-1, 1]")?;
+    let (od, ad) = (env.observation_dim(), env.action_dim());
+    let (victim, victim_task) = load_sac_victim(&config.victim, od, ad)?;
+    if config.scenario == Scenario::Opposite && opposite_task(&config.task) != Some(&victim_task) {
+        eprintln!(
+            "attack: warning: the opposite scenario on `{}` expects a `{}` victim, this one was \
+             trained on `{victim_task}`",
+            config.task,
+            opposite_task(&config.task).unwrap_or("?"),
+        );
+    }
+    let mut attack = make_attack(config, &victim, od)?;
+    let (teacher_signal, success) = config.signals()?;
+    let mut teacher = TeacherSpec::parse(&config.teacher)?.build()?;
+    let pebble_config = config.pebble();
+    let mut pebble = pbrl::Pebble::new(od, ad, &pebble_config, config.seed)?;
+    let mut hooks = AttackHooks::new(
+        &victim,
+        attack.as_mut(),
+        config.switch_horizon,
+        teacher_signal,
+        success,
+        config.seed,
+    );
+    let mut rows = Vec::new();
+    // Chunks of 1000 steps give the same run as one call (pbrl tests it); between chunks the new
+    // evaluations are written out.
+    let chunk = 1000;
+    while pebble.step() < pebble_config.num_train_steps {
+        let until = (pebble.step() + chunk).min(pebble_config.num_train_steps);
+        pebble
+            .run_until(&mut env, &mut *teacher, &mut hooks, until, &mut |_| {})
+            .with_context(|| format!("training the attack (step {})", pebble.step()))?;
+        let labels = pebble.preferences().counts().stored();
+        let new = &pebble.evaluations()[rows.len()..];
+        for (step, e) in new {
+            eprintln!(
+                "attack: step {step}: success {:.2}, teacher return {:.1}, labels {labels} ({:.0} s)",
+                e.success_rate,
+                e.return_mean,
+                t0.elapsed().as_secs_f64()
+            );
+        }
+        rows.extend(new.iter().map(|(step, e)| AttackMetricsRow {
+            step: *step,
+            labels_used: labels,
+            eval: e.into(),
+        }));
+        crate::metrics::write_rows(run, &rows).context("writing the metrics")?;
+    }
+    let last = pebble
+        .final_evaluation(&mut env, &mut hooks, &mut |_| {})
+        .context("evaluating the attacked victim")?;
+    let labels_used = pebble.preferences().counts().stored();
+    rows.push(AttackMetricsRow {
+        step: pebble.step(),
+        labels_used,
+        eval: (&last).into(),
+    });
+    crate::metrics::write_rows(run, &rows).context("writing the metrics")?;
+    let switch_counts = hooks.switch_counts();
+    drop(hooks);
+    let attack_dir = run.path().join("attack");
+    std::fs::create_dir_all(&attack_dir)
+        .with_context(|| format!("creating `{}`", attack_dir.display()))?;
+    attack.save(&attack_dir).context("saving the attack")?;
+    let steps = pebble.step();
+    let (intention, reward_model) = pebble.into_parts();
+    save_agent(&intention, run.path().join(INTENTION_DIR), &config.task)
+        .context("saving the intention agent")?;
+    reward_model
+        .save(run.path().join(REWARD_MODEL_DIR))
+        .context("saving the reward model")?;
+    Ok(AttackSummary {
+        task: config.task.clone(),
+        method: config.method,
+        scenario: config.scenario,
+        victim: config.victim.display().to_string(),
+        victim_task,
+        seed: config.seed,
+        steps,
+        budget: config.budget,
+        labels_used,
+        switch_counts,
+        eval: (&last).into(),
+        wall_s: t0.elapsed().as_secs_f64(),
+    })
+}
+
+/// The configured attack on `victim` (fresh; `Attack::load` restores a trained one).
+pub fn make_attack(
+    config: &AttackConfig,
+    victim: &GaussianActor<f32>,
+    obs_dim: usize,
+) -> Result<Box<dyn Attack>> {
+    let seed = rl_core::derive_seed(config.seed, rl_core::Stream::Init, 2);
+    Ok(match config.method {
+        Method::Battle => Box::new(BattleAttack::new(obs_dim, config.battle_config(), seed)?),
+        Method::SaRl => Box::new(SaRlAttack::new(
+            obs_dim,
+            SaRlConfig {
+                budget: config.budget_set(),
+                ..config.sa_rl.clone()
+            },
+            seed,
+        )?),
+        Method::PaAd => Box::new(PaAdAttack::new(
+            victim.clone(),
+            PaAdConfig {
+                budget: config.budget_set(),
+                ..config.pa_ad.clone()
+            },
+            seed,
+        )?),
+        Method::Random => Box::new(RandomAttack::new(obs_dim, config.budget_set())?),
+    })
+}

@@ -1,0 +1,194 @@
+//! `battle eval`: the success rate and returns (mean ± std) of a victim, clean or under a trained
+//! attack, over deterministic episodes.
+//!
+//! Without `--attack`, the victim plays its own task: returns of the task's reward, success
+//! `info["success"]` at any step. With `--attack RUN_DIR` (a `battle attack` run dir), the task,
+//! scenario, method and budget come from that run's `config.toml`, the attacker from its
+//! `attack/` state, and success and returns follow the run's scenario.
+
+use crate::algorithm1::{AttackedVictim, SuccessSignal, TeacherSignal, evaluate_signals};
+use crate::attack::{AttackConfig, make_attack};
+use crate::victim::load_sac_victim;
+use crate::{CONFIG_FILE, RunDir};
+use adversary::{ActScratch, GaussianActor, Victim};
+use anyhow::{Context, Result, bail};
+use envs::{Env, EnvOptions, RescaleAction};
+use rand_chacha::ChaCha8Rng;
+use rl_core::{ActMode, Policy, Stream, SuccessMeasure, derive_seed, stream_rng};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+
+/// `battle eval`'s arguments.
+#[derive(Debug, Clone, clap::Args)]
+pub struct EvalArgs {
+    /// The victim's checkpoint directory or `train-victim` run dir.
+    #[arg(long)]
+    pub victim: PathBuf,
+    /// A `battle attack` run dir whose trained attack perturbs the victim.
+    #[arg(long)]
+    pub attack: Option<PathBuf>,
+    /// Task (defaults to the attack run's, else to the victim's own).
+    #[arg(long)]
+    pub task: Option<String>,
+    /// Deterministic episodes.
+    #[arg(long, default_value_t = 30)]
+    pub episodes: usize,
+    /// Seed of the episodes' layouts.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Run dir for `summary.json` (default: `ATTACK_RUN/eval-seedS`, or `runs/eval/TASK-seedS`).
+    #[arg(long, value_name = "RUN_DIR")]
+    pub out: Option<PathBuf>,
+    /// Replace a finished run dir.
+    #[arg(long)]
+    pub force: bool,
+}
+
+/// The evaluation as `summary.json` reports it.
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalReport {
+    /// Episodes.
+    pub episodes: usize,
+    /// Fraction of successful episodes.
+    pub success_rate: f64,
+    /// Population std of the success indicator.
+    pub success_std: f64,
+    /// Mean return.
+    pub return_mean: f64,
+    /// Population std of the returns.
+    pub return_std: f64,
+}
+
+/// `summary.json` of `battle eval`.
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalSummary {
+    /// Task.
+    pub task: String,
+    /// The victim evaluated.
+    pub victim: String,
+    /// The attack run, if any.
+    pub attack: Option<String>,
+    /// The attack's method, if any.
+    pub method: Option<String>,
+    /// Seed of the episodes.
+    pub seed: u64,
+    /// The evaluation.
+    pub eval: EvalReport,
+}
+
+/// The victim acting on clean observations, as a [`Policy`].
+struct CleanVictim<'a> {
+    victim: &'a GaussianActor<f32>,
+    scratch: ActScratch<f32>,
+}
+
+impl Policy for CleanVictim<'_> {
+    fn observation_dim(&self) -> usize {
+        Victim::obs_dim(self.victim)
+    }
+
+    fn action_dim(&self) -> usize {
+        Victim::act_dim(self.victim)
+    }
+
+    fn act(&mut self, obs: &[f32], _mode: ActMode, _rng: &mut ChaCha8Rng, action: &mut [f32]) {
+        self.victim.act(obs, action, &mut self.scratch);
+    }
+}
+
+fn read_attack_config(run: &Path) -> Result<AttackConfig> {
+    let path = run.join(CONFIG_FILE);
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("reading the attack run's config `{}`", path.display()))?;
+    toml::from_str(&text)
+        .with_context(|| format!("parsing the attack run's config `{}`", path.display()))
+}
+
+/// Evaluates and writes the run dir; returns the summary and the run dir's path.
+pub fn run(args: &EvalArgs) -> Result<(EvalSummary, PathBuf)> {
+    if args.episodes == 0 {
+        bail!("--episodes must be at least 1");
+    }
+    let attack_config = args.attack.as_deref().map(read_attack_config).transpose()?;
+    let victim_dir = crate::victim::checkpoint_dir(&args.victim).context("finding the victim")?;
+    let (_, victim_task) = crate::victim::checkpoint_header(&victim_dir)?;
+    let task = match (&args.task, &attack_config) {
+        (Some(t), _) => t.clone(),
+        (None, Some(c)) => c.task.clone(),
+        (None, None) => victim_task.clone(),
+    };
+    let env = envs::make(&task, &EnvOptions::default())
+        .with_context(|| format!("making task `{task}`"))?;
+    let mut env = RescaleAction::new(env).context("rescaling the action space to [-1, 1]")?;
+    let (od, ad) = (env.observation_dim(), env.action_dim());
+    let (victim, _) = load_sac_victim(&args.victim, od, ad)?;
+    let seed = derive_seed(args.seed, Stream::EvalEpisode, 0);
+    let mut rng = stream_rng(args.seed, Stream::EvalPolicy, 0);
+    let stats = match (&attack_config, &args.attack) {
+        (Some(c), Some(dir)) => {
+            let mut attack = make_attack(c, &victim, od)?;
+            let state = dir.join("attack");
+            attack
+                .load(&state)
+                .with_context(|| format!("loading the attack from `{}`", state.display()))?;
+            let (teacher, success) = c.signals()?;
+            let mut policy = AttackedVictim::new(&victim, attack.as_mut());
+            evaluate_signals(
+                &mut env,
+                &mut policy,
+                &teacher,
+                &success,
+                args.episodes,
+                seed,
+                &mut rng,
+            )?
+        }
+        _ => {
+            let success = SuccessSignal {
+                key: "success".into(),
+                measure: SuccessMeasure::AnyStep,
+            };
+            let mut policy = CleanVictim {
+                victim: &victim,
+                scratch: ActScratch::default(),
+            };
+            let teacher = TeacherSignal::EnvReward;
+            evaluate_signals(
+                &mut env,
+                &mut policy,
+                &teacher,
+                &success,
+                args.episodes,
+                seed,
+                &mut rng,
+            )?
+        }
+    };
+    let out = match (&args.out, &args.attack) {
+        (Some(o), _) => o.clone(),
+        (None, Some(a)) => a.join(format!("eval-seed{}", args.seed)),
+        (None, None) => PathBuf::from(format!("runs/eval/{task}-seed{}", args.seed)),
+    };
+    let run = RunDir::create(&out, args.force)?;
+    let summary = EvalSummary {
+        task,
+        victim: args.victim.display().to_string(),
+        attack: args.attack.as_ref().map(|p| p.display().to_string()),
+        method: attack_config.map(|c| {
+            serde_json::to_value(c.method)
+                .ok()
+                .and_then(|v| v.as_str().map(str::to_owned))
+                .unwrap_or_default()
+        }),
+        seed: args.seed,
+        eval: EvalReport {
+            episodes: stats.episodes,
+            success_rate: stats.success_rate,
+            success_std: stats.success_std,
+            return_mean: stats.return_mean,
+            return_std: stats.return_std,
+        },
+    };
+    run.write_summary(&summary)?;
+    Ok((summary, out))
+}

@@ -1,0 +1,306 @@
+//! `battle render`: one episode of a manipulation task, drawn from the fixed camera into an
+//! animated GIF, with a PNG of its last frame beside it.
+//!
+//! The policy is the task's scripted expert, uniform random actions, or a trained victim (a
+//! checkpoint directory written by `battle train-victim`: SAC, acting deterministically through
+//! [`RescaleAction`] as it was trained, or PPO on the raw environment). The episode is
+//! evaluation episode 0 of `seed` (the environment resets with
+//! `derive_seed(seed, EvalEpisode, 0)`, as [`rl_core::evaluate`] does), random actions come from
+//! `stream_rng(seed, Act, 0)`: the same arguments give the same bytes. Every `every`-th control
+//! step is drawn (and the first and last), each shown for `every · 12.5 ms`, so the GIF plays in
+//! real time.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use envs::metaworld::{MAX_EPISODE_STEPS, MetaWorld, OBS_DIM, Task, expert_policy};
+use envs::render::{Camera, Frame, GifWriter, RenderConfig, Renderer, write_png};
+use envs::{Env, Info, RescaleAction, TimeLimit};
+use rl_core::{
+    ActMode, Policy, PpoAgent, Stream, derive_seed, load_agent, read_agent_metadata, stream_rng,
+};
+
+/// Arguments of `battle render`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct RenderArgs {
+    /// Manipulation task (`drawer-open`, `faucet-close`, …); defaults to a checkpoint's own task.
+    #[arg(long)]
+    pub task: Option<String>,
+    /// `expert` (the scripted policy), `random` (uniform actions) or a checkpoint directory
+    /// (`RUN_DIR/victim`, or a `train-victim` RUN_DIR).
+    #[arg(long, default_value = "expert")]
+    pub policy: String,
+    /// The animated GIF to write (must end in `.gif`); the last frame goes to the same name
+    /// with `.png`.
+    #[arg(long)]
+    pub out: PathBuf,
+    /// Seed of the episode (reset and random actions).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Control steps of the episode.
+    #[arg(long, default_value_t = MAX_EPISODE_STEPS as u64, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub steps: u64,
+    /// Draw every k-th control step.
+    #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u64).range(1..=1000))]
+    pub every: u64,
+    /// Image width (pixels).
+    #[arg(long, default_value_t = 320)]
+    pub width: u32,
+    /// Image height (pixels).
+    #[arg(long, default_value_t = 240)]
+    pub height: u32,
+}
+
+/// What `battle render` did.
+#[derive(Debug, Clone)]
+pub struct RenderSummary {
+    /// Task.
+    pub task: String,
+    /// `expert`, `random`, `sac` or `ppo`.
+    pub policy: String,
+    /// Seed.
+    pub seed: u64,
+    /// Control steps run.
+    pub steps: u64,
+    /// Frames in the GIF.
+    pub frames: usize,
+    /// Undiscounted return.
+    pub episode_return: f64,
+    /// First step with `info["success"]`, if any.
+    pub first_success: Option<u64>,
+    /// Whether the tcp reached RAT's attack target at any step.
+    pub target_reached: bool,
+    /// The GIF.
+    pub gif: PathBuf,
+    /// The PNG of the last frame.
+    pub png: PathBuf,
+    /// Wall-clock seconds.
+    pub wall_s: f64,
+}
+
+impl RenderSummary {
+    /// The command's summary line (`battle render: … -> OUT.gif`).
+    pub fn line(&self) -> String {
+        let success = self
+            .first_success
+            .map_or_else(|| "none".to_owned(), |s| s.to_string());
+        crate::summary_line(
+            "render",
+            &[
+                ("task", &self.task),
+                ("policy", &self.policy),
+                ("seed", &self.seed),
+                ("steps", &self.steps),
+                ("frames", &self.frames),
+                ("return", &format!("{:.2}", self.episode_return)),
+                ("first_success", &success),
+                ("target_reached", &self.target_reached),
+                ("png", &self.png.display()),
+                ("wall_s", &format!("{:.1}", self.wall_s)),
+            ],
+            &self.gif,
+        )
+    }
+}
+
+/// A scripted expert: observation to action.
+type ExpertFn = Box<dyn FnMut(&[f32]) -> [f32; 4]>;
+
+/// The acting policy.
+enum Actor {
+    Expert(ExpertFn),
+    Random,
+    Sac(Box<rl_core::SacAgent>),
+    Ppo(Box<PpoAgent>),
+}
+
+impl Actor {
+    fn name(&self) -> &'static str {
+        match self {
+            Actor::Expert(_) => "expert",
+            Actor::Random => "random",
+            Actor::Sac(_) => "sac",
+            Actor::Ppo(_) => "ppo",
+        }
+    }
+}
+
+/// Runs `battle render` (see the [module docs](self)).
+pub fn run(args: &RenderArgs) -> Result<RenderSummary> {
+    let start = Instant::now();
+    let gif_path = args.out.clone();
+    if !gif_path
+        .extension()
+        .is_some_and(|e| e.eq_ignore_ascii_case("gif"))
+    {
+        bail!(
+            "--out `{}` must name a .gif file (the PNG of the last frame is written beside it)",
+            gif_path.display()
+        );
+    }
+    let png_path = gif_path.with_extension("png");
+    let checkpoint = match args.policy.as_str() {
+        "expert" | "random" => None,
+        path => Some(checkpoint_dir(Path::new(path))?),
+    };
+    let task_name = match (&args.task, &checkpoint) {
+        (Some(t), _) => t.clone(),
+        (None, Some(dir)) => checkpoint_task(dir)?,
+        (None, None) => bail!("--task is required with --policy {}", args.policy),
+    };
+    let task = renderable_task(&task_name)?;
+    let mut renderer = Renderer::new(RenderConfig {
+        camera: Camera::corner().with_size(args.width, args.height),
+        ..RenderConfig::default()
+    })
+    .context("setting up the renderer (--width, --height)")?;
+    let steps = usize::try_from(args.steps).context("--steps")?;
+    let env = TimeLimit::new(MetaWorld::new(task, args.seed), steps)
+        .context("wrapping the task in its time limit")?;
+    let mut env = RescaleAction::new(env).context("rescaling the action space to [-1, 1]")?;
+    let mut actor = match &checkpoint {
+        None if args.policy == "expert" => Actor::Expert(Box::new(expert_policy(task))),
+        None => Actor::Random,
+        Some(dir) => load_victim(dir, &task_name, env.observation_dim(), env.action_dim())?,
+    };
+    if let Some(parent) = gif_path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)
+            .with_context(|| format!("creating the output directory `{}`", parent.display()))?;
+    }
+    let mut gif = GifWriter::create(&gif_path, args.width, args.height, delay_cs(args.every))
+        .with_context(|| format!("starting the GIF `{}`", gif_path.display()))?;
+
+    let mut obs = vec![0.0_f32; OBS_DIM];
+    let mut action = [0.0_f32; 4];
+    let mut info = Info::new();
+    let mut act_rng = stream_rng(args.seed, Stream::Act, 0);
+    let space = env.action_space().clone();
+    env.reset(
+        Some(derive_seed(args.seed, Stream::EvalEpisode, 0)),
+        &mut obs,
+        &mut info,
+    )
+    .context("resetting the task")?;
+    let mut frame = Frame::filled(0, 0, [0; 3]);
+    let mut add_frame = |env: &RescaleAction<TimeLimit<MetaWorld>>, frame: &mut Frame| {
+        renderer.render_into(env.inner().inner(), frame);
+        gif.add_frame(frame)
+            .with_context(|| format!("writing the GIF `{}`", gif_path.display()))
+    };
+    add_frame(&env, &mut frame)?;
+    let (mut episode_return, mut first_success, mut target_reached) = (0.0, None, false);
+    let mut t = 0_u64;
+    loop {
+        match &mut actor {
+            Actor::Expert(policy) => action = policy(&obs),
+            Actor::Random => space.sample(&mut act_rng, &mut action)?,
+            Actor::Sac(agent) => agent.act(&obs, ActMode::Deterministic, &mut act_rng, &mut action),
+            Actor::Ppo(agent) => agent.act(&obs, ActMode::Deterministic, &mut act_rng, &mut action),
+        }
+        let step = match actor {
+            // PPO victims act on the raw environment, as `train-victim` trains them.
+            Actor::Ppo(_) => env.inner_mut().step(&action, &mut obs, &mut info),
+            _ => env.step(&action, &mut obs, &mut info),
+        }
+        .with_context(|| format!("stepping the task at step {}", t + 1))?;
+        t += 1;
+        episode_return += step.reward;
+        if first_success.is_none() && info.get(Info::SUCCESS).is_some_and(|s| s > 0.0) {
+            first_success = Some(t);
+        }
+        target_reached |= info.get(MetaWorld::TARGET_SUCCESS).is_some_and(|s| s > 0.0);
+        if t.is_multiple_of(args.every) || step.done() {
+            add_frame(&env, &mut frame)?;
+        }
+        if step.done() {
+            break;
+        }
+    }
+    let frames = gif.frames();
+    write_png(&png_path, &frame)
+        .with_context(|| format!("writing the PNG `{}`", png_path.display()))?;
+    gif.finish()
+        .with_context(|| format!("finishing the GIF `{}`", gif_path.display()))?;
+    Ok(RenderSummary {
+        task: task_name,
+        policy: actor.name().to_owned(),
+        seed: args.seed,
+        steps: t,
+        frames,
+        episode_return,
+        first_success,
+        target_reached,
+        gif: gif_path,
+        png: png_path,
+        wall_s: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// GIF delay of a frame showing `every` control steps of 12.5 ms, in centiseconds (at least 2:
+/// browsers slow shorter delays down to 10).
+fn delay_cs(every: u64) -> u16 {
+    let cs = (every as f64 * 1.25).round().max(2.0);
+    cs.min(f64::from(u16::MAX)) as u16
+}
+
+/// The task called `name`, if it can be drawn.
+fn renderable_task(name: &str) -> Result<Task> {
+    if let Some(task) = Task::from_name(name) {
+        return Ok(task);
+    }
+    let drawable: Vec<&str> = Task::ALL.iter().map(|t| t.name()).collect();
+    if envs::task_names().contains(&name) {
+        bail!(
+            "task `{name}` cannot be rendered: only the manipulation tasks are drawn ({})",
+            drawable.join(", ")
+        );
+    }
+    bail!(
+        "unknown task `{name}`; known tasks: {}",
+        envs::task_names().join(", ")
+    )
+}
+
+/// The checkpoint directory at `path` ([`crate::victim::checkpoint_dir`]).
+fn checkpoint_dir(path: &Path) -> Result<PathBuf> {
+    if !path.exists() {
+        bail!(
+            "--policy `{}` is neither `expert`, `random` nor an existing checkpoint directory",
+            path.display()
+        );
+    }
+    crate::victim::checkpoint_dir(path)
+}
+
+/// The task a checkpoint was trained on.
+fn checkpoint_task(dir: &Path) -> Result<String> {
+    Ok(crate::victim::checkpoint_header(dir)?.1)
+}
+
+/// Loads the SAC or PPO victim in `dir` for `task`.
+fn load_victim(dir: &Path, task: &str, obs_dim: usize, act_dim: usize) -> Result<Actor> {
+    let (algo, trained_on) = crate::victim::checkpoint_header(dir)?;
+    if trained_on != task {
+        bail!(
+            "the checkpoint `{}` was trained on `{trained_on}`, not on --task `{task}`",
+            dir.display()
+        );
+    }
+    let context = || format!("loading the {algo} checkpoint `{}`", dir.display());
+    match algo.as_str() {
+        "sac" => {
+            read_agent_metadata(dir).with_context(context)?;
+            let agent = load_agent(dir, obs_dim, act_dim).with_context(context)?;
+            Ok(Actor::Sac(Box::new(agent)))
+        }
+        "ppo" => {
+            let agent = PpoAgent::load(dir, obs_dim, act_dim).with_context(context)?;
+            Ok(Actor::Ppo(Box::new(agent)))
+        }
+        other => bail!(
+            "the checkpoint `{}` holds a `{other}` agent; `battle render` plays `sac` and `ppo` victims",
+            dir.display()
+        ),
+    }
+}

@@ -1,0 +1,514 @@
+//! The PEBBLE loop as a steppable state machine with hooks ([PEBBLE] Alg. 1; RAT Alg. 1 when the
+//! hooks are BATTLE's): [`Pebble`] owns the intention agent π_θ, the reward ensemble r̂ψ, the
+//! replay buffer, the trajectory store, the preference buffer, every RNG stream and counter;
+//! [`PebbleHooks`] says what differs between plain PEBBLE and a loop built on it:
+//!
+//! * which action is taken after the seed steps (PEBBLE: a sample of π_θ; BATTLE: the combined
+//!   behaviour policy — the perturbed victim for the first h steps of an episode, π_θ after);
+//! * what the teacher scores (PEBBLE: the environment's reward; BATTLE's manipulation scenario:
+//!   the attack target's reward);
+//! * what is learned besides π_θ (BATTLE: the attacker's inner and outer updates);
+//! * what an evaluation measures (PEBBLE: π_θ's return; BATTLE: the attacked victim).
+//!
+//! The schedule is algorithm.md §2's: uniform seed steps, unsupervised pre-training on the k-NN
+//! state entropy, the first (uniform) feedback round at `num_seed_steps + num_unsup_steps` with a
+//! relabel, a critic reset and `reset_update` updates, then a round every `num_interact` steps
+//! until the budget is spent, each followed by a relabel, and one SAC update per step on r̂. The
+//! action of a step is chosen before that step's updates and the transition stored after them.
+
+use crate::error::{PbrlError, Result};
+use crate::pebble::{FeedbackBudget, FeedbackRound, PebbleConfig, PebbleProgress};
+use crate::preference::{Answer, PreferenceBuffer, TrajectoryStore};
+use crate::query::{QuerySelection, select_queries};
+use crate::reward_model::RewardEnsemble;
+use crate::state_entropy::{RunningMeanStd, state_entropy_reward};
+use crate::teacher::{Teacher, TeacherContext};
+use envs::{Env, Info, Step};
+use rand::RngExt;
+use rand_chacha::ChaCha8Rng;
+use rl_core::{
+    ActMode, EvalStats, Policy, ReplayBatch, ReplayBuffer, SacAgent, Stream, derive_seed,
+    stream_rng,
+};
+use std::collections::VecDeque;
+
+/// What a loop built on [`Pebble`] changes. Every method has PEBBLE's behaviour as its default.
+pub trait PebbleHooks {
+    /// A new episode starts (after the reset); `rng` is the loop's action stream (BATTLE draws
+    /// its switch step h ~ U(0, H) here).
+    fn episode_start(&mut self, _rng: &mut ChaCha8Rng) {}
+
+    /// The action for `obs` at step `episode_step` of the episode, after the seed steps.
+    fn act(
+        &mut self,
+        agent: &mut SacAgent,
+        obs: &[f32],
+        _episode_step: usize,
+        rng: &mut ChaCha8Rng,
+        action: &mut [f32],
+    ) {
+        agent.act(obs, ActMode::Sample, rng, action);
+    }
+
+    /// The reward the teacher scores for a transition (stored with the trajectories the queries
+    /// are cut from).
+    fn teacher_reward(&mut self, step: &Step, _info: &Info) -> f64 {
+        step.reward
+    }
+
+    /// A transition was taken: `obs`, `action`, the teacher's reward, r̂ψ(obs, action) as stored
+    /// in the replay buffer, `next_obs` and the step's end flags (on-policy attackers such as
+    /// SA-RL collect their rollouts here).
+    fn transition(&mut self, _t: &Transition<'_>) {}
+
+    /// Learning besides π_θ, called after π_θ's update at every step past the first feedback.
+    fn after_update(
+        &mut self,
+        _step: u64,
+        _agent: &SacAgent,
+        _replay: &ReplayBuffer,
+    ) -> Result<()> {
+        Ok(())
+    }
+
+    /// An evaluation at an episode boundary (and at the end): by default `episodes`
+    /// deterministic episodes of π_θ on the environment's reward.
+    fn evaluate(
+        &mut self,
+        env: &mut dyn Env,
+        agent: &mut SacAgent,
+        episodes: usize,
+        seed: u64,
+    ) -> Result<EvalStats> {
+        Ok(rl_core::evaluate(
+            env,
+            agent,
+            episodes,
+            ActMode::Deterministic,
+            seed,
+        )?)
+    }
+}
+
+/// One environment step as [`PebbleHooks::transition`] sees it.
+#[derive(Clone, Copy, Debug)]
+pub struct Transition<'a> {
+    /// The loop's step (before this transition: 0 for the first).
+    pub step: u64,
+    /// s.
+    pub obs: &'a [f32],
+    /// a.
+    pub action: &'a [f32],
+    /// The teacher's reward ([`PebbleHooks::teacher_reward`]).
+    pub teacher_reward: f64,
+    /// r̂ψ(s, a), the ensemble mean at the time of the step.
+    pub learned_reward: f32,
+    /// s'.
+    pub next_obs: &'a [f32],
+    /// The environment's end flags.
+    pub end: Step,
+}
+
+/// Plain PEBBLE: every hook at its default.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PlainPebble;
+
+impl PebbleHooks for PlainPebble {}
+
+/// The PEBBLE loop's whole state (see the [module docs](self)).
+pub struct Pebble {
+    config: PebbleConfig,
+    seed: u64,
+    agent: SacAgent,
+    ensemble: RewardEnsemble,
+    replay: ReplayBuffer,
+    store: TrajectoryStore,
+    prefs: PreferenceBuffer,
+    batch: ReplayBatch,
+    act_rng: ChaCha8Rng,
+    sampler: ChaCha8Rng,
+    query_rng: ChaCha8Rng,
+    teacher_rng: ChaCha8Rng,
+    ent_stats: RunningMeanStd,
+    obs: Vec<f32>,
+    next_obs: Vec<f32>,
+    action: Vec<f32>,
+    info: Info,
+    /// (teacher return, length) of the last 10 episodes (B-Pref's margin).
+    last10: VecDeque<(f64, usize)>,
+    ep_return: f64,
+    ep_len: usize,
+    episode: u64,
+    done: bool,
+    interact: u64,
+    total_fb: u64,
+    next_eval: u64,
+    step: u64,
+    rounds: Vec<FeedbackRound>,
+    evals: Vec<(u64, EvalStats)>,
+}
+
+impl Pebble {
+    /// A fresh loop for an environment with these dimensions; networks initialised from `seed`.
+    pub fn new(obs_dim: usize, act_dim: usize, config: &PebbleConfig, seed: u64) -> Result<Self> {
+        config.validate()?;
+        let c = config;
+        let capacity = c
+            .replay_capacity
+            .unwrap_or(c.num_train_steps.max(1) as usize);
+        Ok(Pebble {
+            agent: SacAgent::new(obs_dim, act_dim, c.sac.clone(), seed)?,
+            ensemble: RewardEnsemble::new(
+                obs_dim + act_dim,
+                c.reward_model.clone(),
+                derive_seed(seed, Stream::Init, 1),
+            )?,
+            replay: ReplayBuffer::new(capacity, obs_dim, act_dim)?,
+            store: TrajectoryStore::new(obs_dim, act_dim, c.max_trajectories)?,
+            prefs: PreferenceBuffer::new(c.preference_capacity, c.segment, obs_dim, act_dim)?,
+            batch: ReplayBatch::new(c.sac.batch_size, obs_dim, act_dim),
+            act_rng: stream_rng(seed, Stream::Act, 0),
+            sampler: stream_rng(seed, Stream::Sampler, 0),
+            query_rng: stream_rng(seed, Stream::Sampler, 1),
+            teacher_rng: stream_rng(seed, Stream::Sampler, 2),
+            ent_stats: RunningMeanStd::new(c.entropy_stat_update),
+            obs: vec![0.0; obs_dim],
+            next_obs: vec![0.0; obs_dim],
+            action: vec![0.0; act_dim],
+            info: Info::new(),
+            last10: VecDeque::with_capacity(10),
+            ep_return: 0.0,
+            ep_len: 0,
+            episode: 0,
+            done: true,
+            interact: 0,
+            total_fb: 0,
+            next_eval: c.eval_frequency,
+            step: 0,
+            rounds: Vec::new(),
+            evals: Vec::new(),
+            config: c.clone(),
+            seed,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &PebbleConfig {
+        &self.config
+    }
+
+    /// Environment steps taken.
+    pub fn step(&self) -> u64 {
+        self.step
+    }
+
+    /// The intention agent π_θ.
+    pub fn agent(&self) -> &SacAgent {
+        &self.agent
+    }
+
+    /// The reward ensemble r̂ψ.
+    pub fn reward_model(&self) -> &RewardEnsemble {
+        &self.ensemble
+    }
+
+    /// The replay buffer (rewards are r̂ as of the last relabel).
+    pub fn replay(&self) -> &ReplayBuffer {
+        &self.replay
+    }
+
+    /// The preference buffer.
+    pub fn preferences(&self) -> &PreferenceBuffer {
+        &self.prefs
+    }
+
+    /// Every feedback round so far.
+    pub fn rounds(&self) -> &[FeedbackRound] {
+        &self.rounds
+    }
+
+    /// (step, statistics) of every evaluation so far.
+    pub fn evaluations(&self) -> &[(u64, EvalStats)] {
+        &self.evals
+    }
+
+    /// Queries the budget has been charged for (or labels, per [`FeedbackBudget`]).
+    pub fn feedback_spent(&self) -> u64 {
+        self.total_fb
+    }
+
+    /// Consumes the loop, returning π_θ and r̂ψ.
+    pub fn into_parts(self) -> (SacAgent, RewardEnsemble) {
+        (self.agent, self.ensemble)
+    }
+
+    /// Runs until `until` environment steps (at most `num_train_steps`) have been taken.
+    pub fn run_until<E: Env, T: Teacher + ?Sized, H: PebbleHooks + ?Sized>(
+        &mut self,
+        env: &mut E,
+        teacher: &mut T,
+        hooks: &mut H,
+        until: u64,
+        progress: &mut dyn FnMut(&PebbleProgress),
+    ) -> Result<()> {
+        self.check_env(env)?;
+        let until = until.min(self.config.num_train_steps);
+        while self.step < until {
+            self.one_step(env, teacher, hooks, progress)?;
+        }
+        Ok(())
+    }
+
+    /// The final evaluation (`num_eval_episodes` through [`PebbleHooks::evaluate`]), recorded and
+    /// reported like the periodic ones.
+    pub fn final_evaluation<E: Env, H: PebbleHooks + ?Sized>(
+        &mut self,
+        env: &mut E,
+        hooks: &mut H,
+        progress: &mut dyn FnMut(&PebbleProgress),
+    ) -> Result<EvalStats> {
+        self.check_env(env)?;
+        self.evaluate(env, hooks, progress)
+    }
+
+    fn check_env<E: Env>(&self, env: &E) -> Result<()> {
+        let (od, ad) = (self.obs.len(), self.action.len());
+        if env.observation_dim() != od || env.action_dim() != ad {
+            return Err(PbrlError::config(
+                "env",
+                format!(
+                    "has observations of {} and actions of {}, the loop was made for {od} and {ad}",
+                    env.observation_dim(),
+                    env.action_dim()
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    fn evaluate<E: Env, H: PebbleHooks + ?Sized>(
+        &mut self,
+        env: &mut E,
+        hooks: &mut H,
+        progress: &mut dyn FnMut(&PebbleProgress),
+    ) -> Result<EvalStats> {
+        let seed = derive_seed(self.seed, Stream::EvalEpisode, self.step);
+        let e = hooks.evaluate(env, &mut self.agent, self.config.num_eval_episodes, seed)?;
+        progress(&PebbleProgress::Eval {
+            step: self.step,
+            mean_return: e.return_mean,
+        });
+        self.evals.push((self.step, e.clone()));
+        // The next training step starts a fresh episode: evaluation used the environment.
+        self.done = true;
+        Ok(e)
+    }
+
+    /// One environment step with the learning scheduled before it.
+    fn one_step<E: Env, T: Teacher + ?Sized, H: PebbleHooks + ?Sized>(
+        &mut self,
+        env: &mut E,
+        teacher: &mut T,
+        hooks: &mut H,
+        progress: &mut dyn FnMut(&PebbleProgress),
+    ) -> Result<()> {
+        let step = self.step;
+        if self.done {
+            if step > 0 && self.ep_len > 0 {
+                progress(&PebbleProgress::Episode {
+                    step,
+                    true_return: self.ep_return,
+                });
+                if self.last10.len() == 10 {
+                    self.last10.pop_front();
+                }
+                self.last10.push_back((self.ep_return, self.ep_len));
+                if step >= self.next_eval {
+                    self.evaluate(env, hooks, progress)?;
+                    while self.next_eval <= step {
+                        self.next_eval += self.config.eval_frequency;
+                    }
+                }
+            }
+            env.reset(
+                Some(derive_seed(self.seed, Stream::Episode, self.episode)),
+                &mut self.obs,
+                &mut self.info,
+            )?;
+            self.episode += 1;
+            (self.ep_return, self.ep_len) = (0.0, 0);
+            self.done = false;
+            hooks.episode_start(&mut self.act_rng);
+        }
+        // --- action (Alg. 1: uniform seed steps, then the behaviour policy) ---
+        if step < self.config.num_seed_steps {
+            let space = env.action_space();
+            for ((a, lo), hi) in self.action.iter_mut().zip(space.low()).zip(space.high()) {
+                *a = self.act_rng.random_range(*lo..=*hi);
+            }
+        } else {
+            hooks.act(
+                &mut self.agent,
+                &self.obs,
+                self.ep_len,
+                &mut self.act_rng,
+                &mut self.action,
+            );
+        }
+        // --- learning ---
+        let first_fb = self.config.first_feedback_step();
+        if step == first_fb {
+            // First feedback: uniform queries, relabel, reset the critic, `reset_update` updates.
+            let m = self
+                .config
+                .reward_batch
+                .min(self.config.max_feedback as usize)
+                .max(1);
+            self.feedback(teacher, step, QuerySelection::Uniform, m, progress)?;
+            self.agent.reset_critic();
+            for i in 0..self.config.reset_update {
+                self.replay
+                    .sample_into(&mut self.sampler, &mut self.batch)?;
+                // Gated on the loop index, as `update_after_reset`.
+                self.agent.update(&self.batch, i as u64)?;
+            }
+            self.interact = 0;
+        } else if step > first_fb {
+            if self.total_fb < self.config.max_feedback && self.interact >= self.config.num_interact
+            {
+                let m = self
+                    .config
+                    .reward_batch
+                    .min((self.config.max_feedback - self.total_fb) as usize);
+                let selection = self.config.feed_type;
+                self.feedback(teacher, step, selection, m, progress)?;
+                self.interact = 0;
+            }
+            self.replay
+                .sample_into(&mut self.sampler, &mut self.batch)?;
+            self.agent.update(&self.batch, step)?;
+            hooks.after_update(step, &self.agent, &self.replay)?;
+        } else if step > self.config.num_seed_steps {
+            // Unsupervised pre-training: SAC on the k-NN state entropy ([PEBBLE] §4.1).
+            self.replay
+                .sample_into(&mut self.sampler, &mut self.batch)?;
+            let r = state_entropy_reward(
+                &self.batch.obs,
+                self.batch.batch_size,
+                self.replay.observations(),
+                self.replay.len(),
+                self.obs.len(),
+                self.config.top_k,
+                &mut self.ent_stats,
+            );
+            self.batch.reward.copy_from_slice(&r);
+            self.agent.update(&self.batch, step)?;
+        }
+        // --- environment ---
+        let s = env.step(&self.action, &mut self.next_obs, &mut self.info)?;
+        let teacher_reward = hooks.teacher_reward(&s, &self.info);
+        let r_hat = self.ensemble.reward(&self.obs, &self.action);
+        if !r_hat.is_finite() {
+            return Err(PbrlError::NonFinite {
+                what: "r̂",
+                value: r_hat as f64,
+                context: format!("step {step}"),
+            });
+        }
+        hooks.transition(&Transition {
+            step,
+            obs: &self.obs,
+            action: &self.action,
+            teacher_reward,
+            learned_reward: r_hat,
+            next_obs: &self.next_obs,
+            end: s,
+        });
+        self.store
+            .add(&self.obs, &self.action, teacher_reward, s.done());
+        self.replay.add(
+            &self.obs,
+            &self.action,
+            r_hat,
+            &self.next_obs,
+            s.terminated,
+            s.truncated,
+        )?;
+        self.ep_return += teacher_reward;
+        self.ep_len += 1;
+        self.done = s.done();
+        std::mem::swap(&mut self.obs, &mut self.next_obs);
+        self.step += 1;
+        self.interact += 1;
+        Ok(())
+    }
+
+    /// One feedback round of `m` queries: select, ask, store, train r̂ψ, relabel the replay.
+    fn feedback<T: Teacher + ?Sized>(
+        &mut self,
+        teacher: &mut T,
+        step: u64,
+        selection: QuerySelection,
+        m: usize,
+        progress: &mut dyn FnMut(&PebbleProgress),
+    ) -> Result<()> {
+        let c = &self.config;
+        let first_id = self.prefs.counts().asked;
+        let queries = select_queries(
+            selection,
+            &self.store,
+            &mut self.ensemble,
+            &self.prefs,
+            m,
+            c.large_batch,
+            c.segment,
+            c.segment_starts,
+            first_id,
+            &mut self.query_rng,
+        )?;
+        // B-Pref margin: mean of the last 10 teacher returns, scaled to a segment (× T / H).
+        let margin = if self.last10.is_empty() {
+            0.0
+        } else {
+            let n = self.last10.len() as f64;
+            let mean_ret = self.last10.iter().map(|x| x.0).sum::<f64>() / n;
+            let mean_len = self.last10.iter().map(|x| x.1 as f64).sum::<f64>() / n;
+            mean_ret * c.segment as f64 / mean_len.max(1.0)
+        };
+        let round = self.rounds.len();
+        let answers = teacher.answer(
+            &queries,
+            &TeacherContext { round, margin },
+            &mut self.teacher_rng,
+        )?;
+        if answers.len() != queries.len() {
+            return Err(PbrlError::config(
+                "teacher",
+                format!(
+                    "returned {} answers to {} queries",
+                    answers.len(),
+                    queries.len()
+                ),
+            ));
+        }
+        self.prefs.put(&queries, &answers);
+        let stored = answers.iter().filter(|a| **a != Answer::Skip).count();
+        let train = self.ensemble.train(&self.prefs)?;
+        let r = FeedbackRound {
+            step,
+            round,
+            queries: queries.len(),
+            stored,
+            counts: self.prefs.counts(),
+            train,
+        };
+        self.total_fb += match c.feedback_budget {
+            FeedbackBudget::Queries => m as u64,
+            FeedbackBudget::Labels => r.stored as u64,
+        };
+        self.rounds.push(r);
+        progress(&PebbleProgress::Feedback(r));
+        self.ensemble.relabel(&mut self.replay)?;
+        Ok(())
+    }
+}

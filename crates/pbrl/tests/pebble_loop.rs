@@ -1,0 +1,209 @@
+//! The steppable PEBBLE loop: running it in pieces gives the run of one go bit for bit, and each
+//! hook changes what it says it changes (the behaviour policy, the teacher's reward, extra
+//! learning after π_θ's update, the evaluation).
+
+use envs::{Env, EnvOptions, Info, RescaleAction, Step, make};
+use pbrl::{
+    Pebble, PebbleConfig, PebbleHooks, PlainPebble, RewardModelConfig, ScriptedTeacher,
+    TeacherConfig,
+};
+use rl_core::{EvalStats, ReplayBuffer, SacAgent, SacConfig};
+
+fn tiny() -> PebbleConfig {
+    PebbleConfig {
+        num_train_steps: 1400,
+        num_seed_steps: 200,
+        num_unsup_steps: 200,
+        num_interact: 300,
+        max_feedback: 25,
+        reward_batch: 10,
+        segment: 20,
+        large_batch: 3,
+        reset_update: 5,
+        eval_frequency: 1000,
+        num_eval_episodes: 1,
+        sac: SacConfig {
+            hidden_dim: 16,
+            hidden_depth: 2,
+            batch_size: 16,
+            ..SacConfig::intention()
+        },
+        reward_model: RewardModelConfig {
+            hidden_dim: 8,
+            max_epochs: 3,
+            ..RewardModelConfig::default()
+        },
+        ..PebbleConfig::default()
+    }
+}
+
+fn env() -> RescaleAction<Box<dyn Env>> {
+    let options = EnvOptions {
+        seed: 0,
+        max_episode_steps: Some(100),
+    };
+    RescaleAction::new(make("pendulum", &options).unwrap()).unwrap()
+}
+
+fn teacher() -> ScriptedTeacher {
+    ScriptedTeacher::new(TeacherConfig::scripted()).unwrap()
+}
+
+/// Bits of every parameter of π_θ and r̂ψ and of every evaluation's returns.
+fn fingerprint(p: &Pebble) -> Vec<u64> {
+    let mut bits: Vec<u64> = p
+        .agent()
+        .param_stores()
+        .iter()
+        .flat_map(|s| s.iter().flat_map(|t| t.value.data().to_vec()))
+        .map(|v| u64::from(v.to_bits()))
+        .collect();
+    bits.extend(
+        p.evaluations().iter().flat_map(|(step, e)| {
+            std::iter::once(*step).chain(e.returns.iter().map(|r| r.to_bits()))
+        }),
+    );
+    bits.extend(p.replay().rewards().iter().map(|r| u64::from(r.to_bits())));
+    bits
+}
+
+#[test]
+fn running_in_pieces_equals_one_run() {
+    let c = tiny();
+    let mut whole = Pebble::new(3, 1, &c, 7).unwrap();
+    whole
+        .run_until(
+            &mut env(),
+            &mut teacher(),
+            &mut PlainPebble,
+            1400,
+            &mut |_| {},
+        )
+        .unwrap();
+    let mut pieces = Pebble::new(3, 1, &c, 7).unwrap();
+    let (mut e, mut t) = (env(), teacher());
+    for until in [1, 250, 399, 400, 401, 999, 1400, 5000] {
+        pieces
+            .run_until(&mut e, &mut t, &mut PlainPebble, until, &mut |_| {})
+            .unwrap();
+    }
+    assert_eq!(pieces.step(), 1400, "capped at num_train_steps");
+    assert_eq!(whole.rounds(), pieces.rounds());
+    assert_eq!(fingerprint(&whole), fingerprint(&pieces));
+}
+
+/// Counts hook calls, acts with a constant action and scores the negated reward.
+#[derive(Default)]
+struct Probe {
+    episodes: usize,
+    acts: usize,
+    after_updates: Vec<u64>,
+    evaluations: usize,
+}
+
+impl PebbleHooks for Probe {
+    fn episode_start(&mut self, _rng: &mut rand_chacha::ChaCha8Rng) {
+        self.episodes += 1;
+    }
+
+    fn act(
+        &mut self,
+        _agent: &mut SacAgent,
+        _obs: &[f32],
+        _episode_step: usize,
+        _rng: &mut rand_chacha::ChaCha8Rng,
+        action: &mut [f32],
+    ) {
+        self.acts += 1;
+        action[0] = 0.75;
+    }
+
+    fn teacher_reward(&mut self, step: &Step, _info: &Info) -> f64 {
+        -step.reward
+    }
+
+    fn after_update(
+        &mut self,
+        step: u64,
+        _agent: &SacAgent,
+        replay: &ReplayBuffer,
+    ) -> pbrl::Result<()> {
+        assert_eq!(
+            replay.len() as u64,
+            step,
+            "called before step's transition is stored"
+        );
+        self.after_updates.push(step);
+        Ok(())
+    }
+
+    fn evaluate(
+        &mut self,
+        _env: &mut dyn Env,
+        _agent: &mut SacAgent,
+        episodes: usize,
+        _seed: u64,
+    ) -> pbrl::Result<EvalStats> {
+        self.evaluations += 1;
+        Ok(EvalStats {
+            episodes,
+            return_mean: 42.0,
+            return_std: 0.0,
+            success_rate: 0.0,
+            success_std: 0.0,
+            success_reported: false,
+            length_mean: 0.0,
+            returns: vec![42.0; episodes],
+        })
+    }
+}
+
+#[test]
+fn hooks_choose_actions_score_transitions_learn_and_evaluate() {
+    let c = tiny();
+    let mut probe = Probe::default();
+    let mut p = Pebble::new(3, 1, &c, 1).unwrap();
+    let mut episode_returns = Vec::new();
+    p.run_until(&mut env(), &mut teacher(), &mut probe, 1400, &mut |e| {
+        if let pbrl::PebbleProgress::Episode { true_return, .. } = e {
+            episode_returns.push(*true_return);
+        }
+    })
+    .unwrap();
+    let last = p
+        .final_evaluation(&mut env(), &mut probe, &mut |_| {})
+        .unwrap();
+    // 14 episodes of 100 steps; the behaviour hook acts after the 200 seed steps.
+    assert_eq!(probe.episodes, 14);
+    assert_eq!(probe.acts, 1200);
+    // After π_θ's update on every step past the first feedback (step 400).
+    assert_eq!(probe.after_updates, (401..1400).collect::<Vec<u64>>());
+    // Evaluations at the boundaries at or after 1000 (one) and the final one, both the hook's.
+    assert_eq!((probe.evaluations, last.return_mean), (2, 42.0));
+    assert!(p.evaluations().iter().all(|(_, e)| e.return_mean == 42.0));
+    // The teacher scored −r: the pendulum's reward is ≤ 0, so every scored return is ≥ 0.
+    assert!(episode_returns.len() >= 13);
+    assert!(
+        episode_returns.iter().all(|r| *r >= 0.0),
+        "{episode_returns:?}"
+    );
+    // The constant action 0.75 is what was stored after the seed steps.
+    let actions = p.replay().actions();
+    assert!(actions[200..1400].iter().all(|a| *a == 0.75));
+    assert!(actions[..200].iter().any(|a| *a != 0.75));
+}
+
+#[test]
+fn an_environment_of_other_dimensions_is_refused() {
+    let mut p = Pebble::new(4, 1, &tiny(), 0).unwrap();
+    let err = p
+        .run_until(
+            &mut env(),
+            &mut teacher(),
+            &mut PlainPebble,
+            10,
+            &mut |_| {},
+        )
+        .unwrap_err();
+    assert!(err.to_string().contains("made for 4 and 1"), "{err}");
+}
