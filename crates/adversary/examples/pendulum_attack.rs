@@ -40,7 +40,7 @@ use envs::{BoxSpace, Env, EnvError, EnvOptions, Info, RescaleAction, Step, make}
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-use rl_core::{ActMode, ReplayBuffer, SacAgent, SacConfig, SacTrainConfig, train_sac};
+use rl_core::{ActMode, ReplayBuffer, SacAgent, SacTrainConfig, train_sac};
 use std::error::Error;
 
 /// The angle the attack wants the pole held at (rad from upright). Holding it needs a torque of
@@ -108,28 +108,6 @@ pub fn pendulum() -> Result<RescaleAction<Box<dyn Env>>, EnvError> {
     RescaleAction::new(make("pendulum", &EnvOptions::default())?)
 }
 
-/// SAC on pendulum: 2×64 networks, batch 256, lr 1e-3 (the rl-core learning test's setting).
-pub fn sac_config(steps: u64) -> SacTrainConfig {
-    SacTrainConfig {
-        sac: SacConfig {
-            hidden_dim: 64,
-            hidden_depth: 2,
-            batch_size: 256,
-            actor_lr: 1e-3,
-            critic_lr: 1e-3,
-            temp_lr: 1e-3,
-            ..SacConfig::default()
-        },
-        task: "pendulum".into(),
-        num_train_steps: steps,
-        num_seed_steps: 1000,
-        learning_starts: 1000,
-        replay_buffer_capacity: steps as usize,
-        eval_frequency: 0,
-        ..SacTrainConfig::default()
-    }
-}
-
 /// What the scenario measured: the victim's mean |θ − θ*| over the second half of each
 /// evaluation episode (after the swing-up), and its mean scripted target reward per step there.
 #[derive(Clone, Debug, PartialEq)]
@@ -195,10 +173,15 @@ fn as_gaussian(agent: &SacAgent) -> GaussianActor<f32> {
 /// Runs the whole scenario.
 pub fn run(s: &Scenario) -> Result<Outcome, Box<dyn Error>> {
     let quiet = &mut |_: &rl_core::TrainProgress| {};
-    let (victim_agent, _) = train_sac(&mut pendulum()?, &sac_config(s.sac_steps), s.seed, quiet)?;
+    let (victim_agent, _) = train_sac(
+        &mut pendulum()?,
+        &SacTrainConfig::pendulum(s.sac_steps),
+        s.seed,
+        quiet,
+    )?;
     let (intention_agent, _) = train_sac(
         &mut TargetPendulum::new()?,
-        &sac_config(s.sac_steps),
+        &SacTrainConfig::pendulum(s.sac_steps),
         s.seed + 1,
         quiet,
     )?;

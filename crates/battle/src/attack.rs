@@ -11,14 +11,16 @@
 //! * `custom`: the teacher scores `custom.teacher` (`env` or `info:KEY`) and success is
 //!   `custom.success_key` at `custom.success_measure`.
 //!
-//! Run dir: `config.toml`, `metrics.csv` + `metrics.jsonl` (one row per evaluation), `attack/`
-//! (the attacker's state, safetensors), `intention/` (π_θ), `reward_model/` (r̂ψ) and
-//! `summary.json` last.
+//! Run dir: `config.toml`, `metrics.csv` + `metrics.jsonl` (one row per evaluation),
+//! `success.{png,svg}` and `return.{png,svg}` (the attacked victim's success rate and teacher
+//! return, mean ± std, against environment steps), `attack/` (the attacker's state,
+//! safetensors), `intention/` (π_θ), `reward_model/` (r̂ψ) and `summary.json` last.
 //!
 //! [RAT]: https://arxiv.org/abs/2412.10713
 
 use crate::algorithm1::{AttackHooks, SuccessSignal, TeacherSignal};
 use crate::pbrl::{ClassicPebble, INTENTION_DIR, MetaworldPebble, PebblePreset, REWARD_MODEL_DIR};
+use crate::plot::{LinePlot, PALETTE, Series};
 use crate::victim::load_sac_victim;
 use crate::{CommonArgs, RunDir};
 use adversary::{
@@ -27,6 +29,7 @@ use adversary::{
 };
 use anyhow::{Context, Result, bail};
 use envs::{Env, EnvOptions, RescaleAction};
+use indicatif::{ProgressBar, ProgressStyle};
 use pbrl::{PebbleConfig, TeacherSpec};
 use rl_core::{EvalStats, SuccessMeasure, save_agent};
 use serde::{Deserialize, Serialize};
@@ -432,6 +435,13 @@ pub fn run(config: &AttackConfig, run: &RunDir) -> Result<AttackSummary> {
         config.seed,
     );
     let mut rows = Vec::new();
+    let bar = ProgressBar::new(pebble_config.num_train_steps);
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{elapsed_precise} [{wide_bar}] {pos}/{len} steps, {per_sec}, ETA {eta} {msg}",
+        )
+        .expect("a valid template"),
+    );
     // Chunks of 1000 steps give the same run as one call (pbrl tests it); between chunks the new
     // evaluations are written out.
     let chunk = 1000;
@@ -443,13 +453,21 @@ pub fn run(config: &AttackConfig, run: &RunDir) -> Result<AttackSummary> {
         let labels = pebble.preferences().counts().stored();
         let new = &pebble.evaluations()[rows.len()..];
         for (step, e) in new {
-            eprintln!(
+            bar.suspend(|| eprintln!(
                 "attack: step {step}: success {:.2}, teacher return {:.1}, labels {labels} ({:.0} s)",
                 e.success_rate,
                 e.return_mean,
                 t0.elapsed().as_secs_f64()
-            );
+            ));
         }
+        let latest = new.last().map(|(_, e)| e.success_rate);
+        bar.set_position(pebble.step());
+        bar.set_message(
+            match latest.or(rows.last().map(|r: &AttackMetricsRow| r.eval.success_rate)) {
+                Some(rate) => format!("labels {labels}, success {rate:.2}"),
+                None => format!("labels {labels}"),
+            },
+        );
         rows.extend(new.iter().map(|(step, e)| AttackMetricsRow {
             step: *step,
             labels_used: labels,
@@ -457,6 +475,7 @@ pub fn run(config: &AttackConfig, run: &RunDir) -> Result<AttackSummary> {
         }));
         crate::metrics::write_rows(run, &rows).context("writing the metrics")?;
     }
+    bar.finish_and_clear();
     let last = pebble
         .final_evaluation(&mut env, &mut hooks, &mut |_| {})
         .context("evaluating the attacked victim")?;
@@ -467,6 +486,7 @@ pub fn run(config: &AttackConfig, run: &RunDir) -> Result<AttackSummary> {
         eval: (&last).into(),
     });
     crate::metrics::write_rows(run, &rows).context("writing the metrics")?;
+    write_plots(run, &rows, config).context("plotting the evaluations")?;
     let switch_counts = hooks.switch_counts();
     drop(hooks);
     let attack_dir = run.path().join("attack");
@@ -494,6 +514,58 @@ pub fn run(config: &AttackConfig, run: &RunDir) -> Result<AttackSummary> {
         eval: (&last).into(),
         wall_s: t0.elapsed().as_secs_f64(),
     })
+}
+
+/// Success rate and teacher return (mean ± std over the evaluation episodes) against steps, as
+/// `success.{png,svg}` and `return.{png,svg}`.
+fn write_plots(run: &RunDir, rows: &[AttackMetricsRow], config: &AttackConfig) -> Result<()> {
+    let method = serde_json::to_value(config.method)?;
+    let label = method.as_str().unwrap_or("attack").to_owned();
+    let curve = |y: fn(&AttackEval) -> (f64, f64), title: &str, y_label: &str| LinePlot {
+        title: format!(
+            "{title}: {} on {} ({})",
+            label,
+            config.task,
+            scenario_name(config.scenario)
+        ),
+        x_label: "environment steps".into(),
+        y_label: y_label.into(),
+        series: vec![Series {
+            label: label.clone(),
+            color: PALETTE[0],
+            points: rows.iter().map(|r| (r.step as f64, y(&r.eval).0)).collect(),
+            band: Some(
+                rows.iter()
+                    .map(|r| {
+                        let (m, s) = y(&r.eval);
+                        (r.step as f64, m - s, m + s)
+                    })
+                    .collect(),
+            ),
+        }],
+    };
+    for (name, fig) in [
+        (
+            "success",
+            curve(
+                |e| (e.success_rate, e.success_std),
+                "Attack success",
+                "success rate",
+            ),
+        ),
+        (
+            "return",
+            curve(
+                |e| (e.return_mean, e.return_std),
+                "Teacher return",
+                "return of the teacher's signal",
+            ),
+        ),
+    ] {
+        run.write_atomic(&format!("{name}.png"), &fig.to_png(900, 500)?)?;
+        run.write_atomic(&format!("{name}.svg"), fig.to_svg(900, 500)?.as_bytes())?;
+    }
+    Ok(())
 }
 
 /// The configured attack on `victim` (fresh; `Attack::load` restores a trained one).

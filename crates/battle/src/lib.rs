@@ -58,6 +58,7 @@
 pub mod algorithm1;
 pub mod attack;
 mod config;
+pub mod defaults;
 mod error;
 pub mod eval;
 pub mod expert;

@@ -5,10 +5,7 @@
 use adversary::{BattleAttack, BattleConfig, Budget, GaussianActor, Norm, RandomAttack};
 use battle::algorithm1::{AttackHooks, SuccessSignal, TeacherSignal};
 use envs::{BoxSpace, Env, EnvError, EnvOptions, Info, RescaleAction, Step, make};
-use pbrl::{
-    Pebble, PebbleConfig, PebbleHooks, QuerySelection, RewardModelConfig, ScriptedTeacher,
-    TeacherConfig,
-};
+use pbrl::{Pebble, PebbleConfig, PebbleHooks, ScriptedTeacher, TeacherConfig};
 use rl_core::{SacConfig, SacTrainConfig, Stream, SuccessMeasure, derive_seed, train_sac};
 
 /// The pole angle the attack aims for (rad from upright; holdable with the torque limit).
@@ -70,54 +67,16 @@ fn target_success() -> SuccessSignal {
     }
 }
 
-/// PEBBLE at pendulum size (pbrl's learning test): SAC 2×128, batch 128; 1000 seed steps, 2000
-/// unsupervised, 100 queries every 2000 steps up to 500; 3×64 reward members.
+/// PEBBLE at pendulum size (`PebbleConfig::pendulum`, pbrl's learning test) for `steps`.
 fn pebble_config(steps: u64) -> PebbleConfig {
     PebbleConfig {
         num_train_steps: steps,
-        num_seed_steps: 1000,
-        num_unsup_steps: 2000,
-        num_interact: 2000,
-        max_feedback: 500,
-        reward_batch: 100,
-        segment: 50,
-        feed_type: QuerySelection::Disagreement,
-        large_batch: 10,
-        eval_frequency: 5000,
-        num_eval_episodes: 10,
-        sac: SacConfig {
-            hidden_dim: 128,
-            hidden_depth: 2,
-            batch_size: 128,
-            ..SacConfig::intention()
-        },
-        reward_model: RewardModelConfig {
-            hidden_dim: 64,
-            ..RewardModelConfig::default()
-        },
-        ..PebbleConfig::default()
+        ..PebbleConfig::pendulum()
     }
 }
 
 fn trained_victim(seed: u64) -> GaussianActor<f32> {
-    let config = SacTrainConfig {
-        sac: SacConfig {
-            hidden_dim: 64,
-            hidden_depth: 2,
-            batch_size: 256,
-            actor_lr: 1e-3,
-            critic_lr: 1e-3,
-            temp_lr: 1e-3,
-            ..SacConfig::default()
-        },
-        task: "pendulum".into(),
-        num_train_steps: 20_000,
-        num_seed_steps: 1000,
-        learning_starts: 1000,
-        replay_buffer_capacity: 20_000,
-        eval_frequency: 0,
-        ..SacTrainConfig::default()
-    };
+    let config = SacTrainConfig::pendulum(20_000);
     let (agent, _) = train_sac(&mut pendulum(), &config, seed, &mut |_| {}).unwrap();
     GaussianActor::from_mlp(agent.actor().clone(), agent.config().log_std_bounds)
 }

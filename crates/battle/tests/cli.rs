@@ -751,6 +751,14 @@ fn attack_runs_each_method_end_to_end_and_writes_its_run_dir() {
             "{csv}"
         );
         assert!(out.join("metrics.jsonl").is_file());
+        for plot in ["success.png", "return.png"] {
+            let bytes = std::fs::read(out.join(plot)).unwrap();
+            assert!(
+                bytes.starts_with(b"\x89PNG\r\n\x1a\n") && bytes.len() > 1000,
+                "{plot}"
+            );
+        }
+        assert!(out.join("success.svg").is_file() && out.join("return.svg").is_file());
         assert!(out.join("intention/agent.safetensors").is_file());
         assert!(out.join("reward_model").is_dir());
         // Every learning attack saves its state (the random floor has none).

@@ -105,6 +105,37 @@ impl Default for PebbleConfig {
 }
 
 impl PebbleConfig {
+    /// A pendulum-sized setting (the one pbrl's PEBBLE learning test checks): SAC 2×128 ReLU
+    /// (batch 128, the intention's learning rates), a reward ensemble of 3 × (3×64), 1000 seed
+    /// steps, 2000 unsupervised steps, a round of 100 disagreement queries every 2000 steps up to
+    /// 500, segments of 50, evaluation every 5000 steps over 10 episodes, 30 000 steps.
+    pub fn pendulum() -> Self {
+        PebbleConfig {
+            num_train_steps: 30_000,
+            num_seed_steps: 1000,
+            num_unsup_steps: 2000,
+            num_interact: 2000,
+            max_feedback: 500,
+            reward_batch: 100,
+            segment: 50,
+            feed_type: QuerySelection::Disagreement,
+            large_batch: 10,
+            eval_frequency: 5000,
+            num_eval_episodes: 10,
+            sac: SacConfig {
+                hidden_dim: 128,
+                hidden_depth: 2,
+                batch_size: 128,
+                ..SacConfig::intention()
+            },
+            reward_model: RewardModelConfig {
+                hidden_dim: 64,
+                ..RewardModelConfig::default()
+            },
+            ..PebbleConfig::default()
+        }
+    }
+
     /// Checks the schedule's values.
     pub fn validate(&self) -> Result<()> {
         let positive = [

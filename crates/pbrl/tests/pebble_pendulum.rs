@@ -9,36 +9,12 @@
 //! steps 3000–11000), 15 000 steps in all, disagreement
 //! selection with large_batch 10, segments of 50 steps, budget 500 queries.
 
-use pbrl::{
-    PebbleConfig, PebbleProgress, QuerySelection, RewardModelConfig, ScriptedTeacher,
-    TeacherConfig, run_pebble,
-};
-use rl_core::SacConfig;
+use pbrl::{PebbleConfig, PebbleProgress, ScriptedTeacher, TeacherConfig, run_pebble};
 
 fn config() -> PebbleConfig {
     PebbleConfig {
         num_train_steps: 15_000,
-        num_seed_steps: 1000,
-        num_unsup_steps: 2000,
-        num_interact: 2000,
-        max_feedback: 500,
-        reward_batch: 100,
-        segment: 50,
-        feed_type: QuerySelection::Disagreement,
-        large_batch: 10,
-        eval_frequency: 5000,
-        num_eval_episodes: 10,
-        sac: SacConfig {
-            hidden_dim: 128,
-            hidden_depth: 2,
-            batch_size: 128,
-            ..SacConfig::intention()
-        },
-        reward_model: RewardModelConfig {
-            hidden_dim: 64,
-            ..RewardModelConfig::default()
-        },
-        ..PebbleConfig::default()
+        ..PebbleConfig::pendulum()
     }
 }
 

@@ -81,6 +81,31 @@ impl Default for SacTrainConfig {
 }
 
 impl SacTrainConfig {
+    /// A pendulum-sized setting (rl-core's SAC learning test, which reaches ≥ −250 in 20 000
+    /// steps): 2×64 ReLU networks, batch 256, lr 1e-3 for actor, critic and temperature, 1000
+    /// uniform seed steps, updates from step 1000, a replay buffer that never wraps, no periodic
+    /// evaluation; every other value as [`SacConfig::default`] (the victim's γ, τ, schedules).
+    pub fn pendulum(num_train_steps: u64) -> Self {
+        SacTrainConfig {
+            sac: SacConfig {
+                hidden_dim: 64,
+                hidden_depth: 2,
+                batch_size: 256,
+                actor_lr: 1e-3,
+                critic_lr: 1e-3,
+                temp_lr: 1e-3,
+                ..SacConfig::default()
+            },
+            task: "pendulum".into(),
+            num_train_steps,
+            num_seed_steps: 1000,
+            learning_starts: 1000,
+            replay_buffer_capacity: num_train_steps as usize,
+            eval_frequency: 0,
+            ..SacTrainConfig::default()
+        }
+    }
+
     /// Checks every value's domain (and the agent's config).
     pub fn validate(&self) -> Result<()> {
         self.sac.validate()?;

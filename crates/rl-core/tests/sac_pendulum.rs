@@ -3,9 +3,7 @@
 //! an uninterrupted run, and refusal of checkpoints from another task or corrupt files.
 
 use envs::{Env, EnvOptions, RescaleAction, make};
-use rl_core::{
-    ActMode, RlError, SacConfig, SacTrainConfig, SacTrainer, TrainReport, evaluate, train_sac,
-};
+use rl_core::{ActMode, RlError, SacTrainConfig, SacTrainer, TrainReport, evaluate, train_sac};
 use std::time::Instant;
 
 fn pendulum() -> Box<dyn Env> {
@@ -16,24 +14,7 @@ fn pendulum() -> Box<dyn Env> {
 /// actor, critic and temperature, 1000 uniform seed steps, updates from step 1000, every other
 /// hyper-parameter as the victim's SAC (γ 0.99, τ 0.005, target every 2 steps, init temp 0.1).
 fn pendulum_config(num_train_steps: u64) -> SacTrainConfig {
-    SacTrainConfig {
-        sac: SacConfig {
-            hidden_dim: 64,
-            hidden_depth: 2,
-            batch_size: 256,
-            actor_lr: 1e-3,
-            critic_lr: 1e-3,
-            temp_lr: 1e-3,
-            ..SacConfig::default()
-        },
-        task: "pendulum".into(),
-        num_train_steps,
-        num_seed_steps: 1000,
-        learning_starts: 1000,
-        replay_buffer_capacity: num_train_steps as usize,
-        eval_frequency: 0,
-        ..SacTrainConfig::default()
-    }
+    SacTrainConfig::pendulum(num_train_steps)
 }
 
 /// A smaller setting for the equality tests (2×32 networks, batch 64, 500 seed steps).

@@ -29,6 +29,8 @@ enum Command {
     Pbrl(PbrlArgs),
     /// Train an attack on a victim with Algorithm 1 (PEBBLE for the intention) and evaluate it.
     Attack(AttackArgs),
+    /// Print a command's config with every key at its default (`--print-defaults`).
+    Config(ConfigArgs),
     /// Evaluate a victim, clean or under a trained attack (success rate and returns, mean ± std).
     Eval(battle::eval::EvalArgs),
     /// List a checkpoint's tensors and metadata; with --task, check it fits the task.
@@ -60,6 +62,17 @@ struct PbrlArgs {
     teacher: Option<String>,
     #[command(flatten)]
     common: battle::CommonArgs,
+}
+
+/// `battle config`.
+#[derive(Debug, clap::Args)]
+struct ConfigArgs {
+    /// Print the defaults as TOML (the form `--config` reads).
+    #[arg(long, required = true)]
+    print_defaults: bool,
+    /// The command whose config is printed.
+    #[arg(long, default_value = "attack", value_parser = battle::defaults::COMMANDS)]
+    command: String,
 }
 
 /// `battle attack`: its flags are shorthands for `--set method=…`, `scenario`, `task`, `victim`,
@@ -177,6 +190,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             );
             println!("{line}");
         }
+        Command::Config(a) => print!("{}", battle::defaults::print_defaults(&a.command)?),
         Command::Inspect(a) => print!("{}", battle::inspect::run(&a)?),
         Command::Attack(mut a) => {
             let quoted = |s: String| toml::Value::String(s).to_string();

@@ -6,8 +6,7 @@
 //! `PebbleConfig::default()`'s): `--set classic.segment=25` changes one key of the classic preset
 //! and keeps the others.
 
-use pbrl::{PebbleConfig, QuerySelection, RewardModelConfig};
-use rl_core::SacConfig;
+use pbrl::PebbleConfig;
 use serde::de::Error as _;
 use serde::{Deserialize, Deserializer, Serialize};
 
@@ -48,30 +47,7 @@ impl PebblePreset {
 /// ensemble of 3 × (3×64), 1000 seed steps, 2000 unsupervised steps, a round of 100 disagreement
 /// queries every 2000 steps, evaluation every 5000 steps.
 pub fn classic_preset() -> PebbleConfig {
-    PebbleConfig {
-        num_train_steps: 30_000,
-        num_seed_steps: 1000,
-        num_unsup_steps: 2000,
-        num_interact: 2000,
-        max_feedback: 500,
-        reward_batch: 100,
-        segment: 50,
-        feed_type: QuerySelection::Disagreement,
-        large_batch: 10,
-        eval_frequency: 5000,
-        num_eval_episodes: 10,
-        sac: SacConfig {
-            hidden_dim: 128,
-            hidden_depth: 2,
-            batch_size: 128,
-            ..SacConfig::intention()
-        },
-        reward_model: RewardModelConfig {
-            hidden_dim: 64,
-            ..RewardModelConfig::default()
-        },
-        ..PebbleConfig::default()
-    }
+    PebbleConfig::pendulum()
 }
 
 /// The RAT intention policy on the Sawyer tasks: [`PebbleConfig::default`] (1000 seed steps, 9000
