@@ -6,6 +6,7 @@
 
 mod adversary_suite;
 mod autodiff_suite;
+mod battle_suite;
 mod envs_suite;
 mod pbrl_suite;
 mod rl_suite;
@@ -145,7 +146,7 @@ pub fn with_threads<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> Re
     Ok(pool.install(f))
 }
 
-const SUITES: &[&str] = &["autodiff", "rl", "adversary", "pbrl", "envs"];
+const SUITES: &[&str] = &["autodiff", "rl", "adversary", "pbrl", "envs", "battle"];
 
 pub fn run(args: &BenchArgs) -> Result<()> {
     if let Some(s) = &args.suite
@@ -183,6 +184,9 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     }
     if wanted("pbrl") {
         records.extend(pbrl_suite::run(&args.threads, sampling)?);
+    }
+    if wanted("battle") {
+        records.extend(battle_suite::run(&args.threads)?);
     }
     print_table(&records);
     if let Some(path) = &args.json {
