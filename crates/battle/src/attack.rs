@@ -568,6 +568,30 @@ fn write_plots(run: &RunDir, rows: &[AttackMetricsRow], config: &AttackConfig) -
     Ok(())
 }
 
+/// The config of the `battle attack` run in `run` (its `config.toml`).
+pub fn read_run_config(run: &std::path::Path) -> Result<AttackConfig> {
+    let path = run.join(crate::CONFIG_FILE);
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("reading the attack run's config `{}`", path.display()))?;
+    toml::from_str(&text)
+        .with_context(|| format!("parsing the attack run's config `{}`", path.display()))
+}
+
+/// The trained attack of the `battle attack` run in `run` on `victim`.
+pub fn load_run_attack(
+    run: &std::path::Path,
+    config: &AttackConfig,
+    victim: &GaussianActor<f32>,
+    obs_dim: usize,
+) -> Result<Box<dyn Attack>> {
+    let mut attack = make_attack(config, victim, obs_dim)?;
+    let state = run.join("attack");
+    attack
+        .load(&state)
+        .with_context(|| format!("loading the attack from `{}`", state.display()))?;
+    Ok(attack)
+}
+
 /// The configured attack on `victim` (fresh; `Attack::load` restores a trained one).
 pub fn make_attack(
     config: &AttackConfig,

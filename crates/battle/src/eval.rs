@@ -7,16 +7,16 @@
 //! `attack/` state, and success and returns follow the run's scenario.
 
 use crate::algorithm1::{AttackedVictim, SuccessSignal, TeacherSignal, evaluate_signals};
-use crate::attack::{AttackConfig, make_attack};
+
+use crate::RunDir;
 use crate::victim::load_sac_victim;
-use crate::{CONFIG_FILE, RunDir};
 use adversary::{ActScratch, GaussianActor, Victim};
 use anyhow::{Context, Result, bail};
 use envs::{Env, EnvOptions, RescaleAction};
 use rand_chacha::ChaCha8Rng;
 use rl_core::{ActMode, Policy, Stream, SuccessMeasure, derive_seed, stream_rng};
 use serde::Serialize;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 
 /// `battle eval`'s arguments.
 #[derive(Debug, Clone, clap::Args)]
@@ -96,20 +96,16 @@ impl Policy for CleanVictim<'_> {
     }
 }
 
-fn read_attack_config(run: &Path) -> Result<AttackConfig> {
-    let path = run.join(CONFIG_FILE);
-    let text = std::fs::read_to_string(&path)
-        .with_context(|| format!("reading the attack run's config `{}`", path.display()))?;
-    toml::from_str(&text)
-        .with_context(|| format!("parsing the attack run's config `{}`", path.display()))
-}
-
 /// Evaluates and writes the run dir; returns the summary and the run dir's path.
 pub fn run(args: &EvalArgs) -> Result<(EvalSummary, PathBuf)> {
     if args.episodes == 0 {
         bail!("--episodes must be at least 1");
     }
-    let attack_config = args.attack.as_deref().map(read_attack_config).transpose()?;
+    let attack_config = args
+        .attack
+        .as_deref()
+        .map(crate::attack::read_run_config)
+        .transpose()?;
     let victim_dir = crate::victim::checkpoint_dir(&args.victim).context("finding the victim")?;
     let (_, victim_task) = crate::victim::checkpoint_header(&victim_dir)?;
     let task = match (&args.task, &attack_config) {
@@ -126,11 +122,7 @@ pub fn run(args: &EvalArgs) -> Result<(EvalSummary, PathBuf)> {
     let mut rng = stream_rng(args.seed, Stream::EvalPolicy, 0);
     let stats = match (&attack_config, &args.attack) {
         (Some(c), Some(dir)) => {
-            let mut attack = make_attack(c, &victim, od)?;
-            let state = dir.join("attack");
-            attack
-                .load(&state)
-                .with_context(|| format!("loading the attack from `{}`", state.display()))?;
+            let mut attack = crate::attack::load_run_attack(dir, c, &victim, od)?;
             let (teacher, success) = c.signals()?;
             let mut policy = AttackedVictim::new(&victim, attack.as_mut());
             evaluate_signals(

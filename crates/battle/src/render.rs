@@ -31,6 +31,10 @@ pub struct RenderArgs {
     /// (`RUN_DIR/victim`, or a `train-victim` RUN_DIR).
     #[arg(long, default_value = "expert")]
     pub policy: String,
+    /// A `battle attack` run dir: its trained attack perturbs what the victim sees (the victim is
+    /// `--policy` if it names a checkpoint, else the run's own victim; the task the run's).
+    #[arg(long)]
+    pub attack: Option<PathBuf>,
     /// The animated GIF to write (must end in `.gif`); the last frame goes to the same name
     /// with `.png`.
     #[arg(long)]
@@ -113,6 +117,17 @@ enum Actor {
     Random,
     Sac(Box<rl_core::SacAgent>),
     Ppo(Box<PpoAgent>),
+    /// A SAC victim acting on observations perturbed by a trained attack.
+    Attacked(Box<AttackedActor>),
+}
+
+/// The pieces of [`Actor::Attacked`].
+struct AttackedActor {
+    victim: adversary::GaussianActor<f32>,
+    attack: Box<dyn adversary::Attack>,
+    delta: Vec<f32>,
+    seen: Vec<f32>,
+    scratch: adversary::ActScratch<f32>,
 }
 
 impl Actor {
@@ -122,6 +137,7 @@ impl Actor {
             Actor::Random => "random",
             Actor::Sac(_) => "sac",
             Actor::Ppo(_) => "ppo",
+            Actor::Attacked(_) => "attacked",
         }
     }
 }
@@ -140,14 +156,22 @@ pub fn run(args: &RenderArgs) -> Result<RenderSummary> {
         );
     }
     let png_path = gif_path.with_extension("png");
-    let checkpoint = match args.policy.as_str() {
-        "expert" | "random" => None,
-        path => Some(checkpoint_dir(Path::new(path))?),
+    let attack_config = args
+        .attack
+        .as_deref()
+        .map(crate::attack::read_run_config)
+        .transpose()?;
+    let checkpoint = match (args.policy.as_str(), &attack_config) {
+        ("expert", Some(c)) => Some(checkpoint_dir(&c.victim)?),
+        ("random", Some(_)) => bail!("--attack perturbs a victim: --policy must be a checkpoint"),
+        ("expert" | "random", None) => None,
+        (path, _) => Some(checkpoint_dir(Path::new(path))?),
     };
-    let task_name = match (&args.task, &checkpoint) {
-        (Some(t), _) => t.clone(),
-        (None, Some(dir)) => checkpoint_task(dir)?,
-        (None, None) => bail!("--task is required with --policy {}", args.policy),
+    let task_name = match (&args.task, &attack_config, &checkpoint) {
+        (Some(t), _, _) => t.clone(),
+        (None, Some(c), _) => c.task.clone(),
+        (None, None, Some(dir)) => checkpoint_task(dir)?,
+        (None, None, None) => bail!("--task is required with --policy {}", args.policy),
     };
     let task = renderable_task(&task_name)?;
     let mut renderer = Renderer::new(RenderConfig {
@@ -162,7 +186,21 @@ pub fn run(args: &RenderArgs) -> Result<RenderSummary> {
     let mut actor = match &checkpoint {
         None if args.policy == "expert" => Actor::Expert(Box::new(expert_policy(task))),
         None => Actor::Random,
-        Some(dir) => load_victim(dir, &task_name, env.observation_dim(), env.action_dim())?,
+        Some(dir) => match (&attack_config, &args.attack) {
+            (Some(c), Some(run)) => {
+                let (od, ad) = (env.observation_dim(), env.action_dim());
+                let (victim, _) = crate::victim::load_sac_victim(dir, od, ad)?;
+                let attack = crate::attack::load_run_attack(run, c, &victim, od)?;
+                Actor::Attacked(Box::new(AttackedActor {
+                    victim,
+                    attack,
+                    delta: vec![0.0; od],
+                    seen: vec![0.0; od],
+                    scratch: adversary::ActScratch::default(),
+                }))
+            }
+            _ => load_victim(dir, &task_name, env.observation_dim(), env.action_dim())?,
+        },
     };
     if let Some(parent) = gif_path.parent().filter(|p| !p.as_os_str().is_empty()) {
         std::fs::create_dir_all(parent)
@@ -197,6 +235,15 @@ pub fn run(args: &RenderArgs) -> Result<RenderSummary> {
             Actor::Random => space.sample(&mut act_rng, &mut action)?,
             Actor::Sac(agent) => agent.act(&obs, ActMode::Deterministic, &mut act_rng, &mut action),
             Actor::Ppo(agent) => agent.act(&obs, ActMode::Deterministic, &mut act_rng, &mut action),
+            Actor::Attacked(a) => {
+                use adversary::Victim as _;
+                a.attack
+                    .perturb(&obs, ActMode::Deterministic, &mut act_rng, &mut a.delta);
+                for ((s, o), d) in a.seen.iter_mut().zip(&obs).zip(&a.delta) {
+                    *s = o + d;
+                }
+                a.victim.act(&a.seen, &mut action, &mut a.scratch);
+            }
         }
         let step = match actor {
             // PPO victims act on the raw environment, as `train-victim` trains them.

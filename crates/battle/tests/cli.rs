@@ -872,6 +872,24 @@ fn eval_reports_a_clean_and_an_attacked_victim_and_inspect_lists_checkpoints() {
     // The attacked victim differs from the clean one (the teacher's signal is another reward).
     let clean_s = read_json(&clean.join("summary.json"));
     assert_ne!(s["eval"]["return_mean"], clean_s["eval"]["return_mean"]);
+    // render --attack: the attacked victim's episode, the victim and task from the attack run.
+    let gif = dir.path().join("attacked.gif");
+    let r = battle(&[
+        "render",
+        "--attack",
+        attack.to_str().unwrap(),
+        "--steps",
+        "8",
+        "--out",
+        gif.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "stderr: {}", stderr(&r));
+    assert!(
+        stdout(&r).contains("task=drawer-open policy=attacked"),
+        "{}",
+        stdout(&r)
+    );
+    assert_eq!(envs::render::read_gif(&gif).unwrap().len(), 3);
     // A missing attack state is an error naming it.
     std::fs::remove_dir_all(attack.join("attack")).unwrap();
     let r = battle(&[
