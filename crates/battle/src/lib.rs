@@ -64,6 +64,7 @@ pub mod eval;
 pub mod expert;
 pub mod inspect;
 pub mod metrics;
+mod output;
 pub mod pbrl;
 pub mod plot;
 pub mod render;
@@ -74,5 +75,6 @@ pub mod victim;
 
 pub use config::{Override, parse_value, resolve, resolve_config};
 pub use error::{Error, Origin, Result};
+pub use output::{emit_line, emit_to};
 pub use run::{CONFIG_FILE, CommonArgs, RunDir, SUMMARY_FILE, start, summary_line};
 pub use version::{RUSTC, TARGET, VERSION, is_release, version_line};

@@ -138,14 +138,14 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Version => println!("{}", battle::version_line()),
-        Command::Render(a) => println!("{}", battle::render::run(&a)?.line()),
+        Command::Version => battle::emit_line(&battle::version_line())?,
+        Command::Render(a) => battle::emit_line(&battle::render::run(&a)?.line())?,
         Command::Expert(a) => {
             let (config, run) = battle::expert::start(&a)?;
             let summary = battle::expert::run(&config)?;
             run.write_summary(&summary)?;
-            println!("{}", summary.report());
-            println!("{}", summary.line(run.path()));
+            battle::emit_line(&summary.report())?;
+            battle::emit_line(&summary.line(run.path()))?;
         }
         Command::TrainVictim(mut a) => {
             let shorthands = [
@@ -172,7 +172,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 ],
                 run.path(),
             );
-            println!("{line}");
+            battle::emit_line(&line)?;
         }
         Command::Eval(a) => {
             let (s, out) = battle::eval::run(&a)?;
@@ -188,10 +188,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 ],
                 &out,
             );
-            println!("{line}");
+            battle::emit_line(&line)?;
         }
-        Command::Config(a) => print!("{}", battle::defaults::print_defaults(&a.command)?),
-        Command::Inspect(a) => print!("{}", battle::inspect::run(&a)?),
+        Command::Config(a) => {
+            battle::emit_line(battle::defaults::print_defaults(&a.command)?.trim_end())?
+        }
+        Command::Inspect(a) => battle::emit_line(battle::inspect::run(&a)?.trim_end())?,
         Command::Attack(mut a) => {
             let quoted = |s: String| toml::Value::String(s).to_string();
             let shorthands = [
@@ -223,7 +225,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 ],
                 run.path(),
             );
-            println!("{line}");
+            battle::emit_line(&line)?;
         }
         Command::Pbrl(mut a) => {
             let quoted = |s: String| toml::Value::String(s).to_string();
@@ -253,7 +255,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 ],
                 run.path(),
             );
-            println!("{line}");
+            battle::emit_line(&line)?;
         }
     }
     Ok(())
