@@ -120,42 +120,44 @@ pub fn run(args: &EvalArgs) -> Result<(EvalSummary, PathBuf)> {
     let (victim, _) = load_sac_victim(&args.victim, od, ad)?;
     let seed = derive_seed(args.seed, Stream::EvalEpisode, 0);
     let mut rng = stream_rng(args.seed, Stream::EvalPolicy, 0);
-    let stats = match (&attack_config, &args.attack) {
-        (Some(c), Some(dir)) => {
-            let mut attack = crate::attack::load_run_attack(dir, c, &victim, od)?;
-            let (teacher, success) = c.signals()?;
-            let mut policy = AttackedVictim::new(&victim, attack.as_mut());
-            evaluate_signals(
-                &mut env,
-                &mut policy,
-                &teacher,
-                &success,
-                args.episodes,
-                seed,
-                &mut rng,
-            )?
-        }
-        _ => {
-            let success = SuccessSignal {
+    let mut attack = match (&attack_config, &args.attack) {
+        (Some(c), Some(dir)) => Some(crate::attack::load_run_attack(dir, c, &victim, od)?),
+        _ => None,
+    };
+    // Under an attack, the attack run's scenario; clean, the victim's own task.
+    let (teacher, success) = match (&attack_config, &attack) {
+        (Some(c), Some(_)) => c.signals()?,
+        _ => (
+            TeacherSignal::EnvReward,
+            SuccessSignal {
                 key: "success".into(),
                 measure: SuccessMeasure::AnyStep,
-            };
-            let mut policy = CleanVictim {
+            },
+        ),
+    };
+    let (mut attacked, mut clean);
+    let policy: &mut dyn Policy = match attack.as_mut() {
+        Some(a) => {
+            attacked = AttackedVictim::new(&victim, a.as_mut());
+            &mut attacked
+        }
+        None => {
+            clean = CleanVictim {
                 victim: &victim,
                 scratch: ActScratch::default(),
             };
-            let teacher = TeacherSignal::EnvReward;
-            evaluate_signals(
-                &mut env,
-                &mut policy,
-                &teacher,
-                &success,
-                args.episodes,
-                seed,
-                &mut rng,
-            )?
+            &mut clean
         }
     };
+    let stats = evaluate_signals(
+        &mut env,
+        policy,
+        &teacher,
+        &success,
+        args.episodes,
+        seed,
+        &mut rng,
+    )?;
     let out = match (&args.out, &args.attack) {
         (Some(o), _) => o.clone(),
         (None, Some(a)) => a.join(format!("eval-seed{}", args.seed)),
