@@ -78,6 +78,16 @@ pub enum Error {
     /// A configuration value is out of range (e.g. a negative learning rate).
     #[error("invalid configuration: {0}")]
     InvalidConfig(String),
+    /// A value of a [`crate::StateDict`] is missing or does not parse.
+    #[error("{path}: state `{key}`: {reason}")]
+    StateValue {
+        /// The file (or `<state>` for a state not read from a file).
+        path: PathBuf,
+        /// The value's full name.
+        key: String,
+        /// What is wrong with it.
+        reason: String,
+    },
     /// A tensor name that cannot be written (duplicate, or the reserved `__metadata__`).
     #[error("{path}: cannot write tensor `{name}`: {reason}")]
     TensorName {

@@ -81,6 +81,7 @@ pub use nn::optim::{
     Adam, AdamConfig, Sgd, SgdConfig, clip_grad_norm, clip_grad_norm_stores, clip_grad_value,
 };
 pub use nn::params::{Param, ParamId, ParamStore};
+pub use nn::state::StateDict;
 pub use op::{Activation, BinaryOp, UnaryOp};
 pub use shape::{MAX_RANK, Shape};
 pub use tape::{Tape, Var};

@@ -1,6 +1,7 @@
 //! Neural-network building blocks: parameters, layers, initialisers, optimisers, checkpoints.
 
 pub mod checkpoint;
+pub mod state;
 pub mod init;
 pub mod linear;
 pub mod mlp;
