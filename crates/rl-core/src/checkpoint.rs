@@ -11,7 +11,7 @@
 use crate::error::{Result, RlError};
 use crate::sac::{SacAgent, SacConfig};
 use crate::seeding::RngState;
-use autodiff::{Adam, ParamStore, Tensor, load_safetensors, save_safetensors};
+use autodiff::{Adam, ParamStore, StateDict, Tensor, load_safetensors, save_safetensors};
 use serde::{Deserialize, Serialize};
 use std::collections::{BTreeMap, HashMap};
 use std::io::Write;
@@ -220,6 +220,52 @@ pub fn load_agent(dir: impl AsRef<Path>, obs_dim: usize, act_dim: usize) -> Resu
     Ok(agent)
 }
 
+impl SacAgent {
+    /// Writes the agent's full state into `state` (under its current prefix): every network
+    /// under its `state_dict` name, the Adam states (`optim.actor.…`, …), the update generator's
+    /// position (`rng`) and the update counter (`updates`) — what [`SacAgent::load_state`] needs
+    /// to continue bit for bit.
+    pub fn save_state(&self, state: &mut StateDict) -> Result<()> {
+        let err = |e| RlError::checkpoint("<state>", e);
+        for store in self.param_stores() {
+            state.put_params(store).map_err(err)?;
+        }
+        for (o, prefix) in optimisers(self).into_iter().zip(OPTIM_PREFIXES) {
+            state.put_adam(prefix, o).map_err(err)?;
+        }
+        state
+            .put_value("rng", &RngState::of(&self.rng))
+            .map_err(err)?;
+        state.put_value("updates", &self.updates).map_err(err)
+    }
+
+    /// Restores a state written by [`SacAgent::save_state`] into this agent, which must have the
+    /// saved dimensions and configuration (shapes are checked; a mismatch is an error).
+    pub fn load_state(&mut self, state: &mut StateDict) -> Result<()> {
+        let path = state.origin().to_path_buf();
+        let err = |e| RlError::checkpoint(&path, e);
+        for store in self.param_stores_mut() {
+            state.load_params(store).map_err(err)?;
+        }
+        for (o, prefix) in self.optimisers_mut().into_iter().zip(OPTIM_PREFIXES) {
+            state.load_adam(prefix, o).map_err(err)?;
+        }
+        let rng: RngState = state.value("rng").map_err(err)?;
+        self.rng = rng.restore().ok_or_else(|| RlError::CheckpointFormat {
+            path: path.clone(),
+            reason: "unreadable generator state `rng`".into(),
+        })?;
+        self.updates = state.value("updates").map_err(err)?;
+        if !self.all_finite() {
+            return Err(RlError::CheckpointFormat {
+                path,
+                reason: "non-finite parameter values".into(),
+            });
+        }
+        Ok(())
+    }
+}
+
 fn optimisers(agent: &SacAgent) -> [&Adam<f32>; 4] {
     [
         &agent.actor_optim,
@@ -385,6 +431,32 @@ mod tests {
         ] {
             assert!(names.iter().any(|m| m == n), "{n}");
         }
+    }
+
+    #[test]
+    fn state_dict_round_trip_restores_everything() {
+        let agent = trained_agent(3, 1);
+        let mut state = StateDict::new();
+        state.scoped("a.", |s| agent.save_state(s)).unwrap();
+        let config = agent.config().clone();
+        let mut back = SacAgent::new(3, 1, config.clone(), 99).unwrap();
+        assert_ne!(bits(&agent), bits(&back));
+        state.scoped("a.", |s| back.load_state(s)).unwrap();
+        assert_eq!(bits(&agent), bits(&back));
+        assert_eq!(back.updates(), agent.updates());
+        assert_eq!(RngState::of(&back.rng), RngState::of(&agent.rng));
+        // Another architecture is refused by its shapes.
+        let mut state = StateDict::new();
+        agent.save_state(&mut state).unwrap();
+        let wide = SacConfig {
+            hidden_dim: 9,
+            ..config
+        };
+        let e = SacAgent::new(3, 1, wide, 0)
+            .unwrap()
+            .load_state(&mut state)
+            .unwrap_err();
+        assert!(e.to_string().contains("actor.trunk.0.weight"), "{e}");
     }
 
     #[test]

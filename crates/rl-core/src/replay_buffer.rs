@@ -5,7 +5,7 @@
 //! Rows are stored back to back in flat `f32` arrays, so a chunk of rows is a plain slice.
 
 use crate::error::{Result, RlError};
-use autodiff::{Tensor, load_safetensors, save_safetensors};
+use autodiff::{StateDict, Tensor, load_safetensors, save_safetensors};
 use rand::{Rng, RngExt};
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -266,6 +266,71 @@ impl ReplayBuffer {
             )?;
             start = end;
         }
+        Ok(())
+    }
+
+    /// Writes the buffer's full state into `state` (under its current prefix): the stored rows
+    /// (`obs`, `action`, `reward`, `next_obs`, `not_done`, `not_done_no_max`) and
+    /// `len`/`position`/`capacity`.
+    pub fn save_state(&self, state: &mut StateDict) -> Result<()> {
+        let err = |e| RlError::checkpoint("<state>", e);
+        let (n, od, ad) = (self.len, self.obs_dim, self.act_dim);
+        state
+            .put_slice("obs", &self.obs[..n * od], &[n, od])
+            .map_err(err)?;
+        state
+            .put_slice("action", &self.act[..n * ad], &[n, ad])
+            .map_err(err)?;
+        state
+            .put_slice("reward", &self.reward[..n], &[n])
+            .map_err(err)?;
+        state
+            .put_slice("next_obs", &self.next_obs[..n * od], &[n, od])
+            .map_err(err)?;
+        state
+            .put_slice("not_done", &self.not_done[..n], &[n])
+            .map_err(err)?;
+        state
+            .put_slice("not_done_no_max", &self.not_done_no_max[..n], &[n])
+            .map_err(err)?;
+        state
+            .put_value("rows", &[self.len, self.pos, self.capacity])
+            .map_err(err)
+    }
+
+    /// Restores a state written by [`ReplayBuffer::save_state`] into this buffer, which must have
+    /// the saved capacity and dimensions.
+    pub fn load_state(&mut self, state: &mut StateDict) -> Result<()> {
+        let path = state.origin().to_path_buf();
+        let err = |e| RlError::checkpoint(&path, e);
+        let [len, pos, capacity]: [usize; 3] = state.value("rows").map_err(err)?;
+        if capacity != self.capacity
+            || len > capacity
+            || pos >= capacity.max(1)
+            || (len < capacity && pos != len)
+        {
+            return Err(RlError::CheckpointFormat {
+                path,
+                reason: format!(
+                    "replay buffer: len {len}, position {pos}, capacity {capacity} (this run's capacity: {})",
+                    self.capacity
+                ),
+            });
+        }
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        let obs = state.take_tensor("obs", &[len, od]).map_err(err)?;
+        let act = state.take_tensor("action", &[len, ad]).map_err(err)?;
+        let reward = state.take_tensor("reward", &[len]).map_err(err)?;
+        let next_obs = state.take_tensor("next_obs", &[len, od]).map_err(err)?;
+        let not_done = state.take_tensor("not_done", &[len]).map_err(err)?;
+        let nd_max = state.take_tensor("not_done_no_max", &[len]).map_err(err)?;
+        self.obs[..len * od].copy_from_slice(obs.data());
+        self.act[..len * ad].copy_from_slice(act.data());
+        self.reward[..len].copy_from_slice(reward.data());
+        self.next_obs[..len * od].copy_from_slice(next_obs.data());
+        self.not_done[..len].copy_from_slice(not_done.data());
+        self.not_done_no_max[..len].copy_from_slice(nd_max.data());
+        (self.len, self.pos) = (len, pos);
         Ok(())
     }
 

@@ -8,6 +8,7 @@
 //! returns; a [`Minibatches`] sampler shuffles the indices with a seeded generator and gathers
 //! minibatches into buffers it reuses, so an update allocates nothing after the first epoch.
 
+use autodiff::StateDict;
 use rand::{Rng, RngExt};
 use serde::{Deserialize, Serialize};
 
@@ -182,6 +183,85 @@ impl RolloutBuffer {
             self.returns[t] = (next_adv + v_t) as f32;
         }
         self.gae = Some(mode);
+    }
+
+    /// Writes the buffer's full state into `state` (under its current prefix): every array at
+    /// full capacity (`obs`, `actions`, `log_probs`, `rewards`, `values`, `advantages`,
+    /// `returns`, the step ends as `end_kind` 0/1/2 = continue/terminated/truncated with
+    /// `end_value`), the length and the advantages' bootstrap mode.
+    pub fn save_state(&self, state: &mut StateDict) -> autodiff::Result<()> {
+        let (c, od, ad) = (self.capacity, self.obs_dim, self.act_dim);
+        state.put_slice("obs", &self.obs, &[c, od])?;
+        state.put_slice("actions", &self.actions, &[c, ad])?;
+        for (name, v) in [
+            ("log_probs", &self.log_probs),
+            ("rewards", &self.rewards),
+            ("values", &self.values),
+            ("advantages", &self.advantages),
+            ("returns", &self.returns),
+        ] {
+            state.put_slice(name, v, &[c])?;
+        }
+        let (kind, value): (Vec<f32>, Vec<f32>) = self
+            .ends
+            .iter()
+            .map(|e| match e {
+                StepEnd::Continue => (0.0, 0.0),
+                StepEnd::Terminated => (1.0, 0.0),
+                StepEnd::Truncated { final_value } => (2.0, *final_value),
+            })
+            .unzip();
+        state.put_slice("end_kind", &kind, &[c])?;
+        state.put_slice("end_value", &value, &[c])?;
+        state.put_value("len", &self.len)?;
+        state.put_value("gae", &self.gae)
+    }
+
+    /// Restores a state written by [`RolloutBuffer::save_state`] into this buffer, which must
+    /// have the saved capacity and dimensions.
+    pub fn load_state(&mut self, state: &mut StateDict) -> autodiff::Result<()> {
+        let (c, od, ad) = (self.capacity, self.obs_dim, self.act_dim);
+        let len: usize = state.value("len")?;
+        let gae: Option<GaeBootstrap> = state.value("gae")?;
+        if len > c {
+            return Err(autodiff::Error::StateValue {
+                path: state.origin().to_path_buf(),
+                key: "len".into(),
+                reason: format!("{len} steps in a rollout of capacity {c}"),
+            });
+        }
+        let obs = state.take_tensor("obs", &[c, od])?;
+        let actions = state.take_tensor("actions", &[c, ad])?;
+        let mut columns = Vec::new();
+        for name in ["log_probs", "rewards", "values", "advantages", "returns"] {
+            columns.push(state.take_tensor(name, &[c])?.into_vec());
+        }
+        let kind = state.take_tensor("end_kind", &[c])?;
+        let value = state.take_tensor("end_value", &[c])?;
+        let mut ends = Vec::with_capacity(c);
+        for (&k, &v) in kind.data().iter().zip(value.data()) {
+            ends.push(match k {
+                0.0 => StepEnd::Continue,
+                1.0 => StepEnd::Terminated,
+                2.0 => StepEnd::Truncated { final_value: v },
+                _ => {
+                    return Err(autodiff::Error::StateValue {
+                        path: state.origin().to_path_buf(),
+                        key: "end_kind".into(),
+                        reason: format!("{k} is not 0, 1 or 2"),
+                    });
+                }
+            });
+        }
+        let mut columns = columns.into_iter();
+        let mut next = || columns.next().expect("five columns");
+        (self.log_probs, self.rewards, self.values) = (next(), next(), next());
+        (self.advantages, self.returns) = (next(), next());
+        self.obs = obs.into_vec();
+        self.actions = actions.into_vec();
+        self.ends = ends;
+        (self.len, self.gae) = (len, gae);
+        Ok(())
     }
 
     /// Maximum number of steps.
