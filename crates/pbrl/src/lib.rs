@@ -8,7 +8,9 @@
 //! * [`Teacher`]: [`ScriptedTeacher`] (with the B-Pref noise models), [`FileTeacher`];
 //! * [`select_queries`]: uniform, disagreement, entropy and k-center query selection;
 //! * [`state_entropy_reward`]: the k-NN intrinsic reward of unsupervised pre-training;
-//! * [`run_pebble`]: the loop.
+//! * [`run_pebble`]: the loop; [`Pebble`] is the loop as a steppable state machine whose whole
+//!   state [`Pebble::save_state`] / [`Pebble::load_state`] write into and restore from an
+//!   `autodiff::StateDict` (resumable checkpoints, bit for bit).
 //!
 //! ```
 //! use pbrl::{Answer, ScriptedTeacher, Teacher, TeacherConfig, TeacherContext, TrajectoryStore, SegmentStarts};

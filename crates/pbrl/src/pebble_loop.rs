@@ -27,9 +27,10 @@ use envs::{Env, Info, Step};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use rl_core::{
-    ActMode, EvalStats, Policy, ReplayBatch, ReplayBuffer, SacAgent, Stream, derive_seed,
+    ActMode, EvalStats, Policy, ReplayBatch, ReplayBuffer, RngState, SacAgent, Stream, derive_seed,
     stream_rng,
 };
+use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 
 /// What a loop built on [`Pebble`] changes. Every method has PEBBLE's behaviour as its default.
@@ -109,6 +110,24 @@ pub struct Transition<'a> {
     pub end: Step,
 }
 
+/// The loop's scalars, as [`Pebble::save_state`] writes them.
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LoopState {
+    seed: u64,
+    step: u64,
+    episode: u64,
+    done: bool,
+    ep_return: f64,
+    ep_len: usize,
+    interact: u64,
+    total_fb: u64,
+    next_eval: u64,
+    last10: Vec<(f64, usize)>,
+    ent_stats: RunningMeanStd,
+    obs: Vec<f32>,
+}
+
 /// Plain PEBBLE: every hook at its default.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct PlainPebble;
@@ -146,6 +165,9 @@ pub struct Pebble {
     step: u64,
     rounds: Vec<FeedbackRound>,
     evals: Vec<(u64, EvalStats)>,
+    /// Whether the environment is in the loop's state (false after [`Pebble::load_state`] until
+    /// the open episode has been replayed).
+    env_synced: bool,
 }
 
 impl Pebble {
@@ -187,6 +209,7 @@ impl Pebble {
             step: 0,
             rounds: Vec::new(),
             evals: Vec::new(),
+            env_synced: true,
             config: c.clone(),
             seed,
         })
@@ -253,6 +276,9 @@ impl Pebble {
     ) -> Result<()> {
         self.check_env(env)?;
         let until = until.min(self.config.num_train_steps);
+        if !self.env_synced && self.step < until {
+            self.sync_env(env)?;
+        }
         while self.step < until {
             self.one_step(env, teacher, hooks, progress)?;
         }
@@ -440,6 +466,143 @@ impl Pebble {
         std::mem::swap(&mut self.obs, &mut self.next_obs);
         self.step += 1;
         self.interact += 1;
+        Ok(())
+    }
+
+    /// Writes the loop's full state into `state` (under its current prefix): π_θ (`agent.`), r̂ψ
+    /// (`reward_model.`), the replay buffer (`replay.`), the trajectory store (`trajectories.`),
+    /// the preference buffer (`preferences.`), every generator's position, the counters, the
+    /// open episode's bookkeeping, the feedback rounds and the evaluations. With the same config,
+    /// [`Pebble::load_state`] on a fresh loop continues exactly where this one is.
+    pub fn save_state(&self, state: &mut autodiff::StateDict) -> Result<()> {
+        state.scoped("agent.", |s| self.agent.save_state(s))?;
+        state.scoped("reward_model.", |s| self.ensemble.save_state(s))?;
+        state.scoped("replay.", |s| self.replay.save_state(s))?;
+        state.scoped("trajectories.", |s| self.store.save_state(s))?;
+        state.scoped("preferences.", |s| self.prefs.save_state(s))?;
+        let rngs = [
+            &self.act_rng,
+            &self.sampler,
+            &self.query_rng,
+            &self.teacher_rng,
+        ]
+        .map(RngState::of);
+        state.put_value("rngs", &rngs)?;
+        state.put_value(
+            "loop",
+            &LoopState {
+                seed: self.seed,
+                step: self.step,
+                episode: self.episode,
+                done: self.done,
+                ep_return: self.ep_return,
+                ep_len: self.ep_len,
+                interact: self.interact,
+                total_fb: self.total_fb,
+                next_eval: self.next_eval,
+                last10: self.last10.iter().copied().collect(),
+                ent_stats: self.ent_stats,
+                obs: self.obs.clone(),
+            },
+        )?;
+        state.put_value("rounds", &self.rounds)?;
+        state.put_value("evals", &self.evals)?;
+        Ok(())
+    }
+
+    /// Restores a state written by [`Pebble::save_state`] into this loop, which must have been
+    /// made with the same dimensions, config and seed. The environment is brought to the loop's
+    /// state by the next [`Pebble::run_until`]: nothing to do between episodes; inside one, it is
+    /// reset with the episode's seed and the episode's stored actions are replayed (checking
+    /// that the observations come out identical).
+    pub fn load_state(&mut self, state: &mut autodiff::StateDict) -> Result<()> {
+        let l: LoopState = state.value("loop")?;
+        let bad = |reason: String| PbrlError::checkpoint(state.origin(), reason);
+        if l.seed != self.seed {
+            return Err(bad(format!(
+                "the loop was saved with seed {}, this one has seed {}",
+                l.seed, self.seed
+            )));
+        }
+        if l.obs.len() != self.obs.len()
+            || l.last10.len() > 10
+            || l.step > self.config.num_train_steps
+        {
+            return Err(bad(format!(
+                "loop state: observation of {} values (expected {}), {} recent episodes, step {}",
+                l.obs.len(),
+                self.obs.len(),
+                l.last10.len(),
+                l.step
+            )));
+        }
+        let [a, b, c, d]: [RngState; 4] = state.value("rngs")?;
+        let restore = |r: &RngState| {
+            r.restore()
+                .ok_or_else(|| PbrlError::checkpoint(state.origin(), "unreadable generator state"))
+        };
+        let rngs = [restore(&a)?, restore(&b)?, restore(&c)?, restore(&d)?];
+        let rounds: Vec<FeedbackRound> = state.value("rounds")?;
+        let evals: Vec<(u64, EvalStats)> = state.value("evals")?;
+        state.scoped("agent.", |s| self.agent.load_state(s))?;
+        state.scoped("reward_model.", |s| self.ensemble.load_state(s))?;
+        state.scoped("replay.", |s| self.replay.load_state(s))?;
+        state.scoped("trajectories.", |s| self.store.load_state(s))?;
+        state.scoped("preferences.", |s| self.prefs.load_state(s))?;
+        [self.act_rng, self.sampler, self.query_rng, self.teacher_rng] = rngs;
+        (self.step, self.episode, self.done) = (l.step, l.episode, l.done);
+        (self.ep_return, self.ep_len) = (l.ep_return, l.ep_len);
+        (self.interact, self.total_fb, self.next_eval) = (l.interact, l.total_fb, l.next_eval);
+        self.last10 = l.last10.into_iter().collect();
+        self.ent_stats = l.ent_stats;
+        self.obs = l.obs;
+        (self.rounds, self.evals) = (rounds, evals);
+        self.env_synced = false;
+        Ok(())
+    }
+
+    /// Replays the open episode (see [`Pebble::load_state`]).
+    fn sync_env<E: Env>(&mut self, env: &mut E) -> Result<()> {
+        self.env_synced = true;
+        if self.done {
+            return Ok(());
+        }
+        let n = self.ep_len;
+        let cap = self.replay.capacity();
+        if self.episode == 0 || n > self.replay.len() {
+            return Err(PbrlError::config(
+                "replay_capacity",
+                format!("{cap} is smaller than the episode to resume ({n} steps)"),
+            ));
+        }
+        let saved_obs = std::mem::take(&mut self.obs);
+        self.obs = vec![0.0; saved_obs.len()];
+        env.reset(
+            Some(derive_seed(self.seed, Stream::Episode, self.episode - 1)),
+            &mut self.obs,
+            &mut self.info,
+        )?;
+        for k in 0..n {
+            let row = (self.replay.position() + cap - n + k) % cap;
+            let (obs, act, _, next_obs, _, _) = self.replay.row(row);
+            let mismatch = obs != self.obs.as_slice();
+            self.action.copy_from_slice(act);
+            env.step(&self.action, &mut self.obs, &mut self.info)?;
+            if mismatch || next_obs != self.obs.as_slice() {
+                return Err(PbrlError::config(
+                    "env",
+                    format!(
+                        "replaying step {k} of the open episode gave other observations: the environment is not deterministic in its reset seed"
+                    ),
+                ));
+            }
+        }
+        if self.obs != saved_obs {
+            return Err(PbrlError::config(
+                "env",
+                "the replayed episode ends in another observation than the saved one",
+            ));
+        }
         Ok(())
     }
 

@@ -480,6 +480,116 @@ impl PreferenceBuffer {
     }
 }
 
+impl TrajectoryStore {
+    /// Writes the store's full state into `state` (under its current prefix): the finished
+    /// episodes and the open one as `obs` `[steps, obs_dim]` and `act` `[steps, act_dim]`
+    /// tensors, their lengths and the (exact, `f64`) teacher rewards.
+    pub fn save_state(&self, state: &mut autodiff::StateDict) -> Result<()> {
+        let episodes = self.finished.iter().chain(std::iter::once(&self.open));
+        let (mut obs, mut act, mut reward, mut lens) =
+            (Vec::new(), Vec::new(), Vec::new(), Vec::new());
+        for e in episodes {
+            obs.extend_from_slice(&e.obs);
+            act.extend_from_slice(&e.act);
+            reward.extend_from_slice(&e.reward);
+            lens.push(e.len());
+        }
+        let n = reward.len();
+        state.put_slice("obs", &obs, &[n, self.obs_dim])?;
+        state.put_slice("act", &act, &[n, self.act_dim])?;
+        state.put_value("reward", &reward)?;
+        state.put_value("lens", &lens)?;
+        Ok(())
+    }
+
+    /// Restores a state written by [`TrajectoryStore::save_state`] into this (same-sized) store.
+    pub fn load_state(&mut self, state: &mut autodiff::StateDict) -> Result<()> {
+        let lens: Vec<usize> = state.value("lens")?;
+        let reward: Vec<f64> = state.value("reward")?;
+        let n = reward.len();
+        if lens.is_empty() || lens.iter().sum::<usize>() != n || lens.len() > self.max_episodes + 1
+        {
+            return Err(PbrlError::checkpoint(
+                state.origin(),
+                format!("trajectory store: episode lengths {lens:?} do not add up to {n} rewards"),
+            ));
+        }
+        let (od, ad) = (self.obs_dim, self.act_dim);
+        let obs = state.take_tensor("obs", &[n, od])?;
+        let act = state.take_tensor("act", &[n, ad])?;
+        let mut episodes = VecDeque::new();
+        let mut start = 0;
+        for len in lens {
+            let end = start + len;
+            episodes.push_back(Episode {
+                obs: obs.data()[start * od..end * od].to_vec(),
+                act: act.data()[start * ad..end * ad].to_vec(),
+                reward: reward[start..end].to_vec(),
+            });
+            start = end;
+        }
+        self.open = episodes.pop_back().expect("at least one");
+        self.finished = episodes;
+        Ok(())
+    }
+}
+
+impl PreferenceBuffer {
+    /// Writes the buffer's full state into `state` (under its current prefix): the stored pairs'
+    /// segments as `sa` `[pairs, 2, T·(obs_dim + act_dim)]`, their ids and answers, the ring
+    /// position and the label counts.
+    pub fn save_state(&self, state: &mut autodiff::StateDict) -> Result<()> {
+        let width = self.segment_len * self.input_dim();
+        let mut sa = Vec::with_capacity(self.pairs.len() * 2 * width);
+        for p in &self.pairs {
+            sa.extend_from_slice(&p.sa[0]);
+            sa.extend_from_slice(&p.sa[1]);
+        }
+        state.put_slice("sa", &sa, &[self.pairs.len(), 2, width])?;
+        let ids: Vec<u64> = self.pairs.iter().map(|p| p.id).collect();
+        let answers: Vec<Answer> = self.pairs.iter().map(|p| p.answer).collect();
+        state.put_value("ids", &ids)?;
+        state.put_value("answers", &answers)?;
+        state.put_value("next", &self.next)?;
+        state.put_value("counts", &self.counts)?;
+        Ok(())
+    }
+
+    /// Restores a state written by [`PreferenceBuffer::save_state`] into this (same-sized) buffer.
+    pub fn load_state(&mut self, state: &mut autodiff::StateDict) -> Result<()> {
+        let ids: Vec<u64> = state.value("ids")?;
+        let answers: Vec<Answer> = state.value("answers")?;
+        let next: usize = state.value("next")?;
+        let counts: LabelCounts = state.value("counts")?;
+        let n = ids.len();
+        if answers.len() != n || n > self.capacity || next >= self.capacity {
+            return Err(PbrlError::checkpoint(
+                state.origin(),
+                format!(
+                    "preference buffer: {n} ids, {} answers, position {next}, capacity {}",
+                    answers.len(),
+                    self.capacity
+                ),
+            ));
+        }
+        let width = self.segment_len * self.input_dim();
+        let sa = state.take_tensor("sa", &[n, 2, width])?;
+        self.pairs = sa
+            .data()
+            .chunks_exact(2 * width.max(1))
+            .take(n)
+            .zip(ids.iter().zip(&answers))
+            .map(|(rows, (&id, &answer))| StoredPair {
+                id,
+                sa: [rows[..width].to_vec(), rows[width..].to_vec()],
+                answer,
+            })
+            .collect();
+        (self.next, self.counts) = (next, counts);
+        Ok(())
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

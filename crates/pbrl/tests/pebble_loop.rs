@@ -92,6 +92,73 @@ fn running_in_pieces_equals_one_run() {
     assert_eq!(fingerprint(&whole), fingerprint(&pieces));
 }
 
+/// The loop's whole state as the bytes of a state file.
+fn state_bytes(p: &Pebble, dir: &std::path::Path) -> Vec<u8> {
+    let path = dir.join("final.safetensors");
+    let mut s = autodiff::StateDict::new();
+    p.save_state(&mut s).unwrap();
+    s.save(&path).unwrap();
+    std::fs::read(path).unwrap()
+}
+
+#[test]
+fn a_saved_and_reloaded_loop_continues_bit_for_bit() {
+    let dir = tempfile::tempdir().unwrap();
+    let c = tiny();
+    let mut whole = Pebble::new(3, 1, &c, 7).unwrap();
+    let (mut e, mut t) = (env(), teacher());
+    whole
+        .run_until(&mut e, &mut t, &mut PlainPebble, 1400, &mut |_| {})
+        .unwrap();
+    whole
+        .final_evaluation(&mut e, &mut PlainPebble, &mut |_| {})
+        .unwrap();
+    let expected = state_bytes(&whole, dir.path());
+    // Before any feedback, mid-episode after the first round, at an episode boundary.
+    for split in [150, 455, 1000] {
+        let mut first = Pebble::new(3, 1, &c, 7).unwrap();
+        first
+            .run_until(
+                &mut env(),
+                &mut teacher(),
+                &mut PlainPebble,
+                split,
+                &mut |_| {},
+            )
+            .unwrap();
+        let path = dir.path().join(format!("at-{split}.safetensors"));
+        let mut s = autodiff::StateDict::new();
+        first.save_state(&mut s).unwrap();
+        s.save(&path).unwrap();
+        drop(first);
+        let mut resumed = Pebble::new(3, 1, &c, 7).unwrap();
+        resumed
+            .load_state(&mut autodiff::StateDict::load(&path).unwrap())
+            .unwrap();
+        let (mut e, mut t) = (env(), teacher());
+        resumed
+            .run_until(&mut e, &mut t, &mut PlainPebble, 1400, &mut |_| {})
+            .unwrap();
+        resumed
+            .final_evaluation(&mut e, &mut PlainPebble, &mut |_| {})
+            .unwrap();
+        assert_eq!(whole.rounds(), resumed.rounds(), "split {split}");
+        assert_eq!(fingerprint(&whole), fingerprint(&resumed), "split {split}");
+        // Everything else too: the whole state, byte for byte.
+        assert!(
+            state_bytes(&resumed, dir.path()) == expected,
+            "split {split}"
+        );
+    }
+    // A loop of another seed refuses the state.
+    let path = dir.path().join("at-150.safetensors");
+    let err = Pebble::new(3, 1, &c, 8)
+        .unwrap()
+        .load_state(&mut autodiff::StateDict::load(&path).unwrap())
+        .unwrap_err();
+    assert!(err.to_string().contains("seed 7"), "{err}");
+}
+
 /// Counts hook calls, acts with a constant action and scores the negated reward.
 #[derive(Default)]
 struct Probe {

@@ -3,10 +3,10 @@
 //!
 //! Each component writes its tensors (parameters, optimiser moments, buffers) and its small state
 //! (counters, generator positions, `f64` statistics as exact JSON numbers) under its own prefix
-//! ([`StateDict::scoped`]), and reads them back the same way. The file holds the tensors, the
-//! values as one JSON object in the header's metadata (key `state`) and a 64-bit checksum of both
-//! (key `checksum`), so a truncated, edited or bit-flipped file is refused with an error naming
-//! it, never loaded. [`StateDict::save`] writes atomically (temporary file, fsync, rename): a
+//! ([`StateDict::scoped`]), and reads them back the same way. The file holds the tensors and one
+//! metadata entry, `state`: the format tag, a 64-bit checksum of the tensors and the values, and
+//! the values as one JSON object, a line each; so a truncated, edited or bit-flipped file is
+//! refused with an error naming it, never loaded, and equal states give equal bytes. [`StateDict::save`] writes atomically (temporary file, fsync, rename): a
 //! kill at any moment leaves the previous file or the new one.
 //!
 //! ```
@@ -37,10 +37,6 @@ use std::path::{Path, PathBuf};
 
 /// The metadata key of the JSON values.
 const STATE_KEY: &str = "state";
-/// The metadata key of the checksum.
-const CHECKSUM_KEY: &str = "checksum";
-/// The metadata key of the format tag.
-const FORMAT_KEY: &str = "format";
 /// The format tag.
 const FORMAT: &str = "autodiff state dict v1";
 
@@ -220,14 +216,10 @@ impl StateDict {
         })?;
         let named: Vec<(&str, &Tensor<f32>)> =
             self.tensors.iter().map(|(n, t)| (n.as_str(), t)).collect();
-        let meta = BTreeMap::from([
-            (FORMAT_KEY.to_string(), FORMAT.to_string()),
-            (
-                CHECKSUM_KEY.to_string(),
-                format!("{:016x}", checksum(&named, &state)),
-            ),
-            (STATE_KEY.to_string(), state),
-        ]);
+        // One metadata entry (safetensors writes its metadata map in hash order, so several
+        // entries would make the bytes of equal states differ).
+        let text = format!("{FORMAT}\n{:016x}\n{state}", checksum(&named, &state));
+        let meta = BTreeMap::from([(STATE_KEY.to_string(), text)]);
         save_safetensors(path, &named, &meta)
     }
 
@@ -241,22 +233,20 @@ impl StateDict {
             path: path.to_path_buf(),
             reason,
         };
-        if meta.get(FORMAT_KEY).map(String::as_str) != Some(FORMAT) {
-            return Err(corrupt(format!(
-                "metadata `{FORMAT_KEY}` is {:?}, expected `{FORMAT}`",
-                meta.get(FORMAT_KEY)
-            )));
-        }
-        let state = meta
+        let text = meta
             .get(STATE_KEY)
             .ok_or_else(|| corrupt(format!("metadata `{STATE_KEY}` is missing")))?;
+        let mut parts = text.splitn(3, '\n');
+        let (format, sum, state) = (parts.next(), parts.next(), parts.next().unwrap_or(""));
+        if format != Some(FORMAT) {
+            return Err(corrupt(format!("format {format:?}, expected `{FORMAT}`")));
+        }
         let named: Vec<(&str, &Tensor<f32>)> =
             tensors.iter().map(|(n, t)| (n.as_str(), t)).collect();
-        let sum = format!("{:016x}", checksum(&named, state));
-        if meta.get(CHECKSUM_KEY) != Some(&sum) {
+        let expected = format!("{:016x}", checksum(&named, state));
+        if sum != Some(expected.as_str()) {
             return Err(corrupt(format!(
-                "checksum {:?} does not match the content ({sum}): the file was altered",
-                meta.get(CHECKSUM_KEY)
+                "checksum {sum:?} does not match the content ({expected}): the file was altered"
             )));
         }
         let values: BTreeMap<String, Value> = serde_json::from_str(state)

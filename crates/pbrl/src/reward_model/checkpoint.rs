@@ -3,8 +3,10 @@
 //! JSON description (`reward_model.json`: format, input width, config). Both are written
 //! atomically (temporary file in the same directory, fsync, rename).
 //!
-//! The optimiser state is not saved: a loaded ensemble predicts exactly as the saved one (for
-//! relabelling, plots, later commands) and trains on with fresh Adam moments.
+//! The optimiser state is not saved there: a loaded ensemble predicts exactly as the saved one (for
+//! relabelling, plots, later commands) and trains on with fresh Adam moments. The full state —
+//! Adam moments and the permutation generator included — goes into a resumable checkpoint with
+//! [`RewardEnsemble::save_state`].
 
 use super::{RewardEnsemble, RewardModelConfig};
 use crate::error::{PbrlError, Result};
@@ -94,6 +96,34 @@ impl RewardEnsemble {
                 .map_err(|e| PbrlError::checkpoint(&path, e.to_string()))?;
         }
         Ok(ensemble)
+    }
+}
+
+impl RewardEnsemble {
+    /// Writes the ensemble's full state into `state` (under its current prefix): every member's
+    /// parameters (`reward.<m>.…`) and Adam state (`optim.<m>.…`), and the position of the
+    /// generator of the minibatch permutations (`rng`).
+    pub fn save_state(&self, state: &mut autodiff::StateDict) -> Result<()> {
+        for (m, member) in self.members.iter().enumerate() {
+            state.put_params(member.net.params())?;
+            state.put_adam(&format!("optim.{m}."), &member.adam)?;
+        }
+        state.put_value("rng", &rl_core::RngState::of(&self.rng))?;
+        Ok(())
+    }
+
+    /// Restores a state written by [`RewardEnsemble::save_state`] into this ensemble, which must
+    /// have the saved configuration (shapes are checked).
+    pub fn load_state(&mut self, state: &mut autodiff::StateDict) -> Result<()> {
+        for (m, member) in self.members.iter_mut().enumerate() {
+            state.load_params(member.net.params_mut())?;
+            state.load_adam(&format!("optim.{m}."), &mut member.adam)?;
+        }
+        let rng: rl_core::RngState = state.value("rng")?;
+        self.rng = rng.restore().ok_or_else(|| {
+            PbrlError::checkpoint(state.origin(), "unreadable generator state `rng`")
+        })?;
+        Ok(())
     }
 }
 
