@@ -33,7 +33,8 @@ pub use replay_buffer::{RELABEL_CHUNK, ReplayBatch, ReplayBuffer};
 pub use rollout_buffer::{GaeBootstrap, Minibatch, Minibatches, RolloutBuffer, StepEnd};
 pub use sac::{PAR_MIN_MACS, SacAgent, SacConfig, UpdateStats};
 pub use sac_train::{
-    EvalRecord, SacTrainConfig, SacTrainer, TrainProgress, TrainReport, train_sac,
+    EvalRecord, SacTrainConfig, SacTrainer, TrainProgress, TrainReport, WarmStartConfig,
+    WarmStartReport, WarmStartRound, train_sac,
 };
 pub use seeding::{RngState, Stream, derive_seed, stream_rng};
 pub use tanh_normal::{

@@ -22,6 +22,9 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+mod warm_start;
+pub use warm_start::{WarmStartConfig, WarmStartReport, WarmStartRound};
+
 /// Check all parameters for NaN/∞ every this many updates (losses are checked every update).
 const PARAM_CHECK_PERIOD: u64 = 1000;
 /// The `format` tag of `trainer.json`.
@@ -29,6 +32,8 @@ const TRAINER_FORMAT: &str = "rl-core sac trainer v1";
 /// File names inside a training checkpoint directory (besides the agent's files).
 const TRAINER_JSON: &str = "trainer.json";
 const REPLAY_TENSORS: &str = "replay.safetensors";
+/// The online behaviour-cloning state of a warm-started run.
+const WARM_START_TENSORS: &str = "warm_start.safetensors";
 
 /// Settings of a SAC training run (pytorch_sac `config/train.yaml` names).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -193,6 +198,12 @@ struct LoopState {
     act_rng: RngState,
     sampler_rng: RngState,
     report: TrainReport,
+    /// Transitions a warm start stored before step 0.
+    #[serde(default)]
+    warm_start_rows: u64,
+    /// Whether `warm_start.safetensors` holds an online behaviour-cloning regulariser.
+    #[serde(default)]
+    online_bc: bool,
 }
 
 /// A resumable SAC training run: [`run_until`](Self::run_until) a step, [`save`](Self::save),
@@ -220,6 +231,10 @@ pub struct SacTrainer {
     info: Info,
     started: Instant,
     wall_before: f64,
+    /// Behaviour cloning between SAC updates, after a warm start that asked for it.
+    regulariser: Option<Box<warm_start::Regulariser>>,
+    /// Transitions the warm start stored in the replay buffer before step 0.
+    warm_start_rows: u64,
 }
 
 impl SacTrainer {
@@ -262,7 +277,31 @@ impl SacTrainer {
             info: Info::new(),
             started: Instant::now(),
             wall_before: 0.0,
+            regulariser: None,
+            warm_start_rows: 0,
         })
+    }
+
+    /// A fresh run ([`new`](Self::new)), or, with `config.resume_from`, the run saved there
+    /// ([`load`](Self::load)) with `num_train_steps`, `checkpoint_every` and `checkpoint_dir`
+    /// taken from `config` (everything else comes from the checkpoint).
+    pub fn open(env: &dyn Env, config: &SacTrainConfig, seed: u64) -> Result<SacTrainer> {
+        config.validate()?;
+        Ok(match &config.resume_from {
+            Some(dir) => {
+                let mut t = SacTrainer::load(dir, env)?;
+                t.config.num_train_steps = config.num_train_steps;
+                t.config.checkpoint_every = config.checkpoint_every;
+                t.config.checkpoint_dir.clone_from(&config.checkpoint_dir);
+                t
+            }
+            None => SacTrainer::new(env, config.clone(), seed)?,
+        })
+    }
+
+    /// Whether the run has not started: no online step, no update and no warm start yet.
+    pub fn is_fresh(&self) -> bool {
+        self.step == 0 && self.agent.updates() == 0 && self.warm_start_rows == 0
     }
 
     /// Environment steps taken.
@@ -372,6 +411,9 @@ impl SacTrainer {
                 self.buffer
                     .sample_into(&mut self.sampler_rng, &mut self.batch)?;
                 self.report.last_update = Some(self.agent.update(&self.batch, self.step)?);
+                if let Some(r) = &mut self.regulariser {
+                    r.after_update(&mut self.agent)?;
+                }
                 if self.agent.updates().is_multiple_of(PARAM_CHECK_PERIOD)
                     && !self.agent.all_finite()
                 {
@@ -473,6 +515,13 @@ impl SacTrainer {
         let dir = dir.as_ref();
         save_agent(&self.agent, dir, &self.config.task)?;
         self.buffer.save(dir.join(REPLAY_TENSORS))?;
+        if let Some(r) = &self.regulariser {
+            let path = dir.join(WARM_START_TENSORS);
+            let mut state = autodiff::StateDict::new();
+            r.save_state(&mut state)
+                .and_then(|()| state.save(&path))
+                .map_err(|e| RlError::checkpoint(&path, e))?;
+        }
         let state = LoopState {
             format: TRAINER_FORMAT.into(),
             seed: self.seed,
@@ -486,6 +535,8 @@ impl SacTrainer {
             act_rng: RngState::of(&self.act_rng),
             sampler_rng: RngState::of(&self.sampler_rng),
             report: self.report(),
+            warm_start_rows: self.warm_start_rows,
+            online_bc: self.regulariser.is_some(),
         };
         write_json_atomic(&dir.join(TRAINER_JSON), &state)
     }
@@ -511,7 +562,8 @@ impl SacTrainer {
         let agent = load_agent(dir, od, ad)?;
         let buffer = ReplayBuffer::load(dir.join(REPLAY_TENSORS), od, ad)?;
         if agent.updates() != state.report.updates
-            || buffer.len() as u64 != state.step.min(buffer.capacity() as u64)
+            || buffer.len() as u64
+                != (state.step + state.warm_start_rows).min(buffer.capacity() as u64)
             || state.episodes_started == 0 && !state.done
         {
             return Err(format_error(format!(
@@ -536,6 +588,15 @@ impl SacTrainer {
             (state.episode_step, state.episode_return, state.next_eval);
         t.wall_before = state.report.wall_s;
         t.report = state.report;
+        t.warm_start_rows = state.warm_start_rows;
+        if state.online_bc {
+            let path = dir.join(WARM_START_TENSORS);
+            let mut dict =
+                autodiff::StateDict::load(&path).map_err(|e| RlError::checkpoint(&path, e))?;
+            let r = warm_start::Regulariser::load_state(&mut dict, &t.agent)
+                .map_err(|e| RlError::checkpoint(&path, e))?;
+            t.regulariser = Some(Box::new(r));
+        }
         Ok(t)
     }
 }
@@ -564,19 +625,7 @@ pub fn train_sac(
     seed: u64,
     progress: &mut dyn FnMut(&TrainProgress),
 ) -> Result<(SacAgent, TrainReport)> {
-    config.validate()?;
-    let mut trainer = match &config.resume_from {
-        Some(dir) => {
-            let mut t = SacTrainer::load(dir, env)?;
-            // The run's own settings come from the checkpoint; where to go and where to save
-            // come from the caller.
-            t.config.num_train_steps = config.num_train_steps;
-            t.config.checkpoint_every = config.checkpoint_every;
-            t.config.checkpoint_dir.clone_from(&config.checkpoint_dir);
-            t
-        }
-        None => SacTrainer::new(env, config.clone(), seed)?,
-    };
+    let mut trainer = SacTrainer::open(env, config, seed)?;
     trainer.run_until(env, config.num_train_steps, progress)?;
     Ok(trainer.finish())
 }

@@ -24,6 +24,9 @@ pub enum Stream {
     EvalEpisode = 6,
     /// The policy's noise during an evaluation (only used in `ActMode::Sample`).
     EvalPolicy = 7,
+    /// Warm-start episodes (`SacTrainer::warm_start`): episode `k` resets with
+    /// `derive_seed(seed, Demo, k)`; its noise and cloning minibatches use `stream_rng(seed, Demo, 0/1)`.
+    Demo = 8,
 }
 
 /// SplitMix64's finaliser: a bijective mix of 64 bits.
