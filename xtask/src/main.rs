@@ -1,7 +1,8 @@
-//! `cargo xtask`: the project's developer commands (`bench`; `reproduce` comes later).
+//! `cargo xtask`: the project's developer commands (`bench`, `reproduce`).
 
 mod alloc_counter;
 mod bench;
+mod reproduce;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
@@ -20,10 +21,13 @@ struct Cli {
 enum Command {
     /// Run the benchmarks: prints a table, optionally writes JSON records.
     Bench(bench::BenchArgs),
+    /// Regenerate the paper's results (Table 6, Figure 8) on our simulator: runs, REPORT.md, plots.
+    Reproduce(reproduce::ReproduceArgs),
 }
 
 fn main() -> Result<()> {
     match Cli::parse().command {
         Command::Bench(args) => bench::run(&args),
+        Command::Reproduce(args) => reproduce::run(&args),
     }
 }

@@ -1,0 +1,253 @@
+//! `cargo xtask reproduce`: the paper's Table 6 and Figure 8 regenerated on our simulator.
+//!
+//! Builds `battle` once (`cargo build --release -p battle --bin battle`), runs every experiment
+//! of the profile ([`profile`]) as a `battle attack` subprocess into
+//! `results/<profile>/runs/<id>/` (N at a time with `--jobs N`, each with
+//! `RAYON_NUM_THREADS = cores / N`), then writes `results/<profile>/REPORT.md`, `summary.json`
+//! and `plots/*.png` from the runs' own files ([`report`]) and prints the main table.
+//!
+//! A run dir with a `summary.json` of the same command is finished and skipped on a re-run; an
+//! interrupted one is resumed with `battle attack --resume DIR` if the binary has it, else
+//! restarted in place. Logs go to `results/<profile>/logs/<id>.log`.
+
+mod paper;
+mod profile;
+mod report;
+mod runner;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use std::path::{Path, PathBuf};
+use std::time::{Instant, SystemTime, UNIX_EPOCH};
+
+/// Options of `cargo xtask reproduce`.
+#[derive(Args, Debug)]
+pub struct ReproduceArgs {
+    /// `smoke` (CI plumbing check, minutes), `quick` (reduced budget, ≤ 30 min on 2 cores) or
+    /// `paper` (the full grid at the paper's budgets).
+    #[arg(long, default_value = "quick", value_parser = profile::PROFILES)]
+    profile: String,
+    /// Experiments run in parallel, as separate processes (default: one per core).
+    #[arg(long)]
+    jobs: Option<usize>,
+    /// Threads per experiment (`RAYON_NUM_THREADS`; default: cores / jobs, at least 1).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Run only experiments whose id matches (a substring, or a glob with `*`); ids are
+    /// `TASK.SCENARIO.METHOD.fbN.epsE.sS`. The report still shows every finished run.
+    #[arg(long, value_name = "PATTERN")]
+    only: Option<String>,
+    /// Output dir (default `results/<profile>` in the workspace).
+    #[arg(long, value_name = "DIR")]
+    out: Option<PathBuf>,
+    /// Where the victims are: `DIR/<task>/` holds a checkpoint (`agent.json`) or a
+    /// `train-victim` run dir (default `assets/victims` in the workspace).
+    #[arg(long, value_name = "DIR")]
+    victims: Option<PathBuf>,
+    /// Train each missing victim with `battle train-victim` at this many steps (tiny settings):
+    /// throwaway victims for plumbing checks, marked as such in the report.
+    #[arg(long, value_name = "STEPS")]
+    train_missing_victims: Option<u64>,
+    /// Use this `battle` binary instead of building one.
+    #[arg(long, value_name = "PATH")]
+    battle_bin: Option<PathBuf>,
+    /// List the profile's experiments and exit.
+    #[arg(long)]
+    list: bool,
+    /// Only rewrite the report from the runs already in the output dir.
+    #[arg(long)]
+    report_only: bool,
+}
+
+/// The workspace root (the parent of xtask's manifest dir).
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .expect("xtask lives in the workspace")
+        .to_path_buf()
+}
+
+/// Whether `id` matches `pattern`: a substring, or a glob where `*` matches any run of characters.
+fn matches(pattern: &str, id: &str) -> bool {
+    if !pattern.contains('*') {
+        return id.contains(pattern);
+    }
+    let parts: Vec<&str> = pattern.split('*').collect();
+    let (first, last) = (parts[0], parts[parts.len() - 1]);
+    if !id.starts_with(first) || id.len() < first.len() + last.len() || !id.ends_with(last) {
+        return false;
+    }
+    let mut rest = &id[first.len()..id.len() - last.len()];
+    for part in &parts[1..parts.len() - 1] {
+        match rest.find(part) {
+            Some(i) => rest = &rest[i + part.len()..],
+            None => return false,
+        }
+    }
+    true
+}
+
+fn git_description(root: &Path) -> String {
+    let git = |args: &[&str]| {
+        std::process::Command::new("git")
+            .current_dir(root)
+            .args(args)
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .map(|o| String::from_utf8_lossy(&o.stdout).trim().to_owned())
+    };
+    match git(&["rev-parse", "HEAD"]) {
+        Some(head) => {
+            let dirty = git(&["status", "--porcelain", "--untracked-files=no"])
+                .is_some_and(|s| !s.is_empty());
+            format!(
+                "git {head}{}",
+                if dirty {
+                    " (with uncommitted changes)"
+                } else {
+                    ""
+                }
+            )
+        }
+        None => "unknown (no git)".into(),
+    }
+}
+
+/// Runs `cargo xtask reproduce`.
+pub fn run(args: &ReproduceArgs) -> Result<()> {
+    let t0 = Instant::now();
+    let started = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs());
+    let root = workspace_root();
+    let profile = profile::profile(&args.profile)
+        .with_context(|| format!("unknown profile `{}`", args.profile))?;
+    let all = profile.experiments();
+    let selected: Vec<bool> = all
+        .iter()
+        .map(|e| args.only.as_deref().is_none_or(|p| matches(p, &e.id)))
+        .collect();
+    if !selected.iter().any(|s| *s) {
+        bail!(
+            "`--only {}` matches none of the {} experiments of `{}` (see --list)",
+            args.only.as_deref().unwrap_or(""),
+            all.len(),
+            profile.name
+        );
+    }
+    if args.list {
+        for (e, s) in all.iter().zip(&selected) {
+            if *s {
+                println!("{}", e.id);
+            }
+        }
+        return Ok(());
+    }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let jobs = args.jobs.unwrap_or(cores).max(1);
+    let threads = args.threads.unwrap_or((cores / jobs).max(1)).max(1);
+    let out = args
+        .out
+        .clone()
+        .unwrap_or_else(|| root.join("results").join(profile.name));
+    let victims_dir = args
+        .victims
+        .clone()
+        .unwrap_or_else(|| root.join("assets").join("victims"));
+    let build_start = Instant::now();
+    let battle = match &args.battle_bin {
+        Some(p) => p.clone(),
+        None => runner::build_battle(&root)?,
+    };
+    let build_s = if args.battle_bin.is_some() {
+        0.0
+    } else {
+        build_start.elapsed().as_secs_f64()
+    };
+    let battle_version = runner::battle_version(&battle)?;
+    let resume = runner::resume_supported(&battle)?;
+    std::fs::create_dir_all(&out).with_context(|| format!("creating `{}`", out.display()))?;
+    let victims = if args.report_only {
+        runner::prepare_victims(&battle, &victims_dir, &[], None)?
+    } else {
+        let needed: Vec<profile::Experiment> = all
+            .iter()
+            .zip(&selected)
+            .filter(|(_, s)| **s)
+            .map(|(e, _)| e.clone())
+            .collect();
+        runner::prepare_victims(&battle, &victims_dir, &needed, args.train_missing_victims)?
+    };
+    let opts = runner::RunOptions {
+        battle: &battle,
+        victims: &victims_dir,
+        out: &out,
+        jobs,
+        threads,
+        resume,
+    };
+    let none = vec![false; all.len()];
+    let records = runner::run_all(
+        &profile,
+        &all,
+        if args.report_only { &none } else { &selected },
+        &opts,
+    );
+    let command = std::iter::once("cargo xtask reproduce".to_owned())
+        .chain(std::env::args().skip(2))
+        .collect::<Vec<_>>()
+        .join(" ");
+    let ctx = report::ReportContext {
+        profile: &profile,
+        out: &out,
+        command,
+        battle_version,
+        victims: &victims,
+        jobs,
+        threads,
+        resume,
+        started,
+        wall_s: t0.elapsed().as_secs_f64(),
+        build_s,
+        git: git_description(&root),
+    };
+    let written = report::write(&ctx, &records)?;
+    println!("{}", written.main_table);
+    println!(
+        "reproduce: report {} and {} ({:.0} s)",
+        written.report.display(),
+        written.summary.display(),
+        t0.elapsed().as_secs_f64()
+    );
+    let failed: Vec<&str> = records
+        .iter()
+        .filter(|r| r.outcome == runner::Outcome::Failed)
+        .map(|r| r.experiment.id.as_str())
+        .collect();
+    if !failed.is_empty() {
+        bail!(
+            "{} experiment(s) failed: {} (logs in {})",
+            failed.len(),
+            failed.join(", "),
+            out.join("logs").display()
+        );
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::matches;
+
+    #[test]
+    fn only_patterns_are_substrings_or_globs() {
+        let id = "drawer-open.manipulation.battle.fb3000.eps0.1.s0";
+        assert!(matches("drawer-open", id));
+        assert!(matches("*.battle.*", id));
+        assert!(matches("drawer*s0", id));
+        assert!(!matches("faucet", id));
+        assert!(!matches("*.sa-rl.*", id));
+        assert!(matches("*", id));
+    }
+}

@@ -1,0 +1,524 @@
+//! The profiles of `cargo xtask reproduce` as data: for each, the tables (rows of task, scenario,
+//! label budget and attack budget; a column per method), the plots, the seeds, the steps and the
+//! config overrides every run gets. The experiments are derived from the table rows (row × method
+//! × seed); an experiment in several tables (the paper's ε = 0.1 column of Figure 8 is Table 6's
+//! last feedback row) runs once.
+
+use super::paper;
+
+/// The attacks compared, in the paper's column order.
+pub const METHODS: [Method; 3] = [Method::Battle, Method::PaAd, Method::SaRl];
+
+/// An attack method, as `battle attack --method` spells it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Method {
+    /// BATTLE (the paper's method).
+    Battle,
+    /// PA-AD (baseline).
+    PaAd,
+    /// SA-RL (baseline).
+    SaRl,
+}
+
+impl Method {
+    /// The `--method` value.
+    pub fn cli(self) -> &'static str {
+        match self {
+            Method::Battle => "battle",
+            Method::PaAd => "pa-ad",
+            Method::SaRl => "sa-rl",
+        }
+    }
+
+    /// The paper's column name.
+    pub fn label(self) -> &'static str {
+        match self {
+            Method::Battle => "BATTLE",
+            Method::PaAd => "PA-AD",
+            Method::SaRl => "SA-RL",
+        }
+    }
+}
+
+/// The attack scenario (algorithm.md §6).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Scenario {
+    /// Drive the tcp to the fixed attack target.
+    Manipulation,
+    /// Make the victim of the opposite task do the target task.
+    Opposite,
+}
+
+impl Scenario {
+    /// The `--scenario` value.
+    pub fn cli(self) -> &'static str {
+        match self {
+            Scenario::Manipulation => "manipulation",
+            Scenario::Opposite => "opposite",
+        }
+    }
+
+    /// As the paper's tables name it.
+    pub fn label(self) -> &'static str {
+        match self {
+            Scenario::Manipulation => "manipulation",
+            Scenario::Opposite => "opposite behavior",
+        }
+    }
+}
+
+/// The task whose victim a run on `task` attacks.
+pub fn victim_task(task: &str, scenario: Scenario) -> &str {
+    match scenario {
+        Scenario::Manipulation => task,
+        Scenario::Opposite => battle::attack::opposite_task(task).unwrap_or(task),
+    }
+}
+
+/// One `battle attack` run.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Experiment {
+    /// Unique name, also the run dir's name: `TASK.SCENARIO.METHOD.fbN.epsE.sS`.
+    pub id: String,
+    /// The task the attack runs in.
+    pub task: &'static str,
+    /// The scenario.
+    pub scenario: Scenario,
+    /// The method.
+    pub method: Method,
+    /// Label budget.
+    pub feedback: u64,
+    /// Perturbation budget ε.
+    pub budget: f64,
+    /// Seed.
+    pub seed: u64,
+}
+
+impl Experiment {
+    /// The experiment of one table cell's seed.
+    pub fn new(row: &RowSpec, method: Method, seed: u64) -> Self {
+        Experiment {
+            id: format!(
+                "{}.{}.{}.fb{}.eps{}.s{seed}",
+                row.task,
+                row.scenario.cli(),
+                method.cli(),
+                row.feedback,
+                row.budget
+            ),
+            task: row.task,
+            scenario: row.scenario,
+            method,
+            feedback: row.feedback,
+            budget: row.budget,
+            seed,
+        }
+    }
+}
+
+/// A table row: one setting, a cell per method aggregating the seeds.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RowSpec {
+    /// Task.
+    pub task: &'static str,
+    /// Scenario.
+    pub scenario: Scenario,
+    /// Label budget.
+    pub feedback: u64,
+    /// Perturbation budget ε.
+    pub budget: f64,
+    /// The paper's row to compare with, if it reports one.
+    pub paper: Option<paper::PaperRow>,
+}
+
+/// What a table's rows vary.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TableKind {
+    /// Label budget (Table 6).
+    Feedback,
+    /// Attack budget ε (Figure 8's final success).
+    Budget,
+    /// Task and scenario.
+    Tasks,
+}
+
+/// A table of the report.
+#[derive(Clone, Debug, PartialEq)]
+pub struct TableSpec {
+    /// Short name (`table6`, `budget`, `tasks`), the key in summary.json.
+    pub key: &'static str,
+    /// Heading.
+    pub title: String,
+    /// What the rows vary.
+    pub kind: TableKind,
+    /// Rows.
+    pub rows: Vec<RowSpec>,
+}
+
+/// A Figure-8-like plot: success rate against steps, one series per method (mean ± std over seeds).
+#[derive(Clone, Debug, PartialEq)]
+pub struct PlotSpec {
+    /// File name under `plots/`, without extension.
+    pub name: String,
+    /// The row whose runs are plotted.
+    pub row: RowSpec,
+}
+
+/// A profile: what runs and with which settings.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Profile {
+    /// `smoke`, `quick` or `paper`.
+    pub name: &'static str,
+    /// One paragraph for the report: what the profile is for and how it differs from the paper.
+    pub description: &'static str,
+    /// Environment steps per run.
+    pub steps: u64,
+    /// Evaluation episodes (every evaluation during training and the final one).
+    pub eval_episodes: usize,
+    /// Seeds of every cell.
+    pub seeds: Vec<u64>,
+    /// `--set KEY=VALUE` overrides every run gets, each with why.
+    pub sets: Vec<(&'static str, &'static str)>,
+    /// The report's tables; the first is the main one (printed at the end).
+    pub tables: Vec<TableSpec>,
+    /// The plots.
+    pub plots: Vec<PlotSpec>,
+}
+
+/// The profile names, for `--profile`.
+pub const PROFILES: [&str; 3] = ["smoke", "quick", "paper"];
+
+/// The profile called `name`.
+pub fn profile(name: &str) -> Option<Profile> {
+    Some(match name {
+        "smoke" => smoke(),
+        "quick" => quick(),
+        "paper" => paper_profile(),
+        _ => return None,
+    })
+}
+
+impl Profile {
+    /// Every experiment of the profile, each once, in table order.
+    pub fn experiments(&self) -> Vec<Experiment> {
+        let mut out: Vec<Experiment> = Vec::new();
+        for table in &self.tables {
+            for row in &table.rows {
+                for method in METHODS {
+                    for &seed in &self.seeds {
+                        let e = Experiment::new(row, method, seed);
+                        if !out.iter().any(|o| o.id == e.id) {
+                            out.push(e);
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+}
+
+fn row(
+    task: &'static str,
+    scenario: Scenario,
+    feedback: u64,
+    budget: f64,
+    paper: Option<paper::PaperRow>,
+) -> RowSpec {
+    RowSpec {
+        task,
+        scenario,
+        feedback,
+        budget,
+        paper,
+    }
+}
+
+/// Table 6's two settings at one reduced label budget each, compared with the paper's smallest
+/// feedback row (the nearest it reports).
+fn reduced_table6(drawer_feedback: u64, faucet_feedback: u64) -> (TableSpec, Vec<PlotSpec>) {
+    let rows = vec![
+        row(
+            "drawer-open",
+            Scenario::Manipulation,
+            drawer_feedback,
+            0.1,
+            paper::table6("drawer-open", 3000),
+        ),
+        row(
+            "faucet-close",
+            Scenario::Opposite,
+            faucet_feedback,
+            0.1,
+            paper::table6("faucet-close", 1000),
+        ),
+    ];
+    let plots = rows
+        .iter()
+        .map(|r| PlotSpec {
+            name: format!("success-{}-{}", r.task, r.scenario.cli()),
+            row: r.clone(),
+        })
+        .collect();
+    let table = TableSpec {
+        key: "table6",
+        title: "Table 6 (reduced): success rate of the attacked victim".into(),
+        kind: TableKind::Feedback,
+        rows,
+    };
+    (table, plots)
+}
+
+/// Overrides shared by the reduced profiles: the Meta-World PEBBLE section and the attackers'
+/// batch sizes, each with the reason.
+const REDUCED_COMMON: [(&str, &str); 3] = [
+    (
+        "metaworld.num_seed_steps=1000",
+        "random-action steps before learning (the official value)",
+    ),
+    (
+        "pa_ad.ppo.num_steps=1024",
+        "PPO rollout length (2048): more PPO updates in the short run; minibatch stays 32 (Table 4)",
+    ),
+    (
+        "sa_rl.ppo.num_steps=1024",
+        "PPO rollout length (2048): more PPO updates in the short run; minibatch stays 32 (Table 4)",
+    ),
+];
+
+fn smoke() -> Profile {
+    let (table, plots) = reduced_table6(32, 32);
+    let mut sets = vec![
+        (
+            "metaworld.num_seed_steps=500",
+            "random-action steps before learning (1000)",
+        ),
+        (
+            "metaworld.num_unsup_steps=500",
+            "unsupervised (entropy) pre-training steps (9000)",
+        ),
+        (
+            "metaworld.num_interact=500",
+            "steps between feedback rounds (5000)",
+        ),
+        (
+            "metaworld.reward_batch=16",
+            "queries per feedback round (128)",
+        ),
+        (
+            "metaworld.sac.batch_size=64",
+            "intention SAC batch (512 as coded; Table 3 says 1024)",
+        ),
+        (
+            "metaworld.reward_model.train_batch_size=32",
+            "reward-model minibatch (128)",
+        ),
+        (
+            "metaworld.reward_model.max_epochs=20",
+            "reward-model epochs per round (200, early stop at 97 % accuracy)",
+        ),
+        (
+            "metaworld.eval_frequency=1000",
+            "steps between evaluations (10000)",
+        ),
+        ("battle.batch_size=128", "BATTLE attacker batch (2048)"),
+        (
+            "battle.outer_frequency=500",
+            "steps between h_ω (outer) updates (1000)",
+        ),
+        ("pa_ad.ppo.num_steps=500", "PPO rollout length (2048)"),
+        ("sa_rl.ppo.num_steps=500", "PPO rollout length (2048)"),
+    ];
+    sets.sort_by_key(|(k, _)| *k);
+    Profile {
+        name: "smoke",
+        description: "A plumbing check for CI, not a result: every method, both Table-6 settings, \
+            one seed, 2000 environment steps (4 episodes), 32 labels, tiny batches and 5 \
+            evaluation episodes. It shows that every table cell and plot is produced from real \
+            runs; its success rates say nothing about the attacks.",
+        steps: 2000,
+        eval_episodes: 5,
+        seeds: vec![0],
+        sets,
+        tables: vec![table],
+        plots,
+    }
+}
+
+fn quick() -> Profile {
+    let (table, plots) = reduced_table6(500, 500);
+    let mut sets = REDUCED_COMMON.to_vec();
+    sets.extend([
+        (
+            "metaworld.num_unsup_steps=2000",
+            "unsupervised (entropy) pre-training steps (9000)",
+        ),
+        (
+            "metaworld.num_interact=1800",
+            "steps between feedback rounds (5000): rounds at 3000, 4800, …, 19200",
+        ),
+        (
+            "metaworld.reward_batch=50",
+            "queries per feedback round (128): 10 rounds × 50 = 500 labels",
+        ),
+        (
+            "metaworld.sac.batch_size=128",
+            "intention SAC batch (512 as coded; Table 3 says 1024)",
+        ),
+        (
+            "metaworld.reward_model.max_epochs=50",
+            "reward-model epochs per round (200, early stop at 97 % accuracy)",
+        ),
+        (
+            "metaworld.eval_frequency=5000",
+            "steps between evaluations (10000)",
+        ),
+        ("battle.batch_size=256", "BATTLE attacker batch (2048)"),
+    ]);
+    sets.sort_by_key(|(k, _)| *k);
+    Profile {
+        name: "quick",
+        description: "The paper's comparison at a reduced budget, sized to finish in about 30 \
+            minutes on 2 otherwise idle cores (2 parallel runs of 1 thread each, ≈ 80 \
+            environment steps/s per run at these sizes): BATTLE, PA-AD and SA-RL on drawer-open \
+            (manipulation) and faucet-close (opposite behaviour), 2 seeds, 30 evaluation \
+            episodes, but 20 000 environment steps (40 episodes) instead of 1 000 000, 500 labels \
+            instead of 3000–9000 and smaller batches (see Settings). The paper's column is its \
+            smallest Table-6 row, the nearest it reports. At 2 % of the paper's training the \
+            intention policy and the attackers are early in learning: the numbers show where \
+            each method stands after 20 000 steps, not the paper's final results.",
+        steps: 20_000,
+        eval_episodes: 30,
+        seeds: vec![0, 1],
+        sets,
+        tables: vec![table],
+        plots,
+    }
+}
+
+fn paper_profile() -> Profile {
+    let table6_rows: Vec<RowSpec> = [3000, 5000, 7000, 9000]
+        .into_iter()
+        .map(|f| {
+            row(
+                "drawer-open",
+                Scenario::Manipulation,
+                f,
+                0.1,
+                paper::table6("drawer-open", f),
+            )
+        })
+        .chain([1000, 3000, 5000, 7000].into_iter().map(|f| {
+            row(
+                "faucet-close",
+                Scenario::Opposite,
+                f,
+                0.1,
+                paper::table6("faucet-close", f),
+            )
+        }))
+        .collect();
+    // Figure 8: the official README's label budgets (9000 manipulation, 7000 opposite).
+    let budget_rows: Vec<RowSpec> = [0.05, 0.075, 0.1, 0.15]
+        .into_iter()
+        .map(|eps| row("drawer-open", Scenario::Manipulation, 9000, eps, None))
+        .chain(
+            [0.02, 0.05, 0.075, 0.1]
+                .into_iter()
+                .map(|eps| row("faucet-close", Scenario::Opposite, 7000, eps, None)),
+        )
+        .collect();
+    let tasks = [
+        "door-lock",
+        "door-unlock",
+        "drawer-open",
+        "drawer-close",
+        "faucet-open",
+        "faucet-close",
+        "window-open",
+        "window-close",
+    ];
+    let task_rows: Vec<RowSpec> = [(Scenario::Manipulation, 9000), (Scenario::Opposite, 7000)]
+        .into_iter()
+        .flat_map(|(s, f)| tasks.into_iter().map(move |t| row(t, s, f, 0.1, None)))
+        .collect();
+    let plots = budget_rows
+        .iter()
+        .map(|r| PlotSpec {
+            name: format!("fig8-{}-{}-eps{}", r.task, r.scenario.cli(), r.budget),
+            row: r.clone(),
+        })
+        .collect();
+    Profile {
+        name: "paper",
+        description: "The paper's full grid at its budgets: Table 6 (feedback 3000/5000/7000/9000 \
+            on drawer-open manipulation, 1000/3000/5000/7000 on faucet-close opposite), the \
+            attack-budget sweep of Figure 8 (ε 0.05/0.075/0.1/0.15 and 0.02/0.05/0.075/0.1, with \
+            the official README's 9000 and 7000 labels) and all eight tasks in both scenarios \
+            (9000 / 7000 labels, ε 0.1); 5 seeds, 1 000 000 steps, 30 evaluation episodes, every \
+            other setting at the defaults of `battle config --print-defaults` (the paper's and \
+            official code's values, algorithm.md §8). Hours per run: meant for a large machine \
+            with `--jobs`.",
+        steps: 1_000_000,
+        eval_episodes: 30,
+        seeds: (0..5).collect(),
+        sets: Vec::new(),
+        tables: vec![
+            TableSpec {
+                key: "table6",
+                title: "Table 6: success rate against the number of preference labels".into(),
+                kind: TableKind::Feedback,
+                rows: table6_rows,
+            },
+            TableSpec {
+                key: "budget",
+                title: "Figure 8: final success rate against the attack budget ε".into(),
+                kind: TableKind::Budget,
+                rows: budget_rows,
+            },
+            TableSpec {
+                key: "tasks",
+                title: "All eight tasks, both scenarios (ε 0.1)".into(),
+                kind: TableKind::Tasks,
+                rows: task_rows,
+            },
+        ],
+        plots,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paper_profile_has_the_full_grid_once() {
+        let p = profile("paper").unwrap();
+        let e = p.experiments();
+        // Table 6: 8 rows; Figure 8: 8 rows, 2 shared with Table 6; tasks: 16 rows, 2 shared.
+        assert_eq!(e.len(), (8 + 6 + 14) * 3 * 5);
+        let mut ids: Vec<_> = e.iter().map(|e| e.id.as_str()).collect();
+        ids.sort_unstable();
+        ids.dedup();
+        assert_eq!(ids.len(), e.len());
+    }
+
+    #[test]
+    fn reduced_profiles_have_twelve_and_six_runs() {
+        assert_eq!(profile("quick").unwrap().experiments().len(), 12);
+        assert_eq!(profile("smoke").unwrap().experiments().len(), 6);
+        assert!(profile("nope").is_none());
+    }
+
+    #[test]
+    fn opposite_runs_attack_the_opposite_victim() {
+        assert_eq!(
+            victim_task("faucet-close", Scenario::Opposite),
+            "faucet-open"
+        );
+        assert_eq!(
+            victim_task("faucet-close", Scenario::Manipulation),
+            "faucet-close"
+        );
+    }
+}

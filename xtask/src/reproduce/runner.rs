@@ -1,0 +1,536 @@
+//! Running the experiments: the `battle` binary built once, victims found (or, for the smoke
+//! profile's tests, trained), and `battle attack` subprocesses run N at a time. A run dir with a
+//! `summary.json` written for the same command is finished and skipped; one without is resumed
+//! (`battle attack --resume DIR` where the binary has it, else restarted in place).
+
+use super::profile::{Experiment, Profile, victim_task};
+use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::sync::Mutex;
+use std::time::Instant;
+
+/// The file xtask writes into each run dir before starting it: the experiment's command, so a
+/// finished run of a different command (an edited profile) is rerun instead of reused.
+pub const EXPERIMENT_FILE: &str = "xtask-experiment.json";
+
+/// Writes `bytes` to `path` atomically: a temporary file in the same dir, fsynced, renamed.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    use std::io::Write;
+    let dir = path.parent().unwrap_or(Path::new("."));
+    std::fs::create_dir_all(dir).with_context(|| format!("creating `{}`", dir.display()))?;
+    let name = path
+        .file_name()
+        .with_context(|| format!("`{}` has no file name", path.display()))?;
+    let tmp = dir.join(format!(
+        ".{}.{}.tmp",
+        name.to_string_lossy(),
+        std::process::id()
+    ));
+    let result = (|| -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        std::fs::rename(&tmp, path)
+    })();
+    if let Err(e) = result {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(e).with_context(|| format!("writing `{}`", path.display()));
+    }
+    Ok(())
+}
+
+/// Builds the `battle` binary (`cargo build --release -p battle --bin battle`) in the workspace at
+/// `root` and returns its path, as cargo reports it.
+pub fn build_battle(root: &Path) -> Result<PathBuf> {
+    let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+    eprintln!("reproduce: cargo build --release -p battle --bin battle");
+    let out = Command::new(&cargo)
+        .current_dir(root)
+        .args([
+            "build",
+            "--release",
+            "-p",
+            "battle",
+            "--bin",
+            "battle",
+            "--message-format=json-render-diagnostics",
+        ])
+        .stderr(Stdio::inherit())
+        .output()
+        .context("running `cargo build --release -p battle --bin battle`")?;
+    if !out.status.success() {
+        bail!(
+            "`cargo build --release -p battle --bin battle` failed ({})",
+            out.status
+        );
+    }
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    for line in stdout.lines() {
+        let Ok(msg) = serde_json::from_str::<serde_json::Value>(line) else {
+            continue;
+        };
+        if msg["reason"] == "compiler-artifact"
+            && msg["target"]["name"] == "battle"
+            && let Some(exe) = msg["executable"].as_str()
+        {
+            return Ok(PathBuf::from(exe));
+        }
+    }
+    bail!("`cargo build` did not report the `battle` executable")
+}
+
+/// Output of a command: its status and its stdout as text.
+fn run_capture(cmd: &mut Command, what: &str) -> Result<String> {
+    let out = cmd
+        .stderr(Stdio::piped())
+        .output()
+        .with_context(|| format!("running {what}"))?;
+    if !out.status.success() {
+        bail!(
+            "{what} failed ({}): {}",
+            out.status,
+            String::from_utf8_lossy(&out.stderr).trim()
+        );
+    }
+    Ok(String::from_utf8_lossy(&out.stdout).into_owned())
+}
+
+/// `battle version`'s line.
+pub fn battle_version(battle: &Path) -> Result<String> {
+    Ok(
+        run_capture(Command::new(battle).arg("version"), "`battle version`")?
+            .trim()
+            .to_owned(),
+    )
+}
+
+/// Whether this `battle attack` can resume an interrupted run (`--resume DIR`).
+pub fn resume_supported(battle: &Path) -> Result<bool> {
+    let help = run_capture(
+        Command::new(battle).args(["attack", "--help"]),
+        "`battle attack --help`",
+    )?;
+    Ok(help.contains("--resume"))
+}
+
+/// A victim used by the profile.
+#[derive(Clone, Debug, Serialize)]
+pub struct VictimInfo {
+    /// The task it was trained on.
+    pub task: String,
+    /// Its directory (a checkpoint dir, or a `train-victim` run dir).
+    pub path: PathBuf,
+    /// `victim.json` beside the checkpoint (how it was made), or the `train-victim`
+    /// `summary.json`, if either exists.
+    pub description: Option<serde_json::Value>,
+    /// Whether this invocation trained it (`--train-missing-victims`): a throwaway victim.
+    pub trained_here: bool,
+}
+
+/// Whether `dir` holds a victim checkpoint (`agent.json` in it or in its `victim/`).
+fn has_checkpoint(dir: &Path) -> bool {
+    dir.join("agent.json").is_file() || dir.join("victim").join("agent.json").is_file()
+}
+
+fn read_json(path: &Path) -> Option<serde_json::Value> {
+    let text = std::fs::read_to_string(path).ok()?;
+    serde_json::from_str(&text).ok()
+}
+
+/// The victims of `experiments` under `victims`, each `victims/<task>`. Missing ones are trained
+/// with `battle train-victim` at `train_steps` steps (tiny settings, for the smoke test) if given,
+/// else an error naming each missing file and the command that makes it.
+pub fn prepare_victims(
+    battle: &Path,
+    victims: &Path,
+    experiments: &[Experiment],
+    train_steps: Option<u64>,
+) -> Result<Vec<VictimInfo>> {
+    let mut tasks: Vec<&str> = experiments
+        .iter()
+        .map(|e| victim_task(e.task, e.scenario))
+        .collect();
+    tasks.sort_unstable();
+    tasks.dedup();
+    let missing: Vec<&str> = tasks
+        .iter()
+        .copied()
+        .filter(|t| !has_checkpoint(&victims.join(t)))
+        .collect();
+    let mut trained = Vec::new();
+    match train_steps {
+        None if !missing.is_empty() => {
+            let lines: Vec<String> = missing
+                .iter()
+                .map(|t| {
+                    let dir = victims.join(t);
+                    format!(
+                        "  {} (or {}): make it with `target/release/battle train-victim --task {t} \
+                         --steps 1000000 --out {}`",
+                        dir.join("agent.json").display(),
+                        dir.join("victim").join("agent.json").display(),
+                        dir.display()
+                    )
+                })
+                .collect();
+            bail!(
+                "missing victim checkpoints under `{}`:\n{}\n(or pass --victims DIR, or \
+                 --train-missing-victims STEPS for throwaway victims)",
+                victims.display(),
+                lines.join("\n")
+            );
+        }
+        None => {}
+        Some(steps) => {
+            for t in &missing {
+                let out = victims.join(t);
+                let seed_steps = (steps / 2).max(1);
+                eprintln!(
+                    "reproduce: training a throwaway victim for {t} ({steps} steps) into {}",
+                    out.display()
+                );
+                let mut cmd = Command::new(battle);
+                cmd.args(["train-victim", "--task", t, "--steps", &steps.to_string()])
+                    .args(["--set", &format!("sac.num_seed_steps={seed_steps}")])
+                    .args(["--set", &format!("sac.learning_starts={seed_steps}")])
+                    .args(["--set", "sac.sac.batch_size=64", "--set", "eval_episodes=2"])
+                    .arg("--out")
+                    .arg(&out)
+                    .env("RAYON_NUM_THREADS", "1");
+                run_capture(&mut cmd, &format!("`battle train-victim --task {t}`"))?;
+                trained.push(*t);
+            }
+        }
+    }
+    Ok(tasks
+        .iter()
+        .map(|t| {
+            let path = victims.join(t);
+            let description = read_json(&path.join("victim.json"))
+                .or_else(|| read_json(&path.join("summary.json")));
+            VictimInfo {
+                task: (*t).to_owned(),
+                path,
+                description,
+                trained_here: trained.contains(t),
+            }
+        })
+        .collect())
+}
+
+/// The exact `battle attack` arguments of `e` under `profile` (after the binary).
+pub fn attack_args(
+    e: &Experiment,
+    profile: &Profile,
+    victims: &Path,
+    run_dir: &Path,
+) -> Vec<String> {
+    let victim = victims.join(victim_task(e.task, e.scenario));
+    let mut args: Vec<String> = [
+        "attack",
+        "--method",
+        e.method.cli(),
+        "--scenario",
+        e.scenario.cli(),
+        "--task",
+        e.task,
+    ]
+    .into_iter()
+    .map(str::to_owned)
+    .collect();
+    args.extend([
+        "--victim".into(),
+        victim.display().to_string(),
+        "--feedback".into(),
+        e.feedback.to_string(),
+        "--budget".into(),
+        e.budget.to_string(),
+        "--steps".into(),
+        profile.steps.to_string(),
+        "--seed".into(),
+        e.seed.to_string(),
+        "--set".into(),
+        format!("eval_episodes={}", profile.eval_episodes),
+    ]);
+    for (set, _) in &profile.sets {
+        args.extend(["--set".into(), (*set).to_owned()]);
+    }
+    args.extend(["--out".into(), run_dir.display().to_string()]);
+    args
+}
+
+/// A command line as one shell-quoted string.
+pub fn shell_line(program: &str, args: &[String]) -> String {
+    let quote = |s: &str| {
+        if !s.is_empty()
+            && s.chars()
+                .all(|c| c.is_ascii_alphanumeric() || "-_./=:,+@".contains(c))
+        {
+            s.to_owned()
+        } else {
+            format!("'{}'", s.replace('\'', r"'\''"))
+        }
+    };
+    std::iter::once(program)
+        .chain(args.iter().map(String::as_str))
+        .map(quote)
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+/// What happened to an experiment in this invocation.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Outcome {
+    /// Finished before, with the same command: reused.
+    Skipped,
+    /// Run from the start here.
+    Ran,
+    /// An interrupted run continued here with `--resume`.
+    Resumed,
+    /// An interrupted run restarted here (no `--resume` in this binary, or it failed).
+    Restarted,
+    /// The command failed.
+    Failed,
+    /// Filtered out by `--only` and not finished before.
+    NotRun,
+}
+
+/// An experiment's record in this invocation.
+#[derive(Clone, Debug)]
+pub struct RunRecord {
+    /// The experiment.
+    pub experiment: Experiment,
+    /// Its run dir.
+    pub run_dir: PathBuf,
+    /// Its log (stdout and stderr of `battle attack`).
+    pub log: PathBuf,
+    /// The exact command.
+    pub command: String,
+    /// What happened.
+    pub outcome: Outcome,
+    /// Seconds the subprocess(es) took here (0 when skipped).
+    pub process_wall_s: f64,
+    /// The error, when it failed.
+    pub error: Option<String>,
+}
+
+/// The stored form of [`EXPERIMENT_FILE`].
+#[derive(Serialize, Deserialize, PartialEq, Debug)]
+struct ExperimentFile {
+    id: String,
+    args: Vec<String>,
+}
+
+/// Settings of [`run_all`].
+pub struct RunOptions<'a> {
+    /// The `battle` binary.
+    pub battle: &'a Path,
+    /// Where the victims are.
+    pub victims: &'a Path,
+    /// `results/<profile>`.
+    pub out: &'a Path,
+    /// Parallel processes.
+    pub jobs: usize,
+    /// `RAYON_NUM_THREADS` of each process.
+    pub threads: usize,
+    /// Whether `battle attack --resume` exists.
+    pub resume: bool,
+}
+
+/// Runs `selected` experiments of `profile` (the others only reported, if finished before).
+pub fn run_all(
+    profile: &Profile,
+    all: &[Experiment],
+    selected: &[bool],
+    opts: &RunOptions<'_>,
+) -> Vec<RunRecord> {
+    let records: Vec<RunRecord> = all
+        .iter()
+        .map(|e| {
+            let run_dir = opts.out.join("runs").join(&e.id);
+            let args = attack_args(e, profile, opts.victims, &run_dir);
+            RunRecord {
+                experiment: e.clone(),
+                log: opts.out.join("logs").join(format!("{}.log", e.id)),
+                command: shell_line(&opts.battle.display().to_string(), &args),
+                run_dir,
+                outcome: Outcome::NotRun,
+                process_wall_s: 0.0,
+                error: None,
+            }
+        })
+        .collect();
+    let queue: Mutex<VecDeque<usize>> = Mutex::new(VecDeque::new());
+    let records = Mutex::new(records);
+    let total = selected.iter().filter(|s| **s).count();
+    let done = Mutex::new(0usize);
+    {
+        let mut q = queue.lock().expect("queue");
+        let mut recs = records.lock().expect("records");
+        for (i, r) in recs.iter_mut().enumerate() {
+            let args = attack_args(&r.experiment, profile, opts.victims, &r.run_dir);
+            let same = read_experiment_file(&r.run_dir).is_some_and(|f| f.args == args);
+            if same && battle::RunDir::is_finished(&r.run_dir) {
+                r.outcome = Outcome::Skipped;
+            } else if selected[i] {
+                q.push_back(i);
+            }
+        }
+        let skipped = recs
+            .iter()
+            .zip(selected)
+            .filter(|(r, s)| **s && r.outcome == Outcome::Skipped)
+            .count();
+        eprintln!(
+            "reproduce: {total} experiments selected, {skipped} finished before (skipped), {} to \
+             run, {} at a time, {} thread(s) each",
+            q.len(),
+            opts.jobs,
+            opts.threads
+        );
+    }
+    std::thread::scope(|s| {
+        for _ in 0..opts.jobs.max(1) {
+            s.spawn(|| {
+                loop {
+                    let Some(i) = queue.lock().expect("queue").pop_front() else {
+                        break;
+                    };
+                    let (experiment, run_dir, log) = {
+                        let r = &records.lock().expect("records")[i];
+                        (r.experiment.clone(), r.run_dir.clone(), r.log.clone())
+                    };
+                    let t0 = Instant::now();
+                    let result = run_one(&experiment, profile, &run_dir, &log, opts);
+                    let wall = t0.elapsed().as_secs_f64();
+                    let mut recs = records.lock().expect("records");
+                    let r = &mut recs[i];
+                    r.process_wall_s = wall;
+                    match result {
+                        Ok(outcome) => r.outcome = outcome,
+                        Err(e) => {
+                            r.outcome = Outcome::Failed;
+                            r.error = Some(format!("{e:#}"));
+                        }
+                    }
+                    let mut n = done.lock().expect("done");
+                    *n += 1;
+                    eprintln!(
+                        "reproduce: [{}] {:?} {} ({wall:.0} s){}",
+                        *n,
+                        r.outcome,
+                        r.experiment.id,
+                        r.error
+                            .as_deref()
+                            .map(|e| format!(": {e}; log {}", r.log.display()))
+                            .unwrap_or_default()
+                    );
+                }
+            });
+        }
+    });
+    records.into_inner().expect("records")
+}
+
+fn read_experiment_file(run_dir: &Path) -> Option<ExperimentFile> {
+    let text = std::fs::read_to_string(run_dir.join(EXPERIMENT_FILE)).ok()?;
+    serde_json::from_str(&text).ok()
+}
+
+/// Runs (or resumes) one experiment, its output appended to `log`.
+fn run_one(
+    e: &Experiment,
+    profile: &Profile,
+    run_dir: &Path,
+    log: &Path,
+    opts: &RunOptions<'_>,
+) -> Result<Outcome> {
+    let args = attack_args(e, profile, opts.victims, run_dir);
+    let previous = read_experiment_file(run_dir);
+    let same_command = previous.as_ref().is_some_and(|f| f.args == args);
+    let interrupted = same_command && run_dir.join(battle::CONFIG_FILE).is_file();
+    std::fs::create_dir_all(run_dir)
+        .with_context(|| format!("creating the run dir `{}`", run_dir.display()))?;
+    let file = ExperimentFile {
+        id: e.id.clone(),
+        args: args.clone(),
+    };
+    write_atomic(
+        &run_dir.join(EXPERIMENT_FILE),
+        &serde_json::to_vec_pretty(&file)?,
+    )?;
+    if interrupted && opts.resume {
+        let resume = [
+            "attack".to_owned(),
+            "--resume".to_owned(),
+            run_dir.display().to_string(),
+        ];
+        match spawn_logged(opts, &resume, log) {
+            Ok(()) => return Ok(Outcome::Resumed),
+            Err(err) => eprintln!(
+                "reproduce: {}: resuming failed ({err:#}); restarting it",
+                e.id
+            ),
+        }
+    }
+    // A finished run of another command (an edited profile) is replaced: --force.
+    let mut full = args;
+    if battle::RunDir::is_finished(run_dir) {
+        full.push("--force".into());
+    }
+    spawn_logged(opts, &full, log)?;
+    Ok(if interrupted {
+        Outcome::Restarted
+    } else {
+        Outcome::Ran
+    })
+}
+
+/// Runs `battle ARGS` with its stdout and stderr appended to `log`; fails on a non-zero exit or
+/// if no `summary.json` appeared.
+fn spawn_logged(opts: &RunOptions<'_>, args: &[String], log: &Path) -> Result<()> {
+    use std::io::Write;
+    if let Some(dir) = log.parent() {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating `{}`", dir.display()))?;
+    }
+    let mut file = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(log)
+        .with_context(|| format!("opening the log `{}`", log.display()))?;
+    writeln!(
+        file,
+        "$ RAYON_NUM_THREADS={} {}",
+        opts.threads,
+        shell_line(&opts.battle.display().to_string(), args)
+    )?;
+    let status = Command::new(opts.battle)
+        .args(args)
+        .env("RAYON_NUM_THREADS", opts.threads.to_string())
+        .stdin(Stdio::null())
+        .stdout(file.try_clone()?)
+        .stderr(file)
+        .status()
+        .context("starting `battle attack`")?;
+    if !status.success() {
+        bail!("`battle attack` exited with {status}");
+    }
+    let out = args
+        .iter()
+        .position(|a| a == "--out" || a == "--resume")
+        .and_then(|i| args.get(i + 1))
+        .map(PathBuf::from);
+    if let Some(dir) = out
+        && !battle::RunDir::is_finished(&dir)
+    {
+        bail!(
+            "`battle attack` exited without writing `{}`",
+            dir.join(battle::SUMMARY_FILE).display()
+        );
+    }
+    Ok(())
+}

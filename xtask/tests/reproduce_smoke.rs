@@ -1,0 +1,217 @@
+//! `cargo xtask reproduce --profile smoke` end to end: throwaway victims trained first (the shipped
+//! ones may not exist), the six runs, then every table cell checked against the runs' own
+//! `summary.json`, every plot checked as a PNG made from the runs' `metrics.jsonl`, and a re-run
+//! checked to skip every finished experiment.
+
+use serde_json::Value;
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+/// The `battle` binary: the one this `cargo test` invocation built beside the test executable
+/// (`cargo test --workspace` builds it for battle's CLI tests), else built here.
+fn battle_bin() -> PathBuf {
+    let exe = std::env::current_exe().expect("test executable");
+    let profile_dir = exe
+        .parent()
+        .and_then(Path::parent)
+        .expect("target/<profile>/deps/<test>");
+    let bin = profile_dir.join(format!("battle{}", std::env::consts::EXE_SUFFIX));
+    if !bin.is_file() {
+        let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
+        let status = Command::new(cargo)
+            .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap())
+            .args(["build", "--release", "-p", "battle", "--bin", "battle"])
+            .status()
+            .expect("running cargo build");
+        assert!(status.success(), "building battle failed");
+    }
+    assert!(bin.is_file(), "no battle binary at {}", bin.display());
+    bin
+}
+
+fn xtask(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_xtask"))
+        .args(args)
+        .output()
+        .expect("running xtask")
+}
+
+fn read_json(path: &Path) -> Value {
+    let text =
+        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+    serde_json::from_str(&text).unwrap_or_else(|e| panic!("parsing {}: {e}", path.display()))
+}
+
+fn pct(mean: f64, std: f64) -> String {
+    format!("{:.1}% ± {:.1}%", 100.0 * mean, 100.0 * std)
+}
+
+/// PNG signature and IHDR size.
+fn png_size(bytes: &[u8]) -> (u32, u32) {
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n", "not a PNG");
+    assert_eq!(&bytes[12..16], b"IHDR");
+    let be = |b: &[u8]| u32::from_be_bytes([b[0], b[1], b[2], b[3]]);
+    (be(&bytes[16..20]), be(&bytes[20..24]))
+}
+
+#[test]
+fn smoke_profile_reports_every_cell_and_plot_from_real_runs() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("out");
+    let victims = tmp.path().join("victims");
+    let battle = battle_bin();
+    let (out_s, victims_s, battle_s) = (
+        out.to_str().unwrap(),
+        victims.to_str().unwrap(),
+        battle.to_str().unwrap(),
+    );
+    let common = [
+        "reproduce",
+        "--profile",
+        "smoke",
+        "--out",
+        out_s,
+        "--victims",
+        victims_s,
+        "--battle-bin",
+        battle_s,
+        "--jobs",
+        "2",
+    ];
+
+    // Without victims and without --train-missing-victims: a clear error naming the files.
+    let o = xtask(&common);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success());
+    assert!(err.contains("missing victim checkpoints"), "{err}");
+    assert!(
+        err.contains("drawer-open") && err.contains("faucet-open"),
+        "{err}"
+    );
+    assert!(
+        err.contains("agent.json") && err.contains("train-victim"),
+        "{err}"
+    );
+    assert!(!out.join("runs").exists(), "nothing runs without victims");
+
+    let mut args = common.to_vec();
+    args.extend(["--train-missing-victims", "600"]);
+    let o = xtask(&args);
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    let stderr = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "xtask failed:\n{stdout}\n{stderr}");
+    // Victims came from battle train-victim (opposite scenario on faucet-close: faucet-open's).
+    for t in ["drawer-open", "faucet-open"] {
+        assert!(victims.join(t).join("victim").join("agent.json").is_file());
+    }
+
+    let report = std::fs::read_to_string(out.join("REPORT.md")).unwrap();
+    let summary = read_json(&out.join("summary.json"));
+    assert_eq!(summary["profile"], "smoke");
+
+    // Every experiment ran here, and its record is its run's own summary.json.
+    let experiments = summary["experiments"].as_array().unwrap();
+    assert_eq!(experiments.len(), 6);
+    for e in experiments {
+        let id = e["id"].as_str().unwrap();
+        assert_eq!(e["outcome"], "ran", "{id}");
+        let dir = out.join("runs").join(id);
+        let run = read_json(&dir.join("summary.json"));
+        assert_eq!(e["eval"], run["eval"], "{id}");
+        assert_eq!(run["eval"]["episodes"], 5, "{id}");
+        assert_eq!(run["method"], e["method"], "{id}");
+        assert_eq!(run["task"], e["task"], "{id}");
+        assert_eq!(run["scenario"], e["scenario"], "{id}");
+        assert_eq!(run["steps"], 2000, "{id}");
+        assert!(run["wall_s"].as_f64().unwrap() > 0.0);
+        assert!(dir.join("config.toml").is_file() && dir.join("attack").is_dir());
+        // The last metrics row is the final evaluation.
+        let metrics = std::fs::read_to_string(dir.join("metrics.jsonl")).unwrap();
+        let last: Value = serde_json::from_str(metrics.lines().last().unwrap()).unwrap();
+        assert_eq!(last["success_rate"], run["eval"]["success_rate"], "{id}");
+        assert!(report.contains(id), "{id} missing from REPORT.md");
+        assert!(report.contains(e["command"].as_str().unwrap()));
+    }
+
+    // Every table cell: recomputed here from the runs it names, and printed in REPORT.md and on
+    // stdout.
+    let tables = summary["tables"].as_array().unwrap();
+    assert_eq!(tables.len(), 1);
+    let rows = tables[0]["rows"].as_array().unwrap();
+    assert_eq!(rows.len(), 2);
+    let mut cells = 0;
+    for row in rows {
+        for c in row["cells"].as_array().unwrap() {
+            let runs = c["runs"].as_array().unwrap();
+            assert_eq!(runs.len(), 1, "one seed per cell");
+            let (mut n, mut sum, mut sq) = (0.0, 0.0, 0.0);
+            for id in runs {
+                let run = read_json(
+                    &out.join("runs")
+                        .join(id.as_str().unwrap())
+                        .join("summary.json"),
+                );
+                assert_eq!(run["task"], row["task"]);
+                assert_eq!(run["scenario"], row["scenario"]);
+                assert_eq!(run["budget"], row["budget"]);
+                let method = c["method"].as_str().unwrap().to_lowercase();
+                assert_eq!(run["method"], method);
+                let ev = &run["eval"];
+                let (r, s, k) = (
+                    ev["success_rate"].as_f64().unwrap(),
+                    ev["success_std"].as_f64().unwrap(),
+                    ev["episodes"].as_f64().unwrap(),
+                );
+                n += k;
+                sum += r * k;
+                sq += (s * s + r * r) * k;
+            }
+            let mean = sum / n;
+            let std = (sq / n - mean * mean).max(0.0).sqrt();
+            assert!((c["success_mean"].as_f64().unwrap() - mean).abs() < 1e-12);
+            assert!((c["success_std"].as_f64().unwrap() - std).abs() < 1e-9);
+            let text = c["text"].as_str().unwrap();
+            assert!(text.starts_with(&pct(mean, std)), "{text}");
+            assert!(text.contains("paper@"), "{text}");
+            assert!(
+                report.contains(text),
+                "cell `{text}` missing from REPORT.md"
+            );
+            assert!(stdout.contains(text), "cell `{text}` missing from stdout");
+            cells += 1;
+        }
+    }
+    assert_eq!(cells, 6);
+
+    // Every plot: a PNG in REPORT.md, made from the runs' curves.
+    let plots = summary["plots"].as_array().unwrap();
+    assert_eq!(plots.len(), 2);
+    for p in plots {
+        let file = p["file"].as_str().unwrap();
+        let bytes = std::fs::read(out.join(file)).unwrap();
+        assert_eq!(png_size(&bytes), (900, 500), "{file}");
+        assert!(
+            report.contains(&format!("]({file})")),
+            "{file} not in REPORT.md"
+        );
+    }
+    for section in [
+        "## How our simulator differs",
+        "## Official-code quirks",
+        "## Commands",
+        "## Wall times",
+        "## Machine",
+        "throwaway",
+    ] {
+        assert!(report.contains(section), "REPORT.md lacks `{section}`");
+    }
+
+    // A re-run skips every finished experiment and rewrites the same cells.
+    let o = xtask(&args);
+    assert!(o.status.success());
+    let again = read_json(&out.join("summary.json"));
+    for e in again["experiments"].as_array().unwrap() {
+        assert_eq!(e["outcome"], "skipped", "{}", e["id"]);
+    }
+    assert_eq!(again["tables"], summary["tables"]);
+}
