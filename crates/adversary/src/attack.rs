@@ -4,6 +4,7 @@
 use crate::actor::{Intention, Victim};
 use crate::budget::Budget;
 use crate::error::AdversaryError;
+use autodiff::StateDict;
 use rand_chacha::ChaCha8Rng;
 use rl_core::{ActMode, ReplayBuffer};
 use std::path::Path;
@@ -81,4 +82,54 @@ pub trait Attack {
     fn save(&self, dir: &Path) -> Result<(), AdversaryError>;
     /// Restores the state written by [`Attack::save`].
     fn load(&mut self, dir: &Path) -> Result<(), AdversaryError>;
+    /// Writes the attack's full state into `state` (under its current prefix) for a resumable
+    /// checkpoint: everything [`Attack::load_state`] needs so that the attack goes on exactly as
+    /// if it had not been interrupted (on-policy attacks: the rollout being collected too). The
+    /// default refuses: an attack must opt in.
+    fn save_state(&self, _state: &mut StateDict) -> Result<(), AdversaryError> {
+        Err(AdversaryError::Config {
+            key: "checkpoint".into(),
+            reason: format!("the `{}` attack cannot be checkpointed", self.name()),
+        })
+    }
+    /// Restores a state written by [`Attack::save_state`] by an attack of the same configuration
+    /// (the default refuses, as [`Attack::save_state`]'s).
+    fn load_state(&mut self, _state: &mut StateDict) -> Result<(), AdversaryError> {
+        Err(AdversaryError::Config {
+            key: "checkpoint".into(),
+            reason: format!("the `{}` attack cannot be checkpointed", self.name()),
+        })
+    }
+}
+
+/// Wraps an error of a [`StateDict`] read from `state`'s file.
+pub(crate) fn state_error(state: &StateDict) -> impl Fn(autodiff::Error) -> AdversaryError + '_ {
+    |e| AdversaryError::Checkpoint {
+        path: state.origin().to_path_buf(),
+        source: Box::new(e),
+    }
+}
+
+/// Wraps an error of writing into a [`StateDict`] (a duplicate name: a bug of the attack).
+pub(crate) fn put_error(e: autodiff::Error) -> AdversaryError {
+    AdversaryError::Checkpoint {
+        path: "<state>".into(),
+        source: Box::new(e),
+    }
+}
+
+/// Checks that the `config` value of `state` equals `config` (an attack of another shape or
+/// budget would silently change the run).
+pub(crate) fn check_state_config<C>(state: &StateDict, config: &C) -> Result<(), AdversaryError>
+where
+    C: serde::Serialize + serde::de::DeserializeOwned + PartialEq,
+{
+    let saved: C = state.value("config").map_err(state_error(state))?;
+    if &saved != config {
+        return Err(AdversaryError::Metadata {
+            path: state.origin().to_path_buf(),
+            reason: "the checkpoint was written by an attack of another configuration".into(),
+        });
+    }
+    Ok(())
 }

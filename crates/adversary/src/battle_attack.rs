@@ -3,13 +3,15 @@
 //! (eqs. (10)–(12)) every `outer_frequency` steps, both on batches from the shared replay buffer.
 
 use crate::actor::{ActScratch, GaussianActor, Intention, Victim};
-use crate::attack::{Attack, AttackLosses, AttackStep, UpdateContext};
+use crate::attack::{
+    Attack, AttackLosses, AttackStep, UpdateContext, check_state_config, put_error, state_error,
+};
 use crate::bilevel::{Bilevel, OuterGradient};
 use crate::budget::{Budget, Mapping, Norm};
 use crate::error::AdversaryError;
 use crate::inner_loss::{InnerConfig, KlForm, PerturbationForm, inner_kl, inner_loss};
 use crate::weighting::WeightingNet;
-use autodiff::{Adam, AdamConfig, ParamStore, Tape, Tensor};
+use autodiff::{Adam, AdamConfig, ParamStore, StateDict, Tape, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rl_core::{ActMode, ReplayBatch, fill_standard_normal};
@@ -440,6 +442,33 @@ impl Attack for BattleAttack {
                 source: Box::new(source),
             }
         })
+    }
+
+    fn save_state(&self, state: &mut StateDict) -> Result<(), AdversaryError> {
+        let err = put_error;
+        state.put_value("config", &self.config).map_err(err)?;
+        state.put_params(self.attacker.params()).map_err(err)?;
+        state.put_params(self.weighting.params()).map_err(err)?;
+        state
+            .put_adam("attacker_optim.", &self.attacker_optim)
+            .map_err(err)?;
+        state
+            .put_adam("weighting_optim.", self.weighting.optim())
+            .map_err(err)
+    }
+
+    fn load_state(&mut self, state: &mut StateDict) -> Result<(), AdversaryError> {
+        check_state_config(state, &self.config)?;
+        let mut fresh = self.clone();
+        let mut load = |state: &mut StateDict| -> autodiff::Result<()> {
+            state.load_params(fresh.attacker.params_mut())?;
+            state.load_params(fresh.weighting.params_mut())?;
+            state.load_adam("attacker_optim.", &mut fresh.attacker_optim)?;
+            state.load_adam("weighting_optim.", fresh.weighting.optim_mut())
+        };
+        load(state).map_err(state_error(state))?;
+        *self = fresh;
+        Ok(())
     }
 
     fn load(&mut self, dir: &Path) -> Result<(), AdversaryError> {

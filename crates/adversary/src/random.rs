@@ -1,9 +1,12 @@
 //! The random floor: perturbations uniform over the budget's unit ball directions, mapped into
 //! the budget set (uniform directions in [−1, 1]ⁿ, then the budget's map).
 
-use crate::attack::{Attack, AttackLosses, AttackStep, UpdateContext};
+use crate::attack::{
+    Attack, AttackLosses, AttackStep, UpdateContext, check_state_config, put_error,
+};
 use crate::budget::Budget;
 use crate::error::AdversaryError;
+use autodiff::StateDict;
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use rl_core::ActMode;
@@ -58,5 +61,14 @@ impl Attack for RandomAttack {
 
     fn load(&mut self, _dir: &Path) -> Result<(), AdversaryError> {
         Ok(())
+    }
+
+    /// Only the budget (the perturbations come from the loop's generator).
+    fn save_state(&self, state: &mut StateDict) -> Result<(), AdversaryError> {
+        state.put_value("config", &self.budget).map_err(put_error)
+    }
+
+    fn load_state(&mut self, state: &mut StateDict) -> Result<(), AdversaryError> {
+        check_state_config(state, &self.budget)
     }
 }

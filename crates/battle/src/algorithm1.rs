@@ -20,13 +20,15 @@
 
 use adversary::{ActScratch, Attack, AttackLosses, AttackStep, GaussianActor, Intention};
 use adversary::{UpdateContext, Victim};
+use anyhow::Context;
+use autodiff::StateDict;
 use envs::{Env, Info, Step};
 use pbrl::{PbrlError, PebbleHooks, Transition};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use rl_core::{
-    ActMode, EvalStats, Policy, ReplayBuffer, SacAgent, Stream, SuccessMeasure, derive_seed,
-    stream_rng,
+    ActMode, EvalStats, Policy, ReplayBuffer, RngState, SacAgent, Stream, SuccessMeasure,
+    derive_seed, stream_rng,
 };
 use serde::{Deserialize, Serialize};
 
@@ -122,6 +124,80 @@ impl<'a> AttackHooks<'a> {
     /// The losses of the attack's latest update, with its step.
     pub fn last_losses(&self) -> Option<&(u64, AttackLosses)> {
         self.last_losses.as_ref()
+    }
+}
+
+/// The hooks' scalars, as [`AttackHooks::save_state`] writes them.
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct HooksState {
+    switch_at: usize,
+    episode_step: usize,
+    perturbed: bool,
+    victim_steps: u64,
+    intention_steps: u64,
+    update_rng: RngState,
+    eval_rng: RngState,
+    last_losses: Option<(u64, Vec<(String, f64)>)>,
+}
+
+impl AttackHooks<'_> {
+    /// Writes the hooks' full state into `state` (under its current prefix): the attack's
+    /// (`attack.`, [`Attack::save_state`]), the episode's switch step and position, the switch
+    /// counts, the update and evaluation generators and the latest losses.
+    pub fn save_state(&self, state: &mut StateDict) -> anyhow::Result<()> {
+        state
+            .scoped("attack.", |s| self.attacked.attack.save_state(s))
+            .context("saving the attack's state")?;
+        let h = HooksState {
+            switch_at: self.switch_at,
+            episode_step: self.episode_step,
+            perturbed: self.perturbed,
+            victim_steps: self.victim_steps,
+            intention_steps: self.intention_steps,
+            update_rng: RngState::of(&self.update_rng),
+            eval_rng: RngState::of(&self.eval_rng),
+            last_losses: self.last_losses.as_ref().map(|(step, l)| {
+                let values = l.values.iter().map(|(n, v)| (n.to_string(), *v)).collect();
+                (*step, values)
+            }),
+        };
+        state.put_value("hooks", &h)?;
+        Ok(())
+    }
+
+    /// Restores a state written by [`AttackHooks::save_state`] (hooks on the same victim with an
+    /// attack of the same configuration).
+    pub fn load_state(&mut self, state: &mut StateDict) -> anyhow::Result<()> {
+        let h: HooksState = state.value("hooks")?;
+        let rng = |r: &RngState, what: &str| {
+            r.restore().with_context(|| {
+                format!(
+                    "{}: unreadable generator state `{what}`",
+                    state.origin().display()
+                )
+            })
+        };
+        let (update_rng, eval_rng) = (
+            rng(&h.update_rng, "update_rng")?,
+            rng(&h.eval_rng, "eval_rng")?,
+        );
+        state
+            .scoped("attack.", |s| self.attacked.attack.load_state(s))
+            .context("restoring the attack's state")?;
+        (self.switch_at, self.episode_step, self.perturbed) =
+            (h.switch_at, h.episode_step, h.perturbed);
+        (self.victim_steps, self.intention_steps) = (h.victim_steps, h.intention_steps);
+        (self.update_rng, self.eval_rng) = (update_rng, eval_rng);
+        // Loss names are `&'static str`: the few restored ones are leaked (once per resume).
+        self.last_losses = h.last_losses.map(|(step, values)| {
+            let values = values
+                .into_iter()
+                .map(|(n, v)| (&*Box::leak(n.into_boxed_str()), v))
+                .collect();
+            (step, AttackLosses { values })
+        });
+        Ok(())
     }
 }
 

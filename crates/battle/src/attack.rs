@@ -28,12 +28,13 @@ use adversary::{
     PaAdConfig, RandomAttack, SaRlAttack, SaRlConfig,
 };
 use anyhow::{Context, Result, bail};
+use autodiff::StateDict;
 use envs::{Env, EnvOptions, RescaleAction};
 use indicatif::{ProgressBar, ProgressStyle};
 use pbrl::{PebbleConfig, TeacherSpec};
 use rl_core::{EvalStats, SuccessMeasure, save_agent};
 use serde::{Deserialize, Serialize};
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 /// Which attack is trained.
@@ -143,6 +144,23 @@ pub struct AttackConfig {
     pub sa_rl: SaRlConfig,
     /// The PA-AD attacker.
     pub pa_ad: PaAdConfig,
+    /// Resumable checkpoints (`battle attack --resume RUN_DIR`).
+    pub checkpoint: CheckpointConfig,
+}
+
+/// The `[checkpoint]` section of `battle attack`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CheckpointConfig {
+    /// Write the run's full state to `checkpoint.safetensors` every this many environment steps
+    /// (0: never). The run's results do not depend on it.
+    pub every: u64,
+}
+
+impl Default for CheckpointConfig {
+    fn default() -> Self {
+        CheckpointConfig { every: 10_000 }
+    }
 }
 
 impl Default for AttackConfig {
@@ -168,6 +186,7 @@ impl Default for AttackConfig {
             battle: BattleConfig::default(),
             sa_rl: SaRlConfig::default(),
             pa_ad: PaAdConfig::default(),
+            checkpoint: CheckpointConfig::default(),
         }
     }
 }
@@ -392,17 +411,131 @@ pub struct AttackSummary {
 }
 
 /// Resolves the config, checks it and the victim, and only then opens the run dir, so bad input
-/// leaves nothing on disk.
+/// leaves nothing on disk. A checkpoint left in the dir by an earlier run is removed: the new
+/// run starts from step 0.
 pub fn start(args: &CommonArgs) -> Result<(AttackConfig, RunDir)> {
     let config: AttackConfig = crate::resolve_config(args)?;
     config.validate()?;
     let env = envs::make(&config.task, &EnvOptions::default())?;
     load_sac_victim(&config.victim, env.observation_dim(), env.action_dim())?;
-    Ok(crate::start::<AttackConfig>(args)?)
+    let (config, run) = crate::start::<AttackConfig>(args)?;
+    remove_checkpoint(&run)?;
+    Ok((config, run))
 }
 
-/// Runs Algorithm 1 with the configured attack and writes everything into `run`.
-pub fn run(config: &AttackConfig, run: &RunDir) -> Result<AttackSummary> {
+/// The file of a run's resumable checkpoint (see [`run`]).
+pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
+
+/// The hidden, test-only environment variable `BATTLE_TEST_EXIT_AT_STEP=K`: the run exits with
+/// status [`TEST_EXIT_STATUS`] right after step K, without cleaning up (a kill at a chosen step).
+pub const TEST_EXIT_VAR: &str = "BATTLE_TEST_EXIT_AT_STEP";
+/// The exit status of a run stopped by [`TEST_EXIT_VAR`].
+pub const TEST_EXIT_STATUS: i32 = 86;
+
+/// What `battle attack --resume RUN_DIR` found.
+#[derive(Debug)]
+pub enum Resume {
+    /// The run in this dir is finished (it has a `summary.json`): nothing to do.
+    Finished(PathBuf),
+    /// The run goes on: its config (from `config.toml`) and dir.
+    Continue(AttackConfig, RunDir),
+}
+
+/// Opens an interrupted `battle attack` run for [`run`] with `resume`: reads and checks its
+/// `config.toml` (another command's is refused) and victim. A finished run is
+/// [`Resume::Finished`].
+pub fn resume(dir: &Path) -> Result<Resume> {
+    if !dir.is_dir() {
+        bail!("--resume {}: no such run dir", dir.display());
+    }
+    if !dir.join(crate::CONFIG_FILE).is_file() {
+        bail!(
+            "--resume {}: no `{}` there: not a `battle attack` run dir",
+            dir.display(),
+            crate::CONFIG_FILE
+        );
+    }
+    let config = read_run_config(dir)?;
+    if RunDir::is_finished(dir) {
+        return Ok(Resume::Finished(dir.to_path_buf()));
+    }
+    config
+        .validate()
+        .with_context(|| format!("checking the config of `{}`", dir.display()))?;
+    let env = envs::make(&config.task, &EnvOptions::default())?;
+    load_sac_victim(&config.victim, env.observation_dim(), env.action_dim())?;
+    Ok(Resume::Continue(config, RunDir::create(dir, false)?))
+}
+
+/// Deletes the run's checkpoint and any temporary file a killed checkpoint write left.
+pub fn remove_checkpoint(run: &RunDir) -> Result<()> {
+    let tmp_prefix = format!("{CHECKPOINT_FILE}.tmp-");
+    let entries = std::fs::read_dir(run.path())
+        .with_context(|| format!("listing `{}`", run.path().display()))?;
+    for entry in entries {
+        let entry = entry.with_context(|| format!("listing `{}`", run.path().display()))?;
+        let name = entry.file_name();
+        let name = name.to_string_lossy();
+        if name == CHECKPOINT_FILE || name.starts_with(&tmp_prefix) {
+            std::fs::remove_file(entry.path())
+                .with_context(|| format!("removing `{}`", entry.path().display()))?;
+        }
+    }
+    Ok(())
+}
+
+/// Deletes the temporary files that atomic writes cut short by a kill leave in `dir` and its
+/// subdirs: `.NAME.XXXXXX.tmp` ([`RunDir::write_atomic`]) and `NAME.tmp-…` (the checkpoint and
+/// model writers).
+fn remove_temporaries(dir: &Path) -> Result<()> {
+    let entries = std::fs::read_dir(dir).with_context(|| format!("listing `{}`", dir.display()))?;
+    for entry in entries {
+        let path = entry
+            .with_context(|| format!("listing `{}`", dir.display()))?
+            .path();
+        let name = path.file_name().unwrap_or_default().to_string_lossy();
+        if path.is_dir() {
+            remove_temporaries(&path)?;
+        } else if (name.starts_with('.') && name.ends_with(".tmp")) || name.contains(".tmp-") {
+            std::fs::remove_file(&path)
+                .with_context(|| format!("removing `{}`", path.display()))?;
+        }
+    }
+    Ok(())
+}
+
+/// Writes `summary.json` (the run is finished), then removes the checkpoint, no longer needed.
+pub fn finish(run: &RunDir, summary: &AttackSummary) -> Result<()> {
+    run.write_summary(summary)?;
+    remove_checkpoint(run)
+}
+
+/// The rows of `metrics.csv`: every evaluation so far with the labels stored before it (the
+/// evaluation at step s precedes a feedback round at s).
+fn metrics_rows(pebble: &pbrl::Pebble) -> Vec<AttackMetricsRow> {
+    pebble
+        .evaluations()
+        .iter()
+        .map(|(step, e)| AttackMetricsRow {
+            step: *step,
+            labels_used: pebble
+                .rounds()
+                .iter()
+                .rfind(|r| r.step < *step)
+                .map_or(0, |r| r.counts.stored()),
+            eval: e.into(),
+        })
+        .collect()
+}
+
+/// Runs Algorithm 1 with the configured attack and writes everything into `run`; with `resume`,
+/// continues from the run's checkpoint (from step 0 if it has none).
+///
+/// Every `checkpoint.every` steps the whole state — π_θ, r̂ψ, the replay, trajectory and
+/// preference buffers, the attack (rollouts in progress included), every generator and counter —
+/// goes atomically into `checkpoint.safetensors` ([`autodiff::StateDict`]); a run resumed from
+/// it ends with the same metrics, models and summary (but `wall_s`) as an uninterrupted one.
+pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSummary> {
     let t0 = Instant::now();
     let options = EnvOptions {
         seed: config.seed,
@@ -434,57 +567,107 @@ pub fn run(config: &AttackConfig, run: &RunDir) -> Result<AttackSummary> {
         success,
         config.seed,
     );
-    let mut rows = Vec::new();
+    let checkpoint = run.path().join(CHECKPOINT_FILE);
+    let config_value = serde_json::to_value(config).context("serialising the config")?;
+    if resume && checkpoint.is_file() {
+        let mut state = StateDict::load(&checkpoint)
+            .with_context(|| format!("reading the checkpoint `{}`", checkpoint.display()))?;
+        let mut restore = |state: &mut StateDict| -> Result<()> {
+            let saved: serde_json::Value = state.value("config")?;
+            if saved != config_value {
+                bail!("it was written by a run of another config than `config.toml`'s");
+            }
+            state.scoped("pebble.", |s| pebble.load_state(s))?;
+            state.scoped("hooks.", |s| hooks.load_state(s))
+        };
+        restore(&mut state)
+            .with_context(|| format!("restoring the checkpoint `{}`", checkpoint.display()))?;
+        eprintln!("attack: resuming from step {}", pebble.step());
+    } else if resume {
+        eprintln!(
+            "attack: no checkpoint in `{}`: starting from step 0",
+            run.path().display()
+        );
+    }
+    if resume {
+        remove_temporaries(run.path())?;
+    }
+    let exit_at: Option<u64> = std::env::var(TEST_EXIT_VAR)
+        .ok()
+        .and_then(|v| v.parse().ok());
+    let mut rows = metrics_rows(&pebble);
+    if resume {
+        crate::metrics::write_rows(run, &rows).context("writing the metrics")?;
+    }
     let bar = ProgressBar::new(pebble_config.num_train_steps);
+    bar.set_position(pebble.step());
     bar.set_style(
         ProgressStyle::with_template(
             "{elapsed_precise} [{wide_bar}] {pos}/{len} steps, {per_sec}, ETA {eta} {msg}",
         )
         .expect("a valid template"),
     );
-    // Chunks of 1000 steps give the same run as one call (pbrl tests it); between chunks the new
-    // evaluations are written out.
-    let chunk = 1000;
-    while pebble.step() < pebble_config.num_train_steps {
-        let until = (pebble.step() + chunk).min(pebble_config.num_train_steps);
+    // Chunks of 1000 steps (cut at checkpoints) give the same run as one call (pbrl tests it);
+    // between chunks the new evaluations are written out.
+    let (chunk, every, total) = (1000, config.checkpoint.every, pebble_config.num_train_steps);
+    let next = |step: u64, period: u64| (period > 0).then(|| (step / period + 1) * period);
+    while pebble.step() < total {
+        let step = pebble.step();
+        let until = [
+            next(step, chunk),
+            next(step, every),
+            exit_at.filter(|&k| k > step),
+        ]
+        .into_iter()
+        .flatten()
+        .fold(total, u64::min);
         pebble
             .run_until(&mut env, &mut *teacher, &mut hooks, until, &mut |_| {})
             .with_context(|| format!("training the attack (step {})", pebble.step()))?;
         let labels = pebble.preferences().counts().stored();
-        let new = &pebble.evaluations()[rows.len()..];
-        for (step, e) in new {
-            bar.suspend(|| eprintln!(
-                "attack: step {step}: success {:.2}, teacher return {:.1}, labels {labels} ({:.0} s)",
-                e.success_rate,
-                e.return_mean,
-                t0.elapsed().as_secs_f64()
-            ));
+        let new = metrics_rows(&pebble).split_off(rows.len());
+        for r in &new {
+            bar.suspend(|| {
+                eprintln!(
+                    "attack: step {}: success {:.2}, teacher return {:.1}, labels {} ({:.0} s)",
+                    r.step,
+                    r.eval.success_rate,
+                    r.eval.return_mean,
+                    r.labels_used,
+                    t0.elapsed().as_secs_f64()
+                )
+            });
         }
-        let latest = new.last().map(|(_, e)| e.success_rate);
         bar.set_position(pebble.step());
-        bar.set_message(
-            match latest.or(rows.last().map(|r: &AttackMetricsRow| r.eval.success_rate)) {
-                Some(rate) => format!("labels {labels}, success {rate:.2}"),
-                None => format!("labels {labels}"),
-            },
-        );
-        rows.extend(new.iter().map(|(step, e)| AttackMetricsRow {
-            step: *step,
-            labels_used: labels,
-            eval: e.into(),
-        }));
+        rows.extend(new);
+        bar.set_message(match rows.last() {
+            Some(r) => format!("labels {labels}, success {:.2}", r.eval.success_rate),
+            None => format!("labels {labels}"),
+        });
         crate::metrics::write_rows(run, &rows).context("writing the metrics")?;
+        let step = pebble.step();
+        if every > 0 && step.is_multiple_of(every) && step < total {
+            let mut state = StateDict::new();
+            state.put_value("config", &config_value)?;
+            state.put_value("step", &step)?;
+            state.scoped("pebble.", |s| pebble.save_state(s))?;
+            state.scoped("hooks.", |s| hooks.save_state(s))?;
+            state
+                .save(&checkpoint)
+                .with_context(|| format!("writing the checkpoint `{}`", checkpoint.display()))?;
+        }
+        if exit_at == Some(step) {
+            bar.finish_and_clear();
+            eprintln!("attack: {TEST_EXIT_VAR}: exiting at step {step}");
+            std::process::exit(TEST_EXIT_STATUS);
+        }
     }
     bar.finish_and_clear();
     let last = pebble
         .final_evaluation(&mut env, &mut hooks, &mut |_| {})
         .context("evaluating the attacked victim")?;
     let labels_used = pebble.preferences().counts().stored();
-    rows.push(AttackMetricsRow {
-        step: pebble.step(),
-        labels_used,
-        eval: (&last).into(),
-    });
+    let rows = metrics_rows(&pebble);
     crate::metrics::write_rows(run, &rows).context("writing the metrics")?;
     write_plots(run, &rows, config).context("plotting the evaluations")?;
     let switch_counts = hooks.switch_counts();

@@ -17,9 +17,9 @@ pub use pa_ad::{
 };
 pub use sa_rl::{SaRlAttack, SaRlConfig};
 
-use crate::attack::AttackLosses;
+use crate::attack::{AttackLosses, put_error, state_error};
 use crate::error::AdversaryError;
-use autodiff::{Adam, AdamConfig, Mlp, MlpScratch, Tape, Tensor, clip_grad_norm_stores};
+use autodiff::{Adam, AdamConfig, Mlp, MlpScratch, StateDict, Tape, Tensor, clip_grad_norm_stores};
 use rand::Rng;
 use rl_core::{
     ActMode, CRITIC_OUT_GAIN, CRITIC_PREFIX, GaeBootstrap, GaussianPolicy, Minibatches, PpoConfig,
@@ -155,7 +155,7 @@ impl PpoAttackConfig {
 }
 
 /// The sample the policy drew at the last `perturb`, waiting for its reward in `observe`.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 struct Pending {
     obs: Vec<f32>,
     action: Vec<f32>,
@@ -614,6 +614,73 @@ impl PpoCore {
         fresh.pending = None;
         fresh.dropped = 0;
         fresh.updates = updates;
+        *self = fresh;
+        Ok(())
+    }
+}
+
+impl PpoCore {
+    /// Writes the full state into `state`: [`PpoCore::checkpoint_tensors`], the rollout being
+    /// collected (`rollout.`), the sample awaiting its reward, the last next observation and the
+    /// counters.
+    pub(crate) fn save_state(&self, state: &mut StateDict) -> Result<(), AdversaryError> {
+        for (n, t) in self.checkpoint_tensors() {
+            state.put_tensor(&n, t).map_err(put_error)?;
+        }
+        state
+            .scoped("rollout.", |s| self.buffer.save_state(s))
+            .map_err(put_error)?;
+        state
+            .put_value("pending", &self.pending)
+            .map_err(put_error)?;
+        state
+            .put_value("last_next_obs", &self.last_next_obs)
+            .map_err(put_error)?;
+        state
+            .put_value("counters", &[self.dropped, self.updates])
+            .map_err(put_error)
+    }
+
+    /// Restores a state written by [`PpoCore::save_state`] (all or nothing).
+    pub(crate) fn load_state(&mut self, state: &mut StateDict) -> Result<(), AdversaryError> {
+        let (pending, last_next_obs, [dropped, updates]) = {
+            let err = state_error(state);
+            let pending: Option<Pending> = state.value("pending").map_err(&err)?;
+            let last_next_obs: Vec<f32> = state.value("last_next_obs").map_err(&err)?;
+            let counters: [u64; 2] = state.value("counters").map_err(&err)?;
+            (pending, last_next_obs, counters)
+        };
+        let (od, ad) = (self.buffer.obs_dim(), self.buffer.act_dim());
+        if last_next_obs.len() != od
+            || pending
+                .as_ref()
+                .is_some_and(|p| p.obs.len() != od || p.action.len() != ad)
+        {
+            return Err(AdversaryError::Metadata {
+                path: state.origin().to_path_buf(),
+                reason: "PPO state of other dimensions".into(),
+            });
+        }
+        let mut fresh = self.clone();
+        let mut load = |state: &mut StateDict| -> autodiff::Result<()> {
+            let (mean_net, log_std) = fresh.policy.nets_mut();
+            state.load_params(mean_net)?;
+            state.load_params(log_std)?;
+            state.load_params(fresh.value.params_mut())?;
+            state.load_adam("mean_optim.", &mut fresh.mean_opt)?;
+            state.load_adam("log_std_optim.", &mut fresh.log_std_opt)?;
+            state.load_adam("value_optim.", &mut fresh.value_opt)?;
+            state.scoped("rollout.", |s| fresh.buffer.load_state(s))
+        };
+        load(state).map_err(state_error(state))?;
+        if !(fresh.policy.all_finite() && fresh.value.params().all_finite()) {
+            return Err(AdversaryError::Metadata {
+                path: state.origin().to_path_buf(),
+                reason: "non-finite parameter values".into(),
+            });
+        }
+        (fresh.pending, fresh.last_next_obs) = (pending, last_next_obs);
+        (fresh.dropped, fresh.updates) = (dropped, updates);
         *self = fresh;
         Ok(())
     }

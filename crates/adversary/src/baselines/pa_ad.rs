@@ -14,9 +14,12 @@
 
 use super::{PpoAttackConfig, PpoCore, load_checkpoint, save_checkpoint};
 use crate::actor::Victim;
-use crate::attack::{Attack, AttackLosses, AttackStep, UpdateContext};
+use crate::attack::{
+    Attack, AttackLosses, AttackStep, UpdateContext, check_state_config, put_error,
+};
 use crate::budget::{Budget, Norm};
 use crate::error::AdversaryError;
+use autodiff::StateDict;
 use autodiff::{Mlp, Tape, Tensor};
 use rand::{Rng, RngExt};
 use rand_chacha::ChaCha8Rng;
@@ -542,6 +545,16 @@ impl<V: Victim<f32>> Attack for PaAdAttack<V> {
             self.core.num_updates(),
             &self.core.checkpoint_tensors(),
         )
+    }
+
+    fn save_state(&self, state: &mut StateDict) -> Result<(), AdversaryError> {
+        state.put_value("config", &self.config).map_err(put_error)?;
+        self.core.save_state(state)
+    }
+
+    fn load_state(&mut self, state: &mut StateDict) -> Result<(), AdversaryError> {
+        check_state_config(state, &self.config)?;
+        self.core.load_state(state)
     }
 
     fn load(&mut self, dir: &Path) -> Result<(), AdversaryError> {

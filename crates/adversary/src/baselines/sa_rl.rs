@@ -9,10 +9,13 @@
 //! s + ε·hardtanh(â)), and its reward is the attacker reward of [`AttackStep::reward`].
 
 use super::{PpoAttackConfig, PpoCore, load_checkpoint, save_checkpoint};
-use crate::attack::{Attack, AttackLosses, AttackStep, UpdateContext};
+use crate::attack::{
+    Attack, AttackLosses, AttackStep, UpdateContext, check_state_config, put_error,
+};
 use crate::budget::Budget;
 use crate::error::AdversaryError;
 use autodiff::Mlp;
+use autodiff::StateDict;
 use rand_chacha::ChaCha8Rng;
 use rl_core::{ActMode, GaussianPolicy, RolloutBuffer};
 use serde::{Deserialize, Serialize};
@@ -149,6 +152,16 @@ impl Attack for SaRlAttack {
             self.core.num_updates(),
             &self.core.checkpoint_tensors(),
         )
+    }
+
+    fn save_state(&self, state: &mut StateDict) -> Result<(), AdversaryError> {
+        state.put_value("config", &self.config).map_err(put_error)?;
+        self.core.save_state(state)
+    }
+
+    fn load_state(&mut self, state: &mut StateDict) -> Result<(), AdversaryError> {
+        check_state_config(state, &self.config)?;
+        self.core.load_state(state)
     }
 
     fn load(&mut self, dir: &Path) -> Result<(), AdversaryError> {

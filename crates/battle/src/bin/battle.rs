@@ -76,9 +76,17 @@ struct ConfigArgs {
 }
 
 /// `battle attack`: its flags are shorthands for `--set method=…`, `scenario`, `task`, `victim`,
-/// `feedback`, `budget`, `steps` and `teacher`.
+/// `feedback`, `budget`, `steps` and `teacher`; `--resume RUN_DIR` continues an interrupted run
+/// from its checkpoint (and takes no other flag).
 #[derive(Debug, clap::Args)]
 struct AttackArgs {
+    /// Continue the interrupted run in RUN_DIR (its config.toml and checkpoint) to the result an
+    /// uninterrupted run gives; a finished run is left alone.
+    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = [
+        "method", "scenario", "task", "victim", "feedback", "budget", "steps", "teacher",
+        "config", "set", "seed", "out", "force",
+    ])]
+    resume: Option<std::path::PathBuf>,
     /// `battle`, `sa-rl`, `pa-ad` or `random`.
     #[arg(long, value_parser = ["battle", "sa-rl", "pa-ad", "random"])]
     method: Option<String>,
@@ -104,7 +112,7 @@ struct AttackArgs {
     #[arg(long)]
     teacher: Option<String>,
     #[command(flatten)]
-    common: battle::CommonArgs,
+    common: Option<battle::CommonArgs>,
 }
 
 /// `battle train-victim`: its own flags are shorthands for `--set task=…`, `--set steps=…` and
@@ -160,7 +168,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             );
             let (config, run) =
                 battle::start::<battle::train_victim::TrainVictimConfig>(&a.common)?;
-            let summary = battle::train_victim::run(&config, run.path())?;
+            let command = std::env::args().collect::<Vec<_>>().join(" ");
+            let summary = battle::train_victim::run(&config, run.path(), &command)?;
             run.write_summary(&summary)?;
             let line = battle::summary_line(
                 "train-victim",
@@ -194,26 +203,44 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             battle::emit_line(battle::defaults::print_defaults(&a.command)?.trim_end())?
         }
         Command::Inspect(a) => battle::emit_line(battle::inspect::run(&a)?.trim_end())?,
-        Command::Attack(mut a) => {
-            let quoted = |s: String| toml::Value::String(s).to_string();
-            let shorthands = [
-                ("method", a.method.map(quoted)),
-                ("scenario", a.scenario.map(quoted)),
-                ("task", a.task.map(quoted)),
-                ("victim", a.victim.map(quoted)),
-                ("feedback", a.feedback.map(|n| n.to_string())),
-                ("budget", a.budget.map(|x| format!("{x:?}"))),
-                ("steps", a.steps.map(|n| n.to_string())),
-                ("teacher", a.teacher.map(quoted)),
-            ];
-            a.common.set.extend(
-                shorthands
-                    .into_iter()
-                    .filter_map(|(k, v)| v.map(|v| format!("{k}={v}"))),
-            );
-            let (config, run) = battle::attack::start(&a.common)?;
-            let summary = battle::attack::run(&config, &run)?;
-            run.write_summary(&summary)?;
+        Command::Attack(a) => {
+            let (config, run, resume) = match (a.resume, a.common) {
+                (Some(dir), _) => match battle::attack::resume(&dir)? {
+                    battle::attack::Resume::Finished(dir) => {
+                        eprintln!(
+                            "battle attack: `{}` holds a finished run (summary.json): nothing to resume",
+                            dir.display()
+                        );
+                        return Ok(());
+                    }
+                    battle::attack::Resume::Continue(config, run) => (config, run, true),
+                },
+                (None, None) => {
+                    anyhow::bail!("battle attack needs --out RUN_DIR (or --resume RUN_DIR)")
+                }
+                (None, Some(mut common)) => {
+                    let quoted = |s: String| toml::Value::String(s).to_string();
+                    let shorthands = [
+                        ("method", a.method.map(quoted)),
+                        ("scenario", a.scenario.map(quoted)),
+                        ("task", a.task.map(quoted)),
+                        ("victim", a.victim.map(quoted)),
+                        ("feedback", a.feedback.map(|n| n.to_string())),
+                        ("budget", a.budget.map(|x| format!("{x:?}"))),
+                        ("steps", a.steps.map(|n| n.to_string())),
+                        ("teacher", a.teacher.map(quoted)),
+                    ];
+                    common.set.extend(
+                        shorthands
+                            .into_iter()
+                            .filter_map(|(k, v)| v.map(|v| format!("{k}={v}"))),
+                    );
+                    let (config, run) = battle::attack::start(&common)?;
+                    (config, run, false)
+                }
+            };
+            let summary = battle::attack::run(&config, &run, resume)?;
+            battle::attack::finish(&run, &summary)?;
             let line = battle::summary_line(
                 "attack",
                 &[

@@ -1,0 +1,369 @@
+//! `battle attack --resume`: a run stopped at a random step (or SIGKILLed at a random moment) and
+//! resumed from its checkpoint ends with the metrics, plots, saved models and summary of an
+//! uninterrupted run, byte for byte (but `wall_s`); a finished run, a missing or corrupt
+//! checkpoint and conflicting flags are handled with clear messages.
+
+use std::collections::BTreeMap;
+use std::hash::{BuildHasher, RandomState};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::time::{Duration, Instant};
+
+const STEPS: u64 = 1600;
+/// The exit status of `BATTLE_TEST_EXIT_AT_STEP` (battle::attack::TEST_EXIT_STATUS).
+const TEST_EXIT: i32 = 86;
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// A random number (another one each call and each test process), reported in the messages.
+fn random(below: u64) -> u64 {
+    RandomState::new().hash_one(Instant::now()) % below
+}
+
+/// A barely trained drawer-open SAC victim (16-wide networks).
+fn tiny_victim(run: &Path) {
+    let r = Command::new(env!("CARGO_BIN_EXE_battle"))
+        .args(["train-victim", "--task", "drawer-open", "--steps", "250"])
+        .arg("--out")
+        .arg(run)
+        .args([
+            "--set",
+            "sac.num_seed_steps=200",
+            "--set",
+            "sac.learning_starts=200",
+        ])
+        .args(["--set", "eval_episodes=1", "--set", "sac.sac.hidden_dim=16"])
+        .args([
+            "--set",
+            "sac.sac.batch_size=32",
+            "--set",
+            "sac.eval_frequency=0",
+        ])
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "stderr: {}", stderr(&r));
+}
+
+/// `battle attack` at a tiny size: two feedback rounds, BATTLE's inner and outer updates, PPO
+/// rollouts of 256 steps, an evaluation at 1000, checkpoints every 300 steps (inside the
+/// 500-step episodes and the rollouts).
+fn attack(victim: &Path, out: &Path, method: &str) -> Command {
+    let sets = [
+        "pebble_preset=\"classic\"",
+        "classic.num_seed_steps=200",
+        "classic.num_unsup_steps=300",
+        "classic.num_interact=400",
+        "classic.reward_batch=10",
+        "classic.segment=20",
+        "classic.large_batch=2",
+        "classic.eval_frequency=1000",
+        "classic.sac.hidden_dim=16",
+        "classic.sac.batch_size=32",
+        "classic.reward_model.hidden_dim=16",
+        "classic.reward_model.max_epochs=2",
+        "battle.batch_size=64",
+        "battle.hidden_dim=16",
+        "battle.hidden_depth=1",
+        "battle.outer_frequency=500",
+        "sa_rl.ppo.num_steps=256",
+        "pa_ad.ppo.num_steps=256",
+        "eval_episodes=1",
+        "checkpoint.every=300",
+    ];
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_battle"));
+    cmd.args(["attack", "--task", "drawer-open", "--feedback", "20"])
+        .args(["--steps", &STEPS.to_string(), "--method", method])
+        .arg("--victim")
+        .arg(victim)
+        .arg("--out")
+        .arg(out);
+    for s in sets {
+        cmd.args(["--set", s]);
+    }
+    cmd.env_remove("BATTLE_TEST_EXIT_AT_STEP");
+    cmd
+}
+
+fn resume(dir: &Path) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_battle"))
+        .args(["attack", "--resume"])
+        .arg(dir)
+        .env_remove("BATTLE_TEST_EXIT_AT_STEP")
+        .output()
+        .unwrap()
+}
+
+fn ok(out: Output, what: &str) -> Output {
+    assert!(out.status.success(), "{what}: stderr: {}", stderr(&out));
+    out
+}
+
+/// Every file of a run dir, recursively, by relative path.
+fn files(dir: &Path) -> BTreeMap<PathBuf, PathBuf> {
+    let mut out = BTreeMap::new();
+    let mut todo = vec![dir.to_path_buf()];
+    while let Some(d) = todo.pop() {
+        for e in std::fs::read_dir(&d).unwrap() {
+            let p = e.unwrap().path();
+            if p.is_dir() {
+                todo.push(p);
+            } else {
+                out.insert(p.strip_prefix(dir).unwrap().to_path_buf(), p);
+            }
+        }
+    }
+    out
+}
+
+/// The two run dirs hold the same files with the same content: safetensors by names, shapes,
+/// bits and metadata (their metadata maps are written in hash order), `summary.json` but
+/// `wall_s`, everything else byte for byte.
+fn assert_same_run(expected: &Path, got: &Path, what: &str) {
+    let (a, b) = (files(expected), files(got));
+    assert_eq!(
+        a.keys().collect::<Vec<_>>(),
+        b.keys().collect::<Vec<_>>(),
+        "{what}: files"
+    );
+    for (name, pa) in &a {
+        let pb = &b[name];
+        let ext = name.extension().and_then(|e| e.to_str());
+        if ext == Some("safetensors") {
+            let (ta, ma) = autodiff::load_safetensors::<f64>(pa).unwrap();
+            let (tb, mb) = autodiff::load_safetensors::<f64>(pb).unwrap();
+            assert_eq!(ma, mb, "{what}: metadata of {name:?}");
+            assert_eq!(ta.len(), tb.len(), "{what}: tensors of {name:?}");
+            for ((na, xa), (nb, xb)) in ta.iter().zip(&tb) {
+                assert_eq!((na, xa.dims()), (nb, xb.dims()), "{what}: {name:?}");
+                let bits = |t: &autodiff::Tensor<f64>| -> Vec<u64> {
+                    t.data().iter().map(|v| v.to_bits()).collect()
+                };
+                assert!(bits(xa) == bits(xb), "{what}: {name:?} tensor {na} differs");
+            }
+        } else if name.as_os_str() == "summary.json" {
+            let read = |p: &Path| {
+                let mut v: serde_json::Value =
+                    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap();
+                v.as_object_mut().unwrap().remove("wall_s").unwrap();
+                v
+            };
+            assert_eq!(read(pa), read(pb), "{what}: summary.json");
+        } else {
+            let same = std::fs::read(pa).unwrap() == std::fs::read(pb).unwrap();
+            assert!(same, "{what}: {name:?} differs");
+        }
+    }
+    assert!(
+        !got.join("checkpoint.safetensors").exists(),
+        "{what}: removed at the end"
+    );
+}
+
+/// An uninterrupted run, then one exited at a random step and resumed (twice for `twice`).
+fn exit_and_resume_matches_an_uninterrupted_run(method: &str, twice: bool) {
+    let dir = tempfile::tempdir().unwrap();
+    let victim = dir.path().join("victim");
+    tiny_victim(&victim);
+    let full = dir.path().join("full");
+    ok(attack(&victim, &full, method).output().unwrap(), "full run");
+    let cut = dir.path().join("cut");
+    let first = 1 + random(STEPS - 1);
+    let second = first + 1 + random(STEPS - first);
+    let what = format!(
+        "{method}, exit at {first}{}",
+        if twice {
+            format!(" and {second}")
+        } else {
+            String::new()
+        }
+    );
+    let r = attack(&victim, &cut, method)
+        .env("BATTLE_TEST_EXIT_AT_STEP", first.to_string())
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(TEST_EXIT), "{what}: {}", stderr(&r));
+    assert!(!cut.join("summary.json").exists());
+    if twice && second < STEPS {
+        let mut again = Command::new(env!("CARGO_BIN_EXE_battle"));
+        let r = again
+            .args(["attack", "--resume"])
+            .arg(&cut)
+            .env("BATTLE_TEST_EXIT_AT_STEP", second.to_string())
+            .output()
+            .unwrap();
+        assert_eq!(r.status.code(), Some(TEST_EXIT), "{what}: {}", stderr(&r));
+    }
+    let r = ok(resume(&cut), &what);
+    let checkpointed = first >= 300 || (twice && (300..STEPS).contains(&second));
+    let expected = if checkpointed {
+        "resuming from step"
+    } else {
+        "starting from step 0"
+    };
+    assert!(stderr(&r).contains(expected), "{what}: {}", stderr(&r));
+    assert!(
+        String::from_utf8_lossy(&r.stdout).starts_with("battle attack: task=drawer-open"),
+        "{what}"
+    );
+    assert_same_run(&full, &cut, &what);
+}
+
+#[test]
+fn battle_resumed_after_an_exit_at_a_random_step_matches_an_uninterrupted_run() {
+    exit_and_resume_matches_an_uninterrupted_run("battle", true);
+}
+
+#[test]
+fn sa_rl_resumed_after_an_exit_at_a_random_step_matches_an_uninterrupted_run() {
+    exit_and_resume_matches_an_uninterrupted_run("sa-rl", false);
+}
+
+#[test]
+fn pa_ad_resumed_after_an_exit_at_a_random_step_matches_an_uninterrupted_run() {
+    exit_and_resume_matches_an_uninterrupted_run("pa-ad", false);
+}
+
+#[test]
+fn random_resumed_after_an_exit_at_a_random_step_matches_an_uninterrupted_run() {
+    exit_and_resume_matches_an_uninterrupted_run("random", false);
+}
+
+#[test]
+fn a_sigkill_at_a_random_moment_then_resume_matches_an_uninterrupted_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let victim = dir.path().join("victim");
+    tiny_victim(&victim);
+    let full = dir.path().join("full");
+    let t0 = Instant::now();
+    ok(
+        attack(&victim, &full, "sa-rl").output().unwrap(),
+        "full run",
+    );
+    let wall = t0.elapsed();
+    let cut = dir.path().join("cut");
+    let mut child = attack(&victim, &cut, "sa-rl")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Once the run dir is set up, a random moment within the length of a whole run.
+    while !cut.join("config.toml").exists() && child.try_wait().unwrap().is_none() {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let delay = wall.mul_f64(random(1000) as f64 / 1000.0);
+    std::thread::sleep(delay);
+    let killed = child.try_wait().unwrap().is_none();
+    child.kill().unwrap(); // SIGKILL: no cleanup of any kind
+    child.wait().unwrap();
+    let what = format!("SIGKILL after {delay:?} (still running: {killed})");
+    ok(resume(&cut), &what);
+    assert_same_run(&full, &cut, &what);
+}
+
+#[test]
+fn finished_corrupt_and_missing_checkpoints_and_conflicting_flags() {
+    let dir = tempfile::tempdir().unwrap();
+    let victim = dir.path().join("victim");
+    tiny_victim(&victim);
+    let full = dir.path().join("full");
+    ok(
+        attack(&victim, &full, "battle").output().unwrap(),
+        "full run",
+    );
+    // A finished run: nothing to do, said so, exit 0, nothing touched.
+    let summary = std::fs::read(full.join("summary.json")).unwrap();
+    let r = ok(resume(&full), "finished");
+    assert!(
+        stderr(&r).contains("holds a finished run"),
+        "{}",
+        stderr(&r)
+    );
+    assert_eq!(std::fs::read(full.join("summary.json")).unwrap(), summary);
+    // A corrupt checkpoint: an error naming the file, nothing finished.
+    let cut = dir.path().join("cut");
+    let r = attack(&victim, &cut, "battle")
+        .env("BATTLE_TEST_EXIT_AT_STEP", "700")
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(TEST_EXIT), "{}", stderr(&r));
+    let checkpoint = cut.join("checkpoint.safetensors");
+    let good = std::fs::read(&checkpoint).unwrap();
+    let mut bad = good.clone();
+    let at = bad.len() - 100;
+    bad[at] ^= 0x40;
+    std::fs::write(&checkpoint, &bad).unwrap();
+    let r = resume(&cut);
+    assert_eq!(r.status.code(), Some(1), "{}", stderr(&r));
+    assert!(
+        stderr(&r).contains("checkpoint.safetensors") && stderr(&r).contains("checksum"),
+        "{}",
+        stderr(&r)
+    );
+    assert!(!cut.join("summary.json").exists());
+    std::fs::write(&checkpoint, &good[..good.len() / 3]).unwrap();
+    let r = resume(&cut);
+    assert_eq!(r.status.code(), Some(1), "{}", stderr(&r));
+    assert!(
+        stderr(&r).contains("checkpoint.safetensors"),
+        "{}",
+        stderr(&r)
+    );
+    // No checkpoint at all: from step 0, to the same result.
+    std::fs::remove_file(&checkpoint).unwrap();
+    let r = ok(resume(&cut), "no checkpoint");
+    assert!(
+        stderr(&r).contains("starting from step 0"),
+        "{}",
+        stderr(&r)
+    );
+    assert_same_run(&full, &cut, "no checkpoint");
+    // A fresh run into a dir holding a stale checkpoint removes it first.
+    let stale = dir.path().join("stale");
+    let r = attack(&victim, &stale, "random")
+        .env("BATTLE_TEST_EXIT_AT_STEP", "400")
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(TEST_EXIT), "{}", stderr(&r));
+    assert!(stale.join("checkpoint.safetensors").exists());
+    let r = attack(&victim, &stale, "battle")
+        .env("BATTLE_TEST_EXIT_AT_STEP", "100")
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(TEST_EXIT), "{}", stderr(&r));
+    assert!(!stale.join("checkpoint.safetensors").exists());
+    // --resume takes no other flag; a dir that is not a run dir is refused.
+    let r = Command::new(env!("CARGO_BIN_EXE_battle"))
+        .args(["attack", "--resume"])
+        .arg(&cut)
+        .args(["--seed", "3"])
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(2), "{}", stderr(&r));
+    assert!(
+        stderr(&r).contains("'--resume <RUN_DIR>' cannot be used with '--seed <N>'"),
+        "{}",
+        stderr(&r)
+    );
+    let r = resume(&victim.join("nope"));
+    assert_eq!(r.status.code(), Some(1));
+    assert!(stderr(&r).contains("no such run dir"), "{}", stderr(&r));
+    let r = resume(&victim); // a finished train-victim run
+    assert_eq!(r.status.code(), Some(1));
+    assert!(
+        stderr(&r).contains("parsing the attack run's config"),
+        "{}",
+        stderr(&r)
+    );
+    let r = Command::new(env!("CARGO_BIN_EXE_battle"))
+        .args(["attack", "--method", "battle"])
+        .output()
+        .unwrap();
+    assert_eq!(
+        r.status.code(),
+        Some(2),
+        "without --resume, --out is required"
+    );
+    assert!(stderr(&r).contains("--out <RUN_DIR>"), "{}", stderr(&r));
+}
