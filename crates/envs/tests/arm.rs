@@ -4,8 +4,8 @@
 //! visuals.
 
 use envs::metaworld::arm::{
-    Arm, ArmError, ArmModel, DOF, HAND_LINK, IkConfig, IkSolver, JointVector, REST_POSTURE,
-    SAWYER_URDF, hand_orientation, hand_target,
+    Arm, ArmError, ArmModel, DOF, HAND_HOLD_RADIUS, HAND_LINK, IkConfig, IkSolver, JointVector,
+    REST_POSTURE, SAWYER_URDF, hand_orientation, hand_target,
 };
 use envs::metaworld::world::{GRAVITY, HAND_STIFFNESS};
 use envs::{Env, Info, MetaWorld, Task, VisualRole};
@@ -17,10 +17,10 @@ use rand_chacha::ChaCha8Rng;
 const IK_POSITION_TOL: f64 = 1e-3;
 /// The lowest the hand gets: the fingertips (4.5 cm below the hand) stop on the table top.
 const HAND_Z_MIN: f64 = 0.05;
-/// Horizontal distance from the base axis within which a full solve reaches every grid point
-/// (measured: the first miss is at 0.729 m). The mocap boxes reach 1.12 m, beyond the Sawyer's
-/// reach with `right_j1 ≤ −0.5` (§3); there Meta-World's hand is held back by the arm, ours is
-/// not (the arm is kinematic) and the IK returns the closest pose.
+/// Horizontal distance from the base axis within which a full solve (weighted for fingers-down)
+/// reaches every grid point (measured: the first miss is at 0.729 m). The mocap boxes reach
+/// 1.12 m; beyond this radius the env's arm follows by position-only tracking, and holds the
+/// hand back where even that fails ([`the_arm_holds_the_hand_back_at_the_edge_of_its_reach`]).
 const WORKSPACE_RADIUS: f64 = 0.72;
 
 fn sawyer() -> ArmModel {
@@ -504,4 +504,78 @@ fn qp_shortcuts_agree_with_clarabel() {
         arm.follow(p).unwrap();
     }
     assert!(bound >= 50, "a joint limit binds in {bound} steps");
+}
+
+/// Rounding of the hand body's `f32` translation: half an ulp per component at |x| < 1.5 m, so
+/// ≤ 1.2e-7 m in norm.
+const F32_ROUNDING: f64 = 2e-7;
+
+/// Full speed towards each of the eight corners of every task's mocap box for 150 steps: after
+/// every step the physical hand is within [`HAND_HOLD_RADIUS`] (1 mm) of the arm's hand point.
+/// The drives to the far wall's top corners go 1.12 m out from the base axis, beyond where the
+/// weighted IK keeps fingers down (≈ 0.93 m): the arm follows there by its position-only
+/// tracking, tilting the hand. The near corners (`y = 0.4`, ≤ 0.64 m) are inside the reach, and
+/// there the hold never acts. (The door tasks' safe stops the hand short of the far corners, at
+/// ≈ 0.66 m.) A hand teleported 1.5 m out, beyond any pose of the arm, is held on the arm's
+/// edge (> 1 m out), and stays within the radius of the arm while actions push outward and the
+/// spring pulls it back towards the mocap box.
+#[test]
+fn the_arm_holds_the_hand_back_at_the_edge_of_its_reach() {
+    let mut obs = [0.0_f32; 39];
+    let mut info = Info::new();
+    let gap = |env: &MetaWorld| {
+        dist(
+            env.world().hand_pos(),
+            env.arm().hand_pose().translation.vector,
+        )
+    };
+    for task in Task::ALL {
+        let mut env = MetaWorld::new(task, 0);
+        let (lo, hi) = task.hand_bounds();
+        let (qlo, qhi) = (env.arm().model().lower(), env.arm().model().upper());
+        let mut farthest = 0.0_f64;
+        for corner in 0..8 {
+            let far = corner & 2 != 0;
+            let target: [f64; 3] =
+                std::array::from_fn(|i| if corner >> i & 1 == 0 { lo[i] } else { hi[i] });
+            env.reset(Some(0), &mut obs, &mut info).unwrap();
+            for step in 0..150 {
+                let h = env.world().hand_pos();
+                let mut a = [-1.0_f32; 4];
+                for i in 0..3 {
+                    a[i] = ((target[i] - h[i]) * 100.0).clamp(-1.0, 1.0) as f32;
+                }
+                env.step(&a, &mut obs, &mut info).unwrap();
+                assert!(obs.iter().all(|v| v.is_finite()), "{task:?} {corner}");
+                let g = gap(&env);
+                assert!(
+                    g <= HAND_HOLD_RADIUS + F32_ROUNDING,
+                    "{task:?} corner {target:?} step {step}: gap {g}"
+                );
+                let hand = env.world().hand_pos();
+                farthest = farthest.max(hand[0].hypot(hand[1]));
+                let q = env.arm_joint_positions();
+                assert!((0..DOF).all(|i| qlo[i] <= q[i] && q[i] <= qhi[i]));
+                assert!(far || !env.hand_held(), "{task:?}: held near {target:?}");
+            }
+        }
+        if !matches!(task, Task::DoorLock | Task::DoorUnlock) {
+            assert!(farthest > 1.1, "{task:?}: farthest {farthest}");
+        }
+        assert_eq!(env.arm().failures(), 0, "{task:?}");
+
+        // Beyond any pose of the arm: held at its edge, and kept there.
+        env.set_hand([0.0, 1.5, 0.3]);
+        assert!(env.hand_held(), "{task:?}");
+        for step in 0..30 {
+            let g = gap(&env);
+            assert!(g <= HAND_HOLD_RADIUS + F32_ROUNDING, "{task:?} {step}: {g}");
+            let h = env.world().hand_pos();
+            let r = h[0].hypot(h[1]);
+            assert!(r > 1.0 && r < 1.4, "{task:?} {step}: {h:?}");
+            assert!(h.iter().all(|v| v.is_finite()));
+            env.step(&[0.0, 1.0, 0.0, -1.0], &mut obs, &mut info)
+                .unwrap();
+        }
+    }
 }

@@ -25,11 +25,19 @@
 //! in closed form (≈ 2–6 µs per step); the rest go to clarabel (≈ 40–90 µs per solve, measured
 //! on 2.5–4 % of random-action steps of the drawer tasks, none on the others). Reset restores a
 //! pose computed once per env for the reset hand. [`MetaWorld::arm_joint_positions`],
-//! [`MetaWorld::arm_link_poses`] and [`MetaWorld::arm_visual_shapes`] expose it. The mocap boxes
-//! reach further (up to 1.12 m from the base axis) than the arm can with `right_j1 ≤ −0.5`
-//! (≈ 0.73–0.93 m depending on height); Meta-World's arm holds its hand back there, ours cannot
-//! (the hand is a free body), so the IK then returns the closest pose and reports the residual
-//! ([`arm::Arm::last_report`]). Random-action episodes of 500 steps stay inside the reach.
+//! [`MetaWorld::arm_link_poses`] and [`MetaWorld::arm_visual_shapes`] expose it.
+//!
+//! The edge of the reach: the mocap boxes reach up to 1.12 m from the base axis, and beyond
+//! ≈ 0.73–0.93 m (depending on height) `right_j1 ≤ −0.5` no longer lets the hand point fingers
+//! down. Where the weighted IK leaves more than [`arm::HAND_HOLD_RADIUS`] (1 mm) between the
+//! arm's hand frame and the physical hand, the arm tracks the position alone
+//! ([`arm::Arm::follow_position`]) and tilts its hand frame (the gripper's colliders stay fingers
+//! down); that reaches every corner the boxes allow. Where even that leaves more than 1 mm, the
+//! arm holds the hand back ([`world::World::hold_hand`]): the hand is put back within 1 mm of the
+//! arm's hand frame, loses its velocity away from it, and the mocap loses its lead in that
+//! direction (it is not wound up beyond the held hand, unlike Meta-World's, so reversing moves the
+//! hand at once); [`MetaWorld::hand_held`] reports it. Inside the reach neither acts: the scripted
+//! experts' episodes are unchanged.
 //!
 //! Deviations from Meta-World, deliberately:
 //! * Reset puts the hand at rest at `hand_init` (minus the gravity sag) instead of swinging the
@@ -246,6 +254,7 @@ pub struct MetaWorld {
     tcp_prev: [f64; 3],
     arm: arm::Arm,
     arm_reset_pose: [f64; arm::DOF],
+    hand_held: bool,
 }
 
 impl MetaWorld {
@@ -314,6 +323,7 @@ impl MetaWorld {
             tcp_prev: [0.0; 3],
             arm,
             arm_reset_pose,
+            hand_held: false,
         };
         env.refresh_frame();
         env.prev = env.curr;

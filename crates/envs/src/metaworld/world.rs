@@ -440,6 +440,47 @@ impl World {
         }
     }
 
+    /// Holds the hand back within `radius` of `anchor` (the arm's hand point), as a frictionless
+    /// wall would: if the hand is further than `radius`, it is moved onto the sphere of that
+    /// radius towards its current position, the velocity component pointing away from `anchor`
+    /// is removed, and so is the part of the mocap's lead (mocap minus the held hand's rest
+    /// point `hand + g/k`) pointing away: the spring then no longer pulls the hand out, while
+    /// the lead along the wall and back inward is kept. The mocap stays within `[low, high]`.
+    /// The fingers' colliders ride on the hand. Returns whether the hand was moved; non-finite
+    /// input moves nothing.
+    pub fn hold_hand(
+        &mut self,
+        anchor: [f64; 3],
+        radius: f64,
+        low: [f64; 3],
+        high: [f64; 3],
+    ) -> bool {
+        let hand = self.hand_pos();
+        let d = super::sub(hand, anchor);
+        let dist = super::norm(d);
+        if !(dist.is_finite() && radius.is_finite() && radius >= 0.0) || dist <= radius {
+            return false;
+        }
+        let n = d.map(|v| v / dist);
+        let held: [f64; 3] = std::array::from_fn(|i| anchor[i] + n[i] * radius);
+        let body = &mut self.physics.bodies[self.hand];
+        body.set_translation(vec3(held), true);
+        let normal = vec3(n);
+        let v = body.linvel();
+        let out = v.dot(normal);
+        if out > 0.0 {
+            body.set_linvel(v - normal * out, true);
+        }
+        let sag = f64::from(-GRAVITY / HAND_STIFFNESS);
+        let rest = [held[0], held[1], held[2] + sag];
+        let lead = super::sub(self.mocap, rest);
+        let lead_out = (0..3).map(|i| lead[i] * n[i]).sum::<f64>().max(0.0);
+        for i in 0..3 {
+            self.mocap[i] = (self.mocap[i] - lead_out * n[i]).clamp(low[i], high[i]);
+        }
+        true
+    }
+
     fn substep(&mut self, finger_targets: [f64; 2]) {
         let dt = f64::from(DT);
         let ranges = [RIGHT_FINGER_RANGE, LEFT_FINGER_RANGE];

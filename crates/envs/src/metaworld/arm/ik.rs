@@ -240,7 +240,8 @@ impl IkSolver {
     ) -> Result<JointVector, ArmError> {
         let q = model.clamp(q);
         model.forward(&q, &mut self.poses);
-        self.step(model, &q, target)
+        let c = self.config;
+        self.step(model, &q, target, c.orientation_weight, c.rest_weight)
     }
 
     /// Recomputes the link poses at `q` (no iteration).
@@ -257,7 +258,23 @@ impl IkSolver {
         q: &mut JointVector,
         target: &Isometry3<f64>,
     ) -> Result<IkReport, ArmError> {
-        self.run(model, q, target, self.config.track_iterations)
+        self.run(model, q, target, self.config.track_iterations, false)
+    }
+
+    /// Like [`track`](Self::track), on the hand's position alone: the orientation and rest
+    /// weights are zero (the steps are damped least squares on the position, leaving the
+    /// orientation where the previous angles had it; a rest pull would bias the position
+    /// wherever a joint sits on its limit), and iterating stops at
+    /// [`IkConfig::position_tolerance`]. Where fingers-down is out of reach this reaches
+    /// positions the weighted IK trades away (its residual there is the distance to the
+    /// position workspace).
+    pub fn track_position(
+        &mut self,
+        model: &ArmModel,
+        q: &mut JointVector,
+        target: &Isometry3<f64>,
+    ) -> Result<IkReport, ArmError> {
+        self.run(model, q, target, self.config.track_iterations, true)
     }
 
     /// A full solve (at reset, or when the hand is teleported): up to
@@ -279,7 +296,7 @@ impl IkSolver {
         let rest = self.rest;
         for start in std::iter::once(&rest).chain(starts) {
             let mut q = *start;
-            let report = self.run(model, &mut q, target, c.solve_iterations)?;
+            let report = self.run(model, &mut q, target, c.solve_iterations, false)?;
             let converged = report.position_error <= c.position_tolerance
                 && report.orientation_error <= c.orientation_tolerance;
             if best.as_ref().is_none_or(|(_, b)| cost(&report) < cost(b)) {
@@ -300,6 +317,7 @@ impl IkSolver {
         q: &mut JointVector,
         target: &Isometry3<f64>,
         max_iterations: usize,
+        position_only: bool,
     ) -> Result<IkReport, ArmError> {
         let t = target.translation.vector;
         if t.iter()
@@ -312,11 +330,16 @@ impl IkSolver {
         self.qp_solves = 0;
         model.forward(q, &mut self.poses);
         let mut report = self.report(model, target, 0);
+        let (weight, rest_weight) = if position_only {
+            (0.0, 0.0)
+        } else {
+            (self.config.orientation_weight, self.config.rest_weight)
+        };
         while report.iterations < max_iterations
             && (report.position_error > self.config.position_tolerance
-                || report.orientation_error > self.config.orientation_tolerance)
+                || (!position_only && report.orientation_error > self.config.orientation_tolerance))
         {
-            let dq = self.step(model, q, target)?;
+            let dq = self.step(model, q, target, weight, rest_weight)?;
             *q = model.clamp(&(*q + dq));
             model.forward(q, &mut self.poses);
             report = self.report(model, target, report.iterations + 1);
@@ -335,16 +358,18 @@ impl IkSolver {
         }
     }
 
-    /// One QP iteration at `q` (link poses in `self.poses` are at `q`).
+    /// One QP iteration at `q` with orientation weight `w` and rest weight `mu` (link poses in
+    /// `self.poses` are at `q`).
     fn step(
         &mut self,
         model: &ArmModel,
         q: &JointVector,
         target: &Isometry3<f64>,
+        w: f64,
+        mu: f64,
     ) -> Result<JointVector, ArmError> {
         let c = self.config;
         let hand = &self.poses[model.hand_index()];
-        let w = c.orientation_weight;
         let dp = target.translation.vector - hand.translation.vector;
         let dr = (target.rotation * hand.rotation.inverse()).scaled_axis() * w;
         let r = Vector6::new(dp.x, dp.y, dp.z, dr.x, dr.y, dr.z);
@@ -362,10 +387,9 @@ impl IkSolver {
         })?;
         let pinv_j: SMatrix<f64, DOF, DOF> = jac.transpose() * chol.solve(&jac);
         let null: SMatrix<f64, DOF, DOF> = SMatrix::<f64, DOF, DOF>::identity() - pinv_j;
-        let hessian: SMatrix<f64, DOF, DOF> = jac.transpose() * jac
-            + SMatrix::<f64, DOF, DOF>::identity() * c.damping
-            + null * c.rest_weight;
-        let gradient: JointVector = -(jac.transpose() * r) + null * (q - self.rest) * c.rest_weight;
+        let hessian: SMatrix<f64, DOF, DOF> =
+            jac.transpose() * jac + SMatrix::<f64, DOF, DOF>::identity() * c.damping + null * mu;
+        let gradient: JointVector = -(jac.transpose() * r) + null * (q - self.rest) * mu;
 
         let (lo, hi) = (model.lower(), model.upper());
         let lb = JointVector::from_fn(|i, _| (lo[i] - q[i]).max(-c.max_step));

@@ -6,7 +6,10 @@
 //! hand stays the physical body of [`World`](super::world::World), pulled to the mocap by its
 //! spring, and after every control step [`Arm::follow`] moves the seven joints so that the arm's
 //! `hand` frame sits on the physical hand with Meta-World's commanded orientation
-//! ([`hand_orientation`]: fingers down). The IK formulation and its cost are in [`ik`].
+//! ([`hand_orientation`]: fingers down). The IK formulation and its cost are in [`ik`]. Where
+//! that leaves the hand more than [`HAND_HOLD_RADIUS`] away, [`Arm::follow_position`] tracks the
+//! position alone (tilting the hand frame), and where even that fails the env holds the hand
+//! back onto the arm (the edge of the reach, see [`MetaWorld`](super::MetaWorld)).
 //!
 //! * [`SAWYER_URDF`]: the URDF text (`assets/sawyer.urdf`): joints `right_j0..right_j6` with the
 //!   origins, axes and (MJCF) limits of §3, links with primitive visuals, ending at `hand`.
@@ -23,6 +26,7 @@ mod visuals;
 use nalgebra::{Isometry3, Translation3, UnitQuaternion, Vector3};
 use thiserror::Error;
 
+pub use env::{HAND_HOLD_RADIUS, HOLD_EXTRA_TRACKS};
 pub use ik::{IkConfig, IkReport, IkSolver};
 pub use kinematics::{ArmModel, DOF, JointLimits, JointVector, Link, LinkVisual};
 
@@ -197,6 +201,15 @@ impl Arm {
     pub fn follow(&mut self, hand_pos: [f64; 3]) -> Result<IkReport, ArmError> {
         let target = hand_target(hand_pos);
         let result = self.ik.track(&self.model, &mut self.q, &target);
+        self.record(result)
+    }
+
+    /// Like [`follow`](Self::follow) on the hand's position alone
+    /// ([`IkSolver::track_position`]): where the weighted IK trades position for orientation,
+    /// this reaches the position with whatever orientation the joint limits allow.
+    pub fn follow_position(&mut self, hand_pos: [f64; 3]) -> Result<IkReport, ArmError> {
+        let target = hand_target(hand_pos);
+        let result = self.ik.track_position(&self.model, &mut self.q, &target);
         self.record(result)
     }
 
