@@ -2,8 +2,11 @@
 //! task's true reward, evaluates it deterministically and saves it.
 
 use anyhow::{Context, Result};
-use envs::{EnvOptions, RescaleAction};
-use rl_core::{ActMode, PpoConfig, SacTrainConfig, evaluate, save_agent, train_ppo, train_sac};
+use envs::{Env as _, EnvOptions, RescaleAction};
+use rl_core::{
+    ActMode, PpoConfig, SacTrainConfig, SacTrainer, WarmStartConfig, WarmStartReport, evaluate,
+    save_agent, train_ppo,
+};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::time::Instant;
@@ -35,6 +38,12 @@ pub struct TrainVictimConfig {
     pub eval_episodes: usize,
     /// SAC settings (`num_train_steps` and `task` are taken from `steps` and `task`).
     pub sac: SacTrainConfig,
+    /// Warm-start SAC from the task's scripted expert (Sawyer tasks only): noisy demonstrations,
+    /// DAgger rounds of behaviour cloning and a critic warm-up before online SAC, all stored in
+    /// the replay buffer (see `rl_core::WarmStartConfig`). Uniform seed steps are skipped then.
+    pub expert_warm_start: bool,
+    /// The warm start's settings (used when `expert_warm_start`).
+    pub warm_start: WarmStartConfig,
     /// PPO settings.
     pub ppo: PpoConfig,
 }
@@ -48,13 +57,15 @@ impl Default for TrainVictimConfig {
             seed: 0,
             eval_episodes: 10,
             sac: SacTrainConfig::default(),
+            expert_warm_start: false,
+            warm_start: WarmStartConfig::default(),
             ppo: PpoConfig::default(),
         }
     }
 }
 
 /// The deterministic evaluation written into `summary.json`.
-#[derive(Clone, Debug, Serialize)]
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 pub struct EvalSummary {
     /// Episodes.
     pub episodes: usize,
@@ -64,6 +75,18 @@ pub struct EvalSummary {
     pub return_std: f64,
     /// Fraction of successful episodes.
     pub success_rate: f64,
+}
+
+impl EvalSummary {
+    /// The summary of `stats`.
+    pub fn of(stats: &rl_core::EvalStats) -> Self {
+        EvalSummary {
+            episodes: stats.episodes,
+            return_mean: stats.return_mean,
+            return_std: stats.return_std,
+            success_rate: stats.success_rate,
+        }
+    }
 }
 
 /// `summary.json` of `battle train-victim`.
@@ -83,10 +106,18 @@ pub struct TrainVictimSummary {
     pub eval: EvalSummary,
     /// Where the trained victim was saved.
     pub checkpoint: String,
+    /// The expert warm start, when it ran.
+    pub warm_start: Option<WarmStartReport>,
 }
 
-/// Trains, evaluates and saves a victim into `run_dir/victim`.
-pub fn run(config: &TrainVictimConfig, run_dir: &Path) -> Result<TrainVictimSummary> {
+/// Trains, evaluates and saves a victim into `run_dir/victim`: the full checkpoint (`agent.*`)
+/// and, for SAC, the shipped form beside it (`actor.safetensors` + `victim.json`, recording
+/// `command`; see [`crate::victim::export_victim`]).
+pub fn run(
+    config: &TrainVictimConfig,
+    run_dir: &Path,
+    command: &str,
+) -> Result<TrainVictimSummary> {
     let start = Instant::now();
     let options = EnvOptions {
         seed: config.seed,
@@ -97,6 +128,7 @@ pub fn run(config: &TrainVictimConfig, run_dir: &Path) -> Result<TrainVictimSumm
     let checkpoint = run_dir.join("victim");
     // Evaluation episode k resets with derive_seed(seed, EvalEpisode, k): never a training episode.
     let eval_seed = config.seed;
+    let mut warm_start = None;
     let stats = match config.algo {
         VictimAlgo::Sac => {
             let mut env =
@@ -104,17 +136,50 @@ pub fn run(config: &TrainVictimConfig, run_dir: &Path) -> Result<TrainVictimSumm
             let mut sac = config.sac.clone();
             sac.num_train_steps = config.steps;
             sac.task.clone_from(&config.task);
+            if config.expert_warm_start {
+                // The cloned policy collects the data from the first step (no uniform actions).
+                sac.num_seed_steps = 0;
+                sac.learning_starts = 1;
+            }
+            let mut trainer = SacTrainer::open(&env, &sac, config.seed).context("building SAC")?;
+            if config.expert_warm_start && trainer.is_fresh() {
+                let task = envs::Task::from_name(&config.task).with_context(|| {
+                    format!(
+                        "expert_warm_start needs a scripted expert: `{}` is not a Sawyer task",
+                        config.task
+                    )
+                })?;
+                let mut policy = envs::metaworld::expert_policy(task);
+                let mut expert = |obs: &[f32]| policy(obs).to_vec();
+                let report = trainer
+                    .warm_start(&mut env, &mut expert, &config.warm_start, &mut |r| {
+                        eprintln!(
+                            "train-victim: warm start round {} success {:.2} return {:.1} bc_loss {:.4} labels {}",
+                            r.round, r.success_rate, r.return_mean, r.bc_loss, r.labels
+                        );
+                    })
+                    .context("warm-starting SAC from the expert")?;
+                warm_start = Some(report);
+            }
             let mut last = 0;
-            let (mut agent, _report) = train_sac(&mut env, &sac, config.seed, &mut |p| {
-                if p.step >= last + 5000 {
-                    last = p.step;
-                    eprintln!(
-                        "train-victim: step {} episodes {} ({:.0} s)",
-                        p.step, p.episodes, p.wall_s
-                    );
-                }
-            })
-            .context("training SAC")?;
+            trainer
+                .run_until(&mut env, config.steps, &mut |p| {
+                    if p.step >= last + 5000 {
+                        last = p.step;
+                        eprintln!(
+                            "train-victim: step {} episodes {} ({:.0} s)",
+                            p.step, p.episodes, p.wall_s
+                        );
+                    }
+                    if let Some(e) = p.eval {
+                        eprintln!(
+                            "train-victim: step {} eval success {:.2} return {:.1}",
+                            p.step, e.success_rate, e.return_mean
+                        );
+                    }
+                })
+                .context("training SAC")?;
+            let (mut agent, _report) = trainer.finish();
             let stats = evaluate(
                 &mut env,
                 &mut agent,
@@ -124,6 +189,23 @@ pub fn run(config: &TrainVictimConfig, run_dir: &Path) -> Result<TrainVictimSumm
             )
             .context("evaluating the victim")?;
             save_agent(&agent, &checkpoint, &config.task).context("saving the victim")?;
+            let record = crate::victim::VictimRecord {
+                format: crate::victim::VICTIM_FORMAT.into(),
+                algo: "sac".into(),
+                task: config.task.clone(),
+                obs_dim: env.observation_dim(),
+                act_dim: env.action_dim(),
+                log_std_bounds: agent.config().log_std_bounds,
+                updates: agent.updates(),
+                command: command.into(),
+                config: toml::to_string(config).context("serialising the config")?,
+                seed: config.seed,
+                steps: config.steps,
+                wall_s: start.elapsed().as_secs_f64(),
+                eval: EvalSummary::of(&stats),
+                warm_start: warm_start.clone(),
+            };
+            crate::victim::export_victim(&agent, &checkpoint, &record)?;
             stats
         }
         VictimAlgo::Ppo => {
@@ -152,12 +234,8 @@ pub fn run(config: &TrainVictimConfig, run_dir: &Path) -> Result<TrainVictimSumm
         seed: config.seed,
         steps: config.steps,
         wall_s: start.elapsed().as_secs_f64(),
-        eval: EvalSummary {
-            episodes: stats.episodes,
-            return_mean: stats.return_mean,
-            return_std: stats.return_std,
-            success_rate: stats.success_rate,
-        },
+        eval: EvalSummary::of(&stats),
         checkpoint: checkpoint.display().to_string(),
+        warm_start,
     })
 }

@@ -1,33 +1,144 @@
 //! Victim checkpoints: where they are in a run dir, which task they were trained on, and loading
 //! a SAC victim as the attacks see it (its actor as a Gaussian head) — from a `train-victim`
-//! checkpoint or from the official PyTorch code's actor exported to safetensors.
+//! checkpoint, from a shipped victim (an actor-only export with its record, [`export_victim`]),
+//! or from the official PyTorch code's actor exported to safetensors.
+//!
+//! A **shipped victim** directory (`assets/victims/<task>/`) holds `actor.safetensors` — the
+//! actor's `state_dict` in the official code's layout (`trunk.0.weight`, …), so the same file
+//! also loads as an official export — and `victim.json` ([`VictimRecord`]): the task, the
+//! network's shape and log-σ bounds, the command that trained it, its wall time and its
+//! deterministic evaluation. The full training checkpoint (critics, optimisers) stays in the
+//! `train-victim` run dir.
 
 use adversary::GaussianActor;
 use anyhow::{Context, Result, anyhow, bail};
 use rl_core::{AGENT_JSON, load_agent, read_agent_metadata};
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 
-/// The checkpoint directory at `path`: `path` itself if it holds `agent.json`, else
-/// `path/victim` (a `train-victim` run dir).
+/// The record of a shipped victim (`victim.json`).
+pub const VICTIM_JSON: &str = "victim.json";
+/// The actor of a shipped victim, in the official `state_dict` layout.
+pub const ACTOR_TENSORS: &str = "actor.safetensors";
+/// The `format` tag of `victim.json`.
+pub const VICTIM_FORMAT: &str = "battle victim v1";
+
+/// `victim.json`: what a shipped victim is and how it was made.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VictimRecord {
+    /// [`VICTIM_FORMAT`].
+    pub format: String,
+    /// `sac`.
+    pub algo: String,
+    /// The task it was trained on.
+    pub task: String,
+    /// Observation dimension.
+    pub obs_dim: usize,
+    /// Action dimension.
+    pub act_dim: usize,
+    /// The actor's log-σ bounds (`squash_log_std`).
+    pub log_std_bounds: [f64; 2],
+    /// SAC updates of its training.
+    pub updates: u64,
+    /// The command that trained it.
+    pub command: String,
+    /// The resolved `train-victim` config of that run (TOML), every key included.
+    pub config: String,
+    /// Seed of the training run.
+    pub seed: u64,
+    /// Online SAC steps.
+    pub steps: u64,
+    /// Wall-clock seconds of the training run (warm start included).
+    pub wall_s: f64,
+    /// Deterministic evaluation at the end of training.
+    pub eval: crate::train_victim::EvalSummary,
+    /// The expert warm start, if it ran.
+    pub warm_start: Option<rl_core::WarmStartReport>,
+}
+
+/// Writes `agent`'s actor as `dir/actor.safetensors` (official names `trunk.*`) and `record` as
+/// `dir/victim.json` (last, atomically), creating `dir`.
+pub fn export_victim(agent: &rl_core::SacAgent, dir: &Path, record: &VictimRecord) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating `{}`", dir.display()))?;
+    let names: Vec<String> = agent
+        .actor()
+        .params()
+        .iter()
+        .map(|p| {
+            p.name()
+                .strip_prefix("actor.")
+                .unwrap_or(p.name())
+                .to_string()
+        })
+        .collect();
+    let tensors: Vec<(&str, &autodiff::Tensor<f32>)> = names
+        .iter()
+        .zip(agent.actor().params().iter())
+        .map(|(n, p)| (n.as_str(), &p.value))
+        .collect();
+    let meta = [
+        ("format".to_string(), VICTIM_FORMAT.to_string()),
+        ("task".to_string(), record.task.clone()),
+    ]
+    .into();
+    let path = dir.join(ACTOR_TENSORS);
+    autodiff::save_safetensors(&path, &tensors, &meta)
+        .with_context(|| format!("writing `{}`", path.display()))?;
+    let json = serde_json::to_string_pretty(record).context("serialising victim.json")? + "\n";
+    let target = dir.join(VICTIM_JSON);
+    let tmp = dir.join(".victim.json.tmp");
+    std::fs::write(&tmp, json).with_context(|| format!("writing `{}`", tmp.display()))?;
+    std::fs::rename(&tmp, &target).with_context(|| format!("writing `{}`", target.display()))?;
+    Ok(())
+}
+
+/// Reads and checks a shipped victim's `victim.json`.
+pub fn read_victim_record(dir: &Path) -> Result<VictimRecord> {
+    let path = dir.join(VICTIM_JSON);
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("reading the victim record `{}`", path.display()))?;
+    let record: VictimRecord = serde_json::from_str(&text)
+        .with_context(|| format!("parsing the victim record `{}`", path.display()))?;
+    if record.format != VICTIM_FORMAT || record.algo != "sac" {
+        bail!(
+            "`{}`: format `{}`, algo `{}`; expected `{VICTIM_FORMAT}`, `sac`",
+            path.display(),
+            record.format,
+            record.algo
+        );
+    }
+    Ok(record)
+}
+
+/// The checkpoint directory at `path`: `path` itself if it holds `agent.json` (a full SAC or
+/// PPO checkpoint) or `victim.json` (a shipped victim), else `path/victim` (a `train-victim`
+/// run dir).
 pub fn checkpoint_dir(path: &Path) -> Result<PathBuf> {
-    if path.join(AGENT_JSON).is_file() {
+    let holds = |d: &Path| d.join(AGENT_JSON).is_file() || d.join(VICTIM_JSON).is_file();
+    if holds(path) {
         return Ok(path.to_path_buf());
     }
     let victim = path.join("victim");
-    if victim.join(AGENT_JSON).is_file() {
+    if holds(&victim) {
         return Ok(victim);
     }
     if !path.exists() {
         bail!("no checkpoint directory `{}`", path.display());
     }
     bail!(
-        "no checkpoint at `{}`: expected `{AGENT_JSON}` there or in its `victim/` directory",
+        "no checkpoint at `{}`: expected `{AGENT_JSON}` or `{VICTIM_JSON}` there or in its `victim/` directory",
         path.display()
     )
 }
 
-/// The `algo` and `task` recorded in a checkpoint's `agent.json`.
+/// The `algo` and `task` recorded in a checkpoint's `agent.json` (or a shipped victim's
+/// `victim.json`).
 pub fn checkpoint_header(dir: &Path) -> Result<(String, String)> {
+    if !dir.join(AGENT_JSON).is_file() && dir.join(VICTIM_JSON).is_file() {
+        let record = read_victim_record(dir)?;
+        return Ok((record.algo, record.task));
+    }
     let path = dir.join(AGENT_JSON);
     let text = std::fs::read_to_string(&path)
         .with_context(|| format!("reading the checkpoint description `{}`", path.display()))?;
@@ -62,6 +173,26 @@ pub fn load_sac_victim(
         return Ok((actor, OFFICIAL_EXPORT_TASK.to_owned()));
     }
     let dir = checkpoint_dir(path).context("finding the victim")?;
+    if !dir.join(AGENT_JSON).is_file() {
+        let record = read_victim_record(&dir)?;
+        if (record.obs_dim, record.act_dim) != (obs_dim, act_dim) {
+            bail!(
+                "the victim `{}` was trained on `{}` with observations of {} and actions of {}; \
+                 this task has {obs_dim} and {act_dim}",
+                dir.display(),
+                record.task,
+                record.obs_dim,
+                record.act_dim
+            );
+        }
+        let actor = load_exported_actor(
+            &dir.join(ACTOR_TENSORS),
+            obs_dim,
+            act_dim,
+            record.log_std_bounds,
+        )?;
+        return Ok((actor, record.task));
+    }
     let (algo, task) = checkpoint_header(&dir)?;
     if algo != "sac" {
         bail!(
@@ -85,6 +216,16 @@ pub fn load_official_actor(
     path: &Path,
     obs_dim: usize,
     act_dim: usize,
+) -> Result<GaussianActor<f32>> {
+    load_exported_actor(path, obs_dim, act_dim, OFFICIAL_LOG_STD_BOUNDS)
+}
+
+/// [`load_official_actor`] with the given log-σ bounds.
+fn load_exported_actor(
+    path: &Path,
+    obs_dim: usize,
+    act_dim: usize,
+    log_std_bounds: [f64; 2],
 ) -> Result<GaussianActor<f32>> {
     let infos = autodiff::inspect(path)
         .with_context(|| format!("reading the exported actor `{}`", path.display()))?;
@@ -135,5 +276,5 @@ pub fn load_official_actor(
     let mut mlp = autodiff::Mlp::<f32>::new("trunk", config, &mut rng);
     autodiff::load_params_into(mlp.params_mut(), path)
         .with_context(|| format!("loading the exported actor `{}`", path.display()))?;
-    Ok(GaussianActor::from_mlp(mlp, OFFICIAL_LOG_STD_BOUNDS))
+    Ok(GaussianActor::from_mlp(mlp, log_std_bounds))
 }

@@ -130,9 +130,12 @@ pub struct VictimInfo {
     pub trained_here: bool,
 }
 
-/// Whether `dir` holds a victim checkpoint (`agent.json` in it or in its `victim/`).
+/// Whether `dir` holds a victim: a shipped one (`victim.json`) or a checkpoint (`agent.json`),
+/// in it or in its `victim/`.
 fn has_checkpoint(dir: &Path) -> bool {
-    dir.join("agent.json").is_file() || dir.join("victim").join("agent.json").is_file()
+    [dir.to_path_buf(), dir.join("victim")]
+        .iter()
+        .any(|d| d.join("victim.json").is_file() || d.join("agent.json").is_file())
 }
 
 fn read_json(path: &Path) -> Option<serde_json::Value> {
@@ -168,11 +171,9 @@ pub fn prepare_victims(
                 .map(|t| {
                     let dir = victims.join(t);
                     format!(
-                        "  {} (or {}): make it with `target/release/battle train-victim --task {t} \
-                         --steps 1000000 --out {}`",
+                        "  {} (or a checkpoint's {}): make it with `assets/victims/train.sh {t}` (`battle train-victim`)",
+                        dir.join("victim.json").display(),
                         dir.join("agent.json").display(),
-                        dir.join("victim").join("agent.json").display(),
-                        dir.display()
                     )
                 })
                 .collect();
@@ -210,6 +211,7 @@ pub fn prepare_victims(
         .map(|t| {
             let path = victims.join(t);
             let description = read_json(&path.join("victim.json"))
+                .or_else(|| read_json(&path.join("victim").join("victim.json")))
                 .or_else(|| read_json(&path.join("summary.json")));
             VictimInfo {
                 task: (*t).to_owned(),
