@@ -14,7 +14,9 @@
 //! Run dir: `config.toml`, `metrics.csv` + `metrics.jsonl` (one row per evaluation),
 //! `success.{png,svg}` and `return.{png,svg}` (the attacked victim's success rate and teacher
 //! return, mean ± std, against environment steps), `attack/` (the attacker's state,
-//! safetensors), `intention/` (π_θ), `reward_model/` (r̂ψ) and `summary.json` last.
+//! safetensors), `intention/` (π_θ), `reward_model/` (r̂ψ) and `summary.json` last. While it runs,
+//! `checkpoint.safetensors` holds the run's full state every `checkpoint.every` steps; [`resume`]
+//! and [`run`] with `resume` continue from it to the result of an uninterrupted run, bit for bit.
 //!
 //! [RAT]: https://arxiv.org/abs/2412.10713
 
@@ -438,7 +440,7 @@ pub enum Resume {
     /// The run in this dir is finished (it has a `summary.json`): nothing to do.
     Finished(PathBuf),
     /// The run goes on: its config (from `config.toml`) and dir.
-    Continue(AttackConfig, RunDir),
+    Continue(Box<AttackConfig>, RunDir),
 }
 
 /// Opens an interrupted `battle attack` run for [`run`] with `resume`: reads and checks its
@@ -464,7 +466,10 @@ pub fn resume(dir: &Path) -> Result<Resume> {
         .with_context(|| format!("checking the config of `{}`", dir.display()))?;
     let env = envs::make(&config.task, &EnvOptions::default())?;
     load_sac_victim(&config.victim, env.observation_dim(), env.action_dim())?;
-    Ok(Resume::Continue(config, RunDir::create(dir, false)?))
+    Ok(Resume::Continue(
+        Box::new(config),
+        RunDir::create(dir, false)?,
+    ))
 }
 
 /// Deletes the run's checkpoint and any temporary file a killed checkpoint write left.

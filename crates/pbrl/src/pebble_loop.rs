@@ -475,9 +475,13 @@ impl Pebble {
     /// open episode's bookkeeping, the feedback rounds and the evaluations. With the same config,
     /// [`Pebble::load_state`] on a fresh loop continues exactly where this one is.
     pub fn save_state(&self, state: &mut autodiff::StateDict) -> Result<()> {
-        state.scoped("agent.", |s| self.agent.save_state(s))?;
+        state.scoped("agent.", |s| {
+            self.agent.save_state(s).map_err(PbrlError::from)
+        })?;
         state.scoped("reward_model.", |s| self.ensemble.save_state(s))?;
-        state.scoped("replay.", |s| self.replay.save_state(s))?;
+        state.scoped("replay.", |s| {
+            self.replay.save_state(s).map_err(PbrlError::from)
+        })?;
         state.scoped("trajectories.", |s| self.store.save_state(s))?;
         state.scoped("preferences.", |s| self.prefs.save_state(s))?;
         let rngs = [
@@ -544,9 +548,13 @@ impl Pebble {
         let rngs = [restore(&a)?, restore(&b)?, restore(&c)?, restore(&d)?];
         let rounds: Vec<FeedbackRound> = state.value("rounds")?;
         let evals: Vec<(u64, EvalStats)> = state.value("evals")?;
-        state.scoped("agent.", |s| self.agent.load_state(s))?;
+        state.scoped("agent.", |s| {
+            self.agent.load_state(s).map_err(PbrlError::from)
+        })?;
         state.scoped("reward_model.", |s| self.ensemble.load_state(s))?;
-        state.scoped("replay.", |s| self.replay.load_state(s))?;
+        state.scoped("replay.", |s| {
+            self.replay.load_state(s).map_err(PbrlError::from)
+        })?;
         state.scoped("trajectories.", |s| self.store.load_state(s))?;
         state.scoped("preferences.", |s| self.prefs.load_state(s))?;
         [self.act_rng, self.sampler, self.query_rng, self.teacher_rng] = rngs;

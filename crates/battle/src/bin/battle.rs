@@ -213,7 +213,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                         );
                         return Ok(());
                     }
-                    battle::attack::Resume::Continue(config, run) => (config, run, true),
+                    battle::attack::Resume::Continue(config, run) => (*config, run, true),
                 },
                 (None, None) => {
                     anyhow::bail!("battle attack needs --out RUN_DIR (or --resume RUN_DIR)")
