@@ -94,9 +94,33 @@ pub fn save_safetensors<T: Float>(
             .map(|(k, v)| (k.clone(), v.clone()))
             .collect::<HashMap<_, _>>()
     });
-    let bytes = safetensors::serialize(views, info)
+    let mut bytes = safetensors::serialize(views, info)
         .map_err(|e| io_error(path, io::Error::other(e.to_string())))?;
+    sort_header_metadata(&mut bytes, metadata);
     write_atomic(path, &bytes)
+}
+
+/// The `safetensors` crate writes `__metadata__` from a `HashMap`, so its entries come out in a
+/// per-process random order; this rewrites them in key order, making the file's bytes a function
+/// of its contents. The entries are the same, so the header keeps its length and every offset.
+fn sort_header_metadata(bytes: &mut [u8], metadata: &BTreeMap<String, String>) {
+    const PREFIX: &[u8] = b"{\"__metadata__\":";
+    if metadata.len() < 2 || bytes.len() < 8 {
+        return;
+    }
+    let Ok(sorted) = serde_json::to_vec(metadata) else {
+        return;
+    };
+    let start = 8 + PREFIX.len();
+    let end = start + sorted.len();
+    if bytes.len() < end || &bytes[8..start] != PREFIX {
+        return;
+    }
+    // Only replace what parses back to exactly the same entries.
+    match serde_json::from_slice::<BTreeMap<String, String>>(&bytes[start..end]) {
+        Ok(written) if written == *metadata => bytes[start..end].copy_from_slice(&sorted),
+        _ => {}
+    }
 }
 
 /// Reads every tensor of a safetensors file, converted to `T`, in file order, with the header's
@@ -494,6 +518,33 @@ mod tests {
         assert!(f16_to_f32(0x8000).is_sign_negative() && f16_to_f32(0x8000) == 0.0);
         assert_eq!(bf16_to_f32(0x3f80), 1.0);
         assert_eq!(bf16_to_f32(0xc020), -2.5);
+    }
+
+    #[test]
+    fn files_with_the_same_contents_have_the_same_bytes() {
+        let dir = tempfile::tempdir().unwrap();
+        let t = Tensor::<f32>::from_vec(vec![1.0, 2.0, 3.0], &[3]).unwrap();
+        let metadata: BTreeMap<String, String> = (0..12)
+            .map(|i| (format!("key{i:02}"), format!("value \"{i}\"")))
+            .collect();
+        let files: Vec<Vec<u8>> = (0..4)
+            .map(|k| {
+                let path = dir.path().join(format!("f{k}.safetensors"));
+                save_safetensors(&path, &[("w", &t)], &metadata).unwrap();
+                std::fs::read(&path).unwrap()
+            })
+            .collect();
+        assert!(files.iter().all(|f| *f == files[0]));
+        // The metadata entries are in key order, and the file still loads as written.
+        let header = String::from_utf8_lossy(&files[0]).into_owned();
+        let positions: Vec<usize> = metadata
+            .keys()
+            .map(|k| header.find(&format!("\"{k}\"")).unwrap())
+            .collect();
+        assert!(positions.windows(2).all(|w| w[0] < w[1]), "{header}");
+        let (tensors, back) = load_safetensors::<f32>(dir.path().join("f0.safetensors")).unwrap();
+        assert_eq!(back, metadata);
+        assert_eq!(tensors[0].1.data(), t.data());
     }
 
     #[test]
