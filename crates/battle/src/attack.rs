@@ -77,6 +77,10 @@ pub struct CustomScenario {
     pub success_key: String,
     /// `any_step` or `final_step`.
     pub success_measure: SuccessMeasure,
+    /// A target position `[x, y, z]` for a Sawyer task: its `info["target_reward"]` and
+    /// `info["target_success"]` (the defaults of `teacher` and `success_key`) then score the tcp
+    /// against this point instead of the manipulation scenario's (0.45, 0.70, 0.25).
+    pub target: Option<[f64; 3]>,
 }
 
 impl Default for CustomScenario {
@@ -85,6 +89,7 @@ impl Default for CustomScenario {
             teacher: "info:target_reward".into(),
             success_key: "target_success".into(),
             success_measure: SuccessMeasure::AnyStep,
+            target: None,
         }
     }
 }
@@ -194,6 +199,18 @@ impl Default for AttackConfig {
 }
 
 impl AttackConfig {
+    /// The options of the run's environments: its seed and the custom target, if any.
+    pub fn env_options(&self, seed: u64) -> EnvOptions {
+        EnvOptions {
+            seed,
+            attack_target: match self.scenario {
+                Scenario::Custom => self.custom.target,
+                _ => None,
+            },
+            ..EnvOptions::default()
+        }
+    }
+
     /// The PEBBLE config of the run: the preset's section with `steps`, `feedback` and
     /// `eval_episodes` applied.
     pub fn pebble(&self) -> PebbleConfig {
@@ -288,6 +305,15 @@ impl AttackConfig {
                 scenario_name(self.scenario),
                 self.task
             );
+        }
+        if self.custom.target.is_some() {
+            if self.scenario != Scenario::Custom {
+                bail!(
+                    "`custom.target` is the custom scenario's; scenario is `{}`",
+                    scenario_name(self.scenario)
+                );
+            }
+            envs::make(&self.task, &self.env_options(0)).context("checking `custom.target`")?;
         }
         if self.scenario == Scenario::Opposite && opposite_task(&self.task).is_none() {
             bail!("task `{}` has no opposite task", self.task);
@@ -418,7 +444,7 @@ pub struct AttackSummary {
 pub fn start(args: &CommonArgs) -> Result<(AttackConfig, RunDir)> {
     let config: AttackConfig = crate::resolve_config(args)?;
     config.validate()?;
-    let env = envs::make(&config.task, &EnvOptions::default())?;
+    let env = envs::make(&config.task, &config.env_options(0))?;
     load_sac_victim(&config.victim, env.observation_dim(), env.action_dim())?;
     let (config, run) = crate::start::<AttackConfig>(args)?;
     remove_checkpoint(&run)?;
@@ -464,7 +490,7 @@ pub fn resume(dir: &Path) -> Result<Resume> {
     config
         .validate()
         .with_context(|| format!("checking the config of `{}`", dir.display()))?;
-    let env = envs::make(&config.task, &EnvOptions::default())?;
+    let env = envs::make(&config.task, &config.env_options(0))?;
     load_sac_victim(&config.victim, env.observation_dim(), env.action_dim())?;
     Ok(Resume::Continue(
         Box::new(config),
@@ -542,10 +568,7 @@ fn metrics_rows(pebble: &pbrl::Pebble) -> Vec<AttackMetricsRow> {
 /// it ends with the same metrics, models and summary (but `wall_s`) as an uninterrupted one.
 pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSummary> {
     let t0 = Instant::now();
-    let options = EnvOptions {
-        seed: config.seed,
-        ..EnvOptions::default()
-    };
+    let options = config.env_options(config.seed);
     let env = envs::make(&config.task, &options)
         .with_context(|| format!("making task `{}`", config.task))?;
     let mut env = RescaleAction::new(env).context("rescaling the action space to [-1, 1]")?;

@@ -113,8 +113,11 @@ pub fn run(args: &EvalArgs) -> Result<(EvalSummary, PathBuf)> {
         (None, Some(c)) => c.task.clone(),
         (None, None) => victim_task.clone(),
     };
-    let env = envs::make(&task, &EnvOptions::default())
-        .with_context(|| format!("making task `{task}`"))?;
+    let options = match &attack_config {
+        Some(c) => c.env_options(0),
+        None => EnvOptions::default(),
+    };
+    let env = envs::make(&task, &options).with_context(|| format!("making task `{task}`"))?;
     let mut env = RescaleAction::new(env).context("rescaling the action space to [-1, 1]")?;
     let (od, ad) = (env.observation_dim(), env.action_dim());
     let (victim, _) = load_sac_victim(&args.victim, od, ad)?;

@@ -180,8 +180,14 @@ pub fn run(args: &RenderArgs) -> Result<RenderSummary> {
     })
     .context("setting up the renderer (--width, --height)")?;
     let steps = usize::try_from(args.steps).context("--steps")?;
-    let env = TimeLimit::new(MetaWorld::new(task, args.seed), steps)
-        .context("wrapping the task in its time limit")?;
+    let mut world = MetaWorld::new(task, args.seed);
+    if let Some(target) = attack_config
+        .as_ref()
+        .and_then(|c| c.env_options(0).attack_target)
+    {
+        world = world.with_attack_target(target);
+    }
+    let env = TimeLimit::new(world, steps).context("wrapping the task in its time limit")?;
     let mut env = RescaleAction::new(env).context("rescaling the action space to [-1, 1]")?;
     let mut actor = match &checkpoint {
         None if args.policy == "expert" => Actor::Expert(Box::new(expert_policy(task))),

@@ -4,8 +4,8 @@
 use anyhow::{Context, Result};
 use envs::{Env as _, EnvOptions, RescaleAction};
 use rl_core::{
-    ActMode, PpoConfig, SacTrainConfig, SacTrainer, WarmStartConfig, WarmStartReport, evaluate,
-    save_agent, train_ppo,
+    ActMode, PpoConfig, SacTrainConfig, SacTrainer, Stream, WarmStartConfig, WarmStartReport,
+    derive_seed, evaluate, save_agent, train_ppo,
 };
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -44,6 +44,13 @@ pub struct TrainVictimConfig {
     pub expert_warm_start: bool,
     /// The warm start's settings (used when `expert_warm_start`).
     pub warm_start: WarmStartConfig,
+    /// Keep the best agent: every this many online SAC steps (and before the first), evaluate
+    /// the agent deterministically over `select_episodes` episodes (seeds of their own, never the
+    /// final evaluation's) and keep it if its success rate (then mean return) is at least the
+    /// best so far; the kept agent is the victim. 0: the final agent is the victim.
+    pub select_every: u64,
+    /// Episodes of each selection evaluation.
+    pub select_episodes: usize,
     /// PPO settings.
     pub ppo: PpoConfig,
 }
@@ -59,6 +66,8 @@ impl Default for TrainVictimConfig {
             sac: SacTrainConfig::default(),
             expert_warm_start: false,
             warm_start: WarmStartConfig::default(),
+            select_every: 0,
+            select_episodes: 10,
             ppo: PpoConfig::default(),
         }
     }
@@ -108,6 +117,21 @@ pub struct TrainVictimSummary {
     pub checkpoint: String,
     /// The expert warm start, when it ran.
     pub warm_start: Option<WarmStartReport>,
+    /// The online step of the agent kept by the selection (`select_every > 0`).
+    pub selected_step: Option<u64>,
+    /// Every selection evaluation.
+    pub selection: Vec<SelectionRecord>,
+}
+
+/// One selection evaluation of `train-victim` (`select_every`).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+pub struct SelectionRecord {
+    /// Online SAC steps done.
+    pub step: u64,
+    /// Success rate over `select_episodes` deterministic episodes.
+    pub success_rate: f64,
+    /// Their mean return.
+    pub return_mean: f64,
 }
 
 /// Trains, evaluates and saves a victim into `run_dir/victim`: the full checkpoint (`agent.*`)
@@ -129,6 +153,8 @@ pub fn run(
     // Evaluation episode k resets with derive_seed(seed, EvalEpisode, k): never a training episode.
     let eval_seed = config.seed;
     let mut warm_start = None;
+    let mut selected_step = None;
+    let mut selection = Vec::new();
     let stats = match config.algo {
         VictimAlgo::Sac => {
             let mut env =
@@ -162,24 +188,77 @@ pub fn run(
                 warm_start = Some(report);
             }
             let mut last = 0;
-            trainer
-                .run_until(&mut env, config.steps, &mut |p| {
-                    if p.step >= last + 5000 {
-                        last = p.step;
-                        eprintln!(
-                            "train-victim: step {} episodes {} ({:.0} s)",
-                            p.step, p.episodes, p.wall_s
-                        );
+            let mut log = |p: &rl_core::TrainProgress| {
+                if p.step >= last + 5000 {
+                    last = p.step;
+                    eprintln!(
+                        "train-victim: step {} episodes {} ({:.0} s)",
+                        p.step, p.episodes, p.wall_s
+                    );
+                }
+                if let Some(e) = p.eval {
+                    eprintln!(
+                        "train-victim: step {} eval success {:.2} return {:.1}",
+                        p.step, e.success_rate, e.return_mean
+                    );
+                }
+            };
+            let mut agent = if config.select_every == 0 {
+                trainer
+                    .run_until(&mut env, config.steps, &mut log)
+                    .context("training SAC")?;
+                trainer.finish().0
+            } else {
+                // Selection episodes run on an env of their own, so the trainer's stays in step.
+                let selection_env = envs::make(&config.task, &options)
+                    .with_context(|| format!("making task `{}`", config.task))?;
+                let mut selection_env = RescaleAction::new(selection_env)
+                    .context("rescaling the action space to [-1, 1]")?;
+                let best_dir = run_dir.join("selection-best");
+                let mut best: Option<(f64, f64)> = None;
+                loop {
+                    let step = trainer.step();
+                    let s = evaluate(
+                        &mut selection_env,
+                        trainer.agent_mut(),
+                        config.select_episodes,
+                        ActMode::Deterministic,
+                        derive_seed(config.seed, Stream::Demo, u64::MAX - step),
+                    )
+                    .context("evaluating for the selection")?;
+                    let score = (s.success_rate, s.return_mean);
+                    let kept = best.is_none_or(|b| score >= b);
+                    if kept {
+                        best = Some(score);
+                        selected_step = Some(step);
+                        save_agent(trainer.agent(), &best_dir, &config.task)
+                            .context("saving the selected agent")?;
                     }
-                    if let Some(e) = p.eval {
-                        eprintln!(
-                            "train-victim: step {} eval success {:.2} return {:.1}",
-                            p.step, e.success_rate, e.return_mean
-                        );
+                    eprintln!(
+                        "train-victim: step {step} selection success {:.2} return {:.1}{}",
+                        s.success_rate,
+                        s.return_mean,
+                        if kept { " (kept)" } else { "" }
+                    );
+                    selection.push(SelectionRecord {
+                        step,
+                        success_rate: s.success_rate,
+                        return_mean: s.return_mean,
+                    });
+                    if step >= config.steps {
+                        break;
                     }
-                })
-                .context("training SAC")?;
-            let (mut agent, _report) = trainer.finish();
+                    let next = (step + config.select_every).min(config.steps);
+                    trainer
+                        .run_until(&mut env, next, &mut log)
+                        .context("training SAC")?;
+                }
+                let agent = rl_core::load_agent(&best_dir, env.observation_dim(), env.action_dim())
+                    .context("loading the selected agent")?;
+                std::fs::remove_dir_all(&best_dir)
+                    .with_context(|| format!("removing `{}`", best_dir.display()))?;
+                agent
+            };
             let stats = evaluate(
                 &mut env,
                 &mut agent,
@@ -204,6 +283,8 @@ pub fn run(
                 wall_s: start.elapsed().as_secs_f64(),
                 eval: EvalSummary::of(&stats),
                 warm_start: warm_start.clone(),
+                selected_step,
+                selection: selection.clone(),
             };
             crate::victim::export_victim(&agent, &checkpoint, &record)?;
             stats
@@ -237,5 +318,7 @@ pub fn run(
         eval: EvalSummary::of(&stats),
         checkpoint: checkpoint.display().to_string(),
         warm_start,
+        selected_step,
+        selection,
     })
 }

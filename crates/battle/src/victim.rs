@@ -55,6 +55,10 @@ pub struct VictimRecord {
     pub eval: crate::train_victim::EvalSummary,
     /// The expert warm start, if it ran.
     pub warm_start: Option<rl_core::WarmStartReport>,
+    /// The online step of the agent kept by `train-victim`'s selection, if it ran.
+    pub selected_step: Option<u64>,
+    /// Its selection evaluations.
+    pub selection: Vec<crate::train_victim::SelectionRecord>,
 }
 
 /// Writes `agent`'s actor as `dir/actor.safetensors` (official names `trunk.*`) and `record` as

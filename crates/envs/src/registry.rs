@@ -16,6 +16,10 @@ pub struct EnvOptions {
     /// Episode length; `None` uses the task's own (Gymnasium's `max_episode_steps`).
     /// Must be at least 1.
     pub max_episode_steps: Option<usize>,
+    /// The Sawyer tasks' attack target, scored by `info["target_reward"]` and
+    /// `info["target_success"]` ([`MetaWorld::with_attack_target`]); `None` keeps envs.md §2.5's
+    /// (0.45, 0.70, 0.25). Other tasks refuse it.
+    pub attack_target: Option<[f64; 3]>,
 }
 
 /// Every task [`make`] knows, in registry order.
@@ -50,6 +54,20 @@ pub fn task_names() -> &'static [&'static str] {
 pub fn make(name: &str, options: &EnvOptions) -> Result<Box<dyn Env>, EnvError> {
     let steps = |default: usize| options.max_episode_steps.unwrap_or(default);
     let seed = options.seed;
+    if let Some(t) = options.attack_target {
+        if Task::from_name(name).is_none() && TASK_NAMES.contains(&name) {
+            return Err(EnvError::InvalidArgument {
+                what: "attack_target",
+                reason: format!("`{name}` has no attack target: only the Sawyer tasks do"),
+            });
+        }
+        if t.iter().any(|v| !v.is_finite()) {
+            return Err(EnvError::InvalidArgument {
+                what: "attack_target",
+                reason: format!("{t:?} is not a finite position"),
+            });
+        }
+    }
     // To add a task: one arm here and its name in `TASK_NAMES`.
     Ok(match name {
         "pendulum" => Box::new(TimeLimit::new(
@@ -67,10 +85,12 @@ pub fn make(name: &str, options: &EnvOptions) -> Result<Box<dyn Env>, EnvError> 
         "door-lock" | "door-unlock" | "drawer-open" | "drawer-close" | "faucet-open"
         | "faucet-close" | "window-open" | "window-close" => {
             let task = Task::from_name(name).expect("every matched name is a task");
-            Box::new(TimeLimit::new(
-                MetaWorld::new(task, seed),
-                steps(metaworld::MAX_EPISODE_STEPS),
-            )?)
+            let env = MetaWorld::new(task, seed);
+            let env = match options.attack_target {
+                Some(t) => env.with_attack_target(t),
+                None => env,
+            };
+            Box::new(TimeLimit::new(env, steps(metaworld::MAX_EPISODE_STEPS))?)
         }
         _ => {
             return Err(EnvError::UnknownTask {
@@ -115,10 +135,48 @@ mod tests {
     }
 
     #[test]
+    fn attack_target_moves_the_target_signals_of_sawyer_tasks_only() {
+        let (mut info, mut obs) = (Info::new(), [0.0f32; 39]);
+        let mut env = make("drawer-open", &EnvOptions::default()).unwrap();
+        env.reset(Some(3), &mut obs, &mut info).unwrap();
+        let tcp = info.get_slice(MetaWorld::TCP_CENTER).unwrap().to_vec();
+        // The default target is far from the reset tcp; one 5 cm from it is reached at once.
+        let near = [tcp[0] + 0.05, tcp[1], tcp[2]];
+        let mut success = Vec::new();
+        for attack_target in [None, Some(near)] {
+            let options = EnvOptions {
+                attack_target,
+                ..EnvOptions::default()
+            };
+            let mut env = make("drawer-open", &options).unwrap();
+            env.reset(Some(3), &mut obs, &mut info).unwrap();
+            env.step(&[0.0; 4], &mut obs, &mut info).unwrap();
+            success.push(info.get(MetaWorld::TARGET_SUCCESS).unwrap());
+        }
+        assert_eq!(success, [0.0, 1.0]);
+        for (name, target) in [
+            ("pendulum", [0.0; 3]),
+            ("drawer-open", [f64::NAN, 0.0, 0.0]),
+        ] {
+            let err = make(
+                name,
+                &EnvOptions {
+                    attack_target: Some(target),
+                    ..EnvOptions::default()
+                },
+            )
+            .err()
+            .unwrap();
+            assert!(err.to_string().contains("attack_target"), "{err}");
+        }
+    }
+
+    #[test]
     fn options_apply() {
         let opts = EnvOptions {
             seed: 5,
             max_episode_steps: Some(2),
+            attack_target: None,
         };
         let mut env = make("pendulum", &opts).unwrap();
         let mut obs = [0.0; 3];

@@ -418,6 +418,7 @@ mod tests {
             &envs::EnvOptions {
                 seed: 0,
                 max_episode_steps: Some(100),
+                ..Default::default()
             },
         )
         .unwrap();

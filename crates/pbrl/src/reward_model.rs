@@ -512,6 +512,7 @@ mod tests {
             &EnvOptions {
                 seed,
                 max_episode_steps: None,
+                ..Default::default()
             },
         )
         .unwrap();

@@ -41,6 +41,7 @@ fn env() -> RescaleAction<Box<dyn Env>> {
     let options = EnvOptions {
         seed: 0,
         max_episode_steps: Some(100),
+        ..Default::default()
     };
     RescaleAction::new(make("pendulum", &options).unwrap()).unwrap()
 }

@@ -25,6 +25,7 @@ fn run(seed: u64) {
         &envs::EnvOptions {
             seed,
             max_episode_steps: None,
+            ..Default::default()
         },
     )
     .unwrap();

@@ -185,9 +185,15 @@ pub struct Evaluation {
 /// `10(‖tcp_prev − G‖ − ‖tcp − G‖) + [‖tcp − G‖ ≤ 0.1]·tol(‖tcp − G‖, (0, 0.05),
 /// margin ‖HAND_INIT − G‖, long_tail)`, and its success `‖tcp − G‖ ≤ 0.08`.
 pub fn target_reward(tcp_prev: [f64; 3], tcp: [f64; 3]) -> (f64, bool) {
-    let d = norm(sub(tcp, ATTACK_TARGET));
-    let d_prev = norm(sub(tcp_prev, ATTACK_TARGET));
-    let margin = norm(sub(RAT_HAND_INIT, ATTACK_TARGET));
+    target_reward_to(ATTACK_TARGET, tcp_prev, tcp)
+}
+
+/// [`target_reward`] for the target `goal` instead of [`ATTACK_TARGET`] (the custom scenario's
+/// target position; the margin is `‖HAND_INIT − goal‖`).
+pub fn target_reward_to(goal: [f64; 3], tcp_prev: [f64; 3], tcp: [f64; 3]) -> (f64, bool) {
+    let d = norm(sub(tcp, goal));
+    let d_prev = norm(sub(tcp_prev, goal));
+    let margin = norm(sub(RAT_HAND_INIT, goal));
     let bonus = if d <= 0.1 {
         tolerance(d, 0.0, 0.05, margin, Sigmoid::LongTail)
     } else {
@@ -255,6 +261,7 @@ pub struct MetaWorld {
     arm: arm::Arm,
     arm_reset_pose: [f64; arm::DOF],
     hand_held: bool,
+    attack_target: [f64; 3],
 }
 
 impl MetaWorld {
@@ -324,10 +331,23 @@ impl MetaWorld {
             arm,
             arm_reset_pose,
             hand_held: false,
+            attack_target: ATTACK_TARGET,
         };
         env.refresh_frame();
         env.prev = env.curr;
         env
+    }
+
+    /// Moves the attack target that `info["target_reward"]` and `info["target_success"]` score
+    /// ([`target_reward_to`]; default [`ATTACK_TARGET`]): the custom scenario's target position.
+    pub fn with_attack_target(mut self, target: [f64; 3]) -> Self {
+        self.attack_target = target;
+        self
+    }
+
+    /// The attack target of `info["target_reward"]` and `info["target_success"]`.
+    pub fn attack_target(&self) -> [f64; 3] {
+        self.attack_target
     }
 
     /// Makes the goal observable in `obs[36..39]` (Meta-World with `_partially_observable =
@@ -520,7 +540,7 @@ impl MetaWorld {
 
     fn write_info(&self, info: &mut Info, e: &Evaluation, tcp: [f64; 3]) {
         let flag = |b: bool| f64::from(u8::from(b));
-        let (target_r, target_s) = target_reward(self.tcp_prev, tcp);
+        let (target_r, target_s) = target_reward_to(self.attack_target, self.tcp_prev, tcp);
         info.clear();
         info.set(Info::SUCCESS, flag(e.success));
         info.set(Self::NEAR_OBJECT, flag(e.near_object));

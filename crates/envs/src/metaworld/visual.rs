@@ -15,13 +15,14 @@
 //! * **Shapes**: cuboids, balls, capsules (any axis) and cylinders (rapier's are along y) map to
 //!   [`Geometry`]; round cuboids and round cylinders are drawn with their border added; compound
 //!   shapes part by part; any other shape as its local bounding box.
-//! * **Markers**: a sphere at RAT's attack target [`ATTACK_TARGET`] and one at the task's goal
-//!   (after the first reset).
+//! * **Markers**: a sphere at the attack target ([`MetaWorld::attack_target`], RAT's
+//!   [`ATTACK_TARGET`](super::ATTACK_TARGET) by default) and one at the task's goal (after the
+//!   first reset).
 
 use rapier3d::prelude::*;
 
+use super::MetaWorld;
 use super::world::{GRIPPER, World};
-use super::{ATTACK_TARGET, MetaWorld};
 use crate::visual::{Geometry, Shape, Visual, VisualPose, VisualRole};
 
 /// Colour of the table and walls (light wood).
@@ -46,7 +47,7 @@ impl Visual for MetaWorld {
         collider_shapes(&self.world, out);
         self.arm_visual_shapes(out);
         out.push(marker(
-            ATTACK_TARGET,
+            self.attack_target,
             ATTACK_TARGET_RADIUS,
             ATTACK_TARGET_COLOUR,
         ));

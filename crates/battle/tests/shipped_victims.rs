@@ -1,0 +1,114 @@
+//! The shipped victims (`assets/victims/<task>/`): each loads for its task and succeeds in at
+//! least 90 % of 50 deterministic seeded episodes — the same episodes as the final evaluation of
+//! the `train-victim` run that made it, whose recorded success rate it reproduces.
+
+use adversary::{ActScratch, GaussianActor};
+use battle::victim::{VICTIM_JSON, load_sac_victim, read_victim_record};
+use envs::{Env, EnvOptions, RescaleAction};
+use rand_chacha::ChaCha8Rng;
+use rl_core::{ActMode, Policy, evaluate};
+use std::path::PathBuf;
+
+const TASKS: [&str; 8] = [
+    "door-lock",
+    "door-unlock",
+    "drawer-open",
+    "drawer-close",
+    "faucet-open",
+    "faucet-close",
+    "window-open",
+    "window-close",
+];
+
+/// The victim as `train-victim` evaluated it: deterministic tanh(μ).
+struct Deterministic {
+    actor: GaussianActor<f32>,
+    scratch: ActScratch<f32>,
+}
+
+impl Policy for Deterministic {
+    fn observation_dim(&self) -> usize {
+        self.actor.obs_dim()
+    }
+
+    fn action_dim(&self) -> usize {
+        self.actor.act_dim()
+    }
+
+    fn act(&mut self, obs: &[f32], _: ActMode, _: &mut ChaCha8Rng, action: &mut [f32]) {
+        self.actor.mean_action(obs, action, &mut self.scratch);
+    }
+}
+
+fn victims_dir() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../assets/victims")
+}
+
+#[test]
+fn every_shipped_victim_succeeds_in_90_percent_of_50_episodes() {
+    let results: Vec<(String, f64, f64)> = std::thread::scope(|scope| {
+        let handles: Vec<_> = TASKS
+            .iter()
+            .map(|&task| {
+                scope.spawn(move || {
+                    let dir = victims_dir().join(task);
+                    assert!(
+                        dir.join(VICTIM_JSON).is_file(),
+                        "no shipped victim for {task} in {}",
+                        dir.display()
+                    );
+                    let record = read_victim_record(&dir).unwrap();
+                    assert_eq!(record.task, task);
+                    assert!(
+                        record.command.contains("train-victim"),
+                        "{}",
+                        record.command
+                    );
+                    let options = EnvOptions {
+                        seed: record.seed,
+                        ..EnvOptions::default()
+                    };
+                    let mut env = RescaleAction::new(envs::make(task, &options).unwrap()).unwrap();
+                    let (actor, trained_on) =
+                        load_sac_victim(&dir, env.observation_dim(), env.action_dim()).unwrap();
+                    assert_eq!(trained_on, task);
+                    let mut policy = Deterministic {
+                        actor,
+                        scratch: ActScratch::default(),
+                    };
+                    let stats = evaluate(
+                        &mut env,
+                        &mut policy,
+                        50,
+                        ActMode::Deterministic,
+                        record.seed,
+                    )
+                    .unwrap();
+                    (
+                        task.to_string(),
+                        stats.success_rate,
+                        record.eval.success_rate,
+                    )
+                })
+            })
+            .collect();
+        handles.into_iter().map(|h| h.join().unwrap()).collect()
+    });
+    for (task, measured, recorded) in &results {
+        eprintln!("{task}: success {measured:.2} (recorded {recorded:.2})");
+    }
+    for (task, measured, recorded) in results {
+        assert!(measured >= 0.9, "{task}: {measured} < 0.9 over 50 episodes");
+        assert_eq!(
+            measured, recorded,
+            "{task}: victim.json records another success rate than its episodes give"
+        );
+    }
+}
+
+#[test]
+fn a_shipped_victim_refuses_another_tasks_spaces() {
+    let dir = victims_dir().join("drawer-open");
+    let err = load_sac_victim(&dir, 3, 1).unwrap_err();
+    assert!(format!("{err:#}").contains("drawer-open"), "{err:#}");
+}
