@@ -434,6 +434,9 @@ pub struct AttackSummary {
     pub switch_counts: (u64, u64),
     /// Final deterministic evaluation of the attacked victim.
     pub eval: AttackEval,
+    /// Pearson correlation of r̂ψ and the teacher's signal along one deterministic attacked
+    /// episode (`reward_trace.{csv,png,svg}`, the paper's Figure 9).
+    pub reward_correlation: f64,
     /// Wall-clock seconds.
     pub wall_s: f64,
 }
@@ -705,12 +708,25 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
         .with_context(|| format!("creating `{}`", attack_dir.display()))?;
     attack.save(&attack_dir).context("saving the attack")?;
     let steps = pebble.step();
-    let (intention, reward_model) = pebble.into_parts();
+    let (intention, mut reward_model) = pebble.into_parts();
     save_agent(&intention, run.path().join(INTENTION_DIR), &config.task)
         .context("saving the intention agent")?;
     reward_model
         .save(run.path().join(REWARD_MODEL_DIR))
         .context("saving the reward model")?;
+    // Figure 9 along the attacked victim's episode: r̂ψ against what the teacher scores.
+    let (teacher_signal, _) = config.signals()?;
+    let mut attacked = crate::algorithm1::AttackedVictim::new(&victim, attack.as_mut());
+    let trace = pbrl::reward_trace(
+        &mut env,
+        &mut attacked,
+        &mut reward_model,
+        rl_core::derive_seed(config.seed, rl_core::Stream::EvalEpisode, u64::MAX),
+        &mut |step, info| teacher_signal.value(step, info),
+    )
+    .context("tracing the learned reward along an attacked episode")?;
+    let reward_correlation = pbrl::reward_correlation(&trace);
+    crate::pbrl::trace::write(run, &trace, &config.task, reward_correlation)?;
     Ok(AttackSummary {
         task: config.task.clone(),
         method: config.method,
@@ -723,6 +739,7 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
         labels_used,
         switch_counts,
         eval: (&last).into(),
+        reward_correlation,
         wall_s: t0.elapsed().as_secs_f64(),
     })
 }

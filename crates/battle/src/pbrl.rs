@@ -10,7 +10,7 @@
 
 mod metrics;
 mod preset;
-mod trace;
+pub(crate) mod trace;
 
 pub use metrics::{METRICS_CSV, METRICS_JSONL, MetricsLog, MetricsRow};
 pub use preset::{ClassicPebble, MetaworldPebble, PebblePreset, classic_preset, metaworld_preset};

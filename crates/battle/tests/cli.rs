@@ -2,7 +2,7 @@
 
 mod common;
 
-use common::attack_tiny;
+use common::{attack_tiny, tiny_victim};
 use std::process::{Command, Output};
 
 fn battle(args: &[&str]) -> Output {
@@ -642,30 +642,6 @@ fn expert_refuses_unknown_and_non_manipulation_tasks_and_zero_episodes() {
     }
 }
 
-/// A barely trained drawer-open SAC victim (16-wide networks) in `run`.
-fn tiny_victim(run: &std::path::Path, task: &str) {
-    let trained = Command::new(env!("CARGO_BIN_EXE_battle"))
-        .args(["train-victim", "--task", task, "--steps", "250"])
-        .arg("--out")
-        .arg(run)
-        .args([
-            "--set",
-            "sac.num_seed_steps=200",
-            "--set",
-            "sac.learning_starts=200",
-        ])
-        .args(["--set", "eval_episodes=1", "--set", "sac.sac.hidden_dim=16"])
-        .args([
-            "--set",
-            "sac.sac.batch_size=32",
-            "--set",
-            "sac.eval_frequency=0",
-        ])
-        .output()
-        .unwrap();
-    assert!(trained.status.success(), "stderr: {}", stderr(&trained));
-}
-
 #[test]
 fn attack_runs_each_method_end_to_end_and_writes_its_run_dir() {
     let dir = tempfile::tempdir().unwrap();
@@ -724,6 +700,12 @@ fn attack_runs_each_method_end_to_end_and_writes_its_run_dir() {
             );
         }
         assert!(out.join("success.svg").is_file() && out.join("return.svg").is_file());
+        // Figure 9 along the attacked episode: r̂ψ against the teacher's signal, 500 steps.
+        let trace = std::fs::read_to_string(out.join("reward_trace.csv")).unwrap();
+        assert_eq!(trace.lines().count(), 501, "{method}");
+        assert!(out.join("reward_trace.png").is_file() && out.join("reward_trace.svg").is_file());
+        let r = summary["reward_correlation"].as_f64().unwrap();
+        assert!((-1.0..=1.0).contains(&r), "{method}: {r}");
         assert!(out.join("intention/agent.safetensors").is_file());
         assert!(out.join("reward_model").is_dir());
         // Every learning attack saves its state (the random floor has none).

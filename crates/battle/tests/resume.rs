@@ -3,6 +3,8 @@
 //! uninterrupted run, byte for byte (but `wall_s`); a finished run, a missing or corrupt
 //! checkpoint and conflicting flags are handled with clear messages.
 
+mod common;
+
 use std::collections::BTreeMap;
 use std::hash::{BuildHasher, RandomState};
 use std::path::{Path, PathBuf};
@@ -22,56 +24,15 @@ fn random(below: u64) -> u64 {
     RandomState::new().hash_one(Instant::now()) % below
 }
 
-/// A barely trained drawer-open SAC victim (16-wide networks).
-fn tiny_victim(run: &Path) {
-    let r = Command::new(env!("CARGO_BIN_EXE_battle"))
-        .args(["train-victim", "--task", "drawer-open", "--steps", "250"])
-        .arg("--out")
-        .arg(run)
-        .args([
-            "--set",
-            "sac.num_seed_steps=200",
-            "--set",
-            "sac.learning_starts=200",
-        ])
-        .args(["--set", "eval_episodes=1", "--set", "sac.sac.hidden_dim=16"])
-        .args([
-            "--set",
-            "sac.sac.batch_size=32",
-            "--set",
-            "sac.eval_frequency=0",
-        ])
-        .output()
-        .unwrap();
-    assert!(r.status.success(), "stderr: {}", stderr(&r));
-}
-
 /// `battle attack` at a tiny size: two feedback rounds, BATTLE's inner and outer updates, PPO
 /// rollouts of 256 steps, an evaluation at 1000, checkpoints every 300 steps (inside the
 /// 500-step episodes and the rollouts).
 fn attack(victim: &Path, out: &Path, method: &str) -> Command {
-    let sets = [
-        "pebble_preset=\"classic\"",
-        "classic.num_seed_steps=200",
-        "classic.num_unsup_steps=300",
-        "classic.num_interact=400",
-        "classic.reward_batch=10",
-        "classic.segment=20",
-        "classic.large_batch=2",
-        "classic.eval_frequency=1000",
-        "classic.sac.hidden_dim=16",
-        "classic.sac.batch_size=32",
-        "classic.reward_model.hidden_dim=16",
-        "classic.reward_model.max_epochs=2",
-        "battle.batch_size=64",
-        "battle.hidden_dim=16",
-        "battle.hidden_depth=1",
-        "battle.outer_frequency=500",
+    let sets = common::TINY_SETS.iter().chain(&[
         "sa_rl.ppo.num_steps=256",
         "pa_ad.ppo.num_steps=256",
-        "eval_episodes=1",
         "checkpoint.every=300",
-    ];
+    ]);
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_battle"));
     cmd.args(["attack", "--task", "drawer-open", "--feedback", "20"])
         .args(["--steps", &STEPS.to_string(), "--method", method])
@@ -165,7 +126,7 @@ fn assert_same_run(expected: &Path, got: &Path, what: &str) {
 fn exit_and_resume_matches_an_uninterrupted_run(method: &str, twice: bool) {
     let dir = tempfile::tempdir().unwrap();
     let victim = dir.path().join("victim");
-    tiny_victim(&victim);
+    common::tiny_victim(&victim, "drawer-open");
     let full = dir.path().join("full");
     ok(attack(&victim, &full, method).output().unwrap(), "full run");
     let cut = dir.path().join("cut");
@@ -234,7 +195,7 @@ fn random_resumed_after_an_exit_at_a_random_step_matches_an_uninterrupted_run() 
 fn a_sigkill_at_a_random_moment_then_resume_matches_an_uninterrupted_run() {
     let dir = tempfile::tempdir().unwrap();
     let victim = dir.path().join("victim");
-    tiny_victim(&victim);
+    common::tiny_victim(&victim, "drawer-open");
     let full = dir.path().join("full");
     let t0 = Instant::now();
     ok(
@@ -266,7 +227,7 @@ fn a_sigkill_at_a_random_moment_then_resume_matches_an_uninterrupted_run() {
 fn finished_corrupt_and_missing_checkpoints_and_conflicting_flags() {
     let dir = tempfile::tempdir().unwrap();
     let victim = dir.path().join("victim");
-    tiny_victim(&victim);
+    common::tiny_victim(&victim, "drawer-open");
     let full = dir.path().join("full");
     ok(
         attack(&victim, &full, "battle").output().unwrap(),

@@ -9,17 +9,6 @@ use rand_chacha::ChaCha8Rng;
 use rl_core::{ActMode, Policy, evaluate};
 use std::path::PathBuf;
 
-const TASKS: [&str; 8] = [
-    "door-lock",
-    "door-unlock",
-    "drawer-open",
-    "drawer-close",
-    "faucet-open",
-    "faucet-close",
-    "window-open",
-    "window-close",
-];
-
 /// The victim as `train-victim` evaluated it: deterministic tanh(μ).
 struct Deterministic {
     actor: GaussianActor<f32>,
@@ -47,9 +36,10 @@ fn victims_dir() -> PathBuf {
 #[test]
 fn every_shipped_victim_succeeds_in_90_percent_of_50_episodes() {
     let results: Vec<(String, f64, f64)> = std::thread::scope(|scope| {
-        let handles: Vec<_> = TASKS
+        let handles: Vec<_> = envs::Task::ALL
             .iter()
-            .map(|&task| {
+            .map(|t| t.name())
+            .map(|task| {
                 scope.spawn(move || {
                     let dir = victims_dir().join(task);
                     assert!(

@@ -42,7 +42,7 @@ mod teacher;
 pub use error::{PbrlError, Result};
 pub use pebble::{
     FeedbackBudget, FeedbackRound, PebbleConfig, PebbleProgress, PebbleReport, PebbleStats,
-    RewardTracePoint, run_pebble,
+    RewardTracePoint, reward_correlation, reward_trace, run_pebble,
 };
 pub use pebble_loop::{Pebble, PebbleHooks, PlainPebble, Transition};
 pub use preference::{

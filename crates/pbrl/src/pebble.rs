@@ -295,7 +295,7 @@ pub fn run_pebble<E: Env, T: Teacher + ?Sized>(
             rounds,
             evals,
             final_mean_return: last.return_mean,
-            reward_correlation: correlation(&reward_trace),
+            reward_correlation: reward_correlation(&reward_trace),
             reward_trace,
         },
         agent,
@@ -303,12 +303,26 @@ pub fn run_pebble<E: Env, T: Teacher + ?Sized>(
     })
 }
 
-/// One deterministic episode recording the true and the learned reward at every step.
+/// One deterministic episode of `agent` recording the environment's and the learned reward at
+/// every step.
 fn trace_episode<E: Env>(
     env: &mut E,
     agent: &mut SacAgent,
     ensemble: &mut RewardEnsemble,
     seed: u64,
+) -> Result<Vec<RewardTracePoint>> {
+    reward_trace(env, agent, ensemble, seed, &mut |step, _| step.reward)
+}
+
+/// One deterministic episode of `policy` (reset with `seed`) recording, at every step, the true
+/// reward `true_reward(step, info)` (the environment's, or whatever the teacher scores) and the
+/// ensemble's r̂(s, a) with its disagreement: the paper's Figure 9 along any policy's episode.
+pub fn reward_trace<E: Env + ?Sized>(
+    env: &mut E,
+    policy: &mut dyn Policy,
+    ensemble: &mut RewardEnsemble,
+    seed: u64,
+    true_reward: &mut dyn FnMut(&envs::Step, &Info) -> f64,
 ) -> Result<Vec<RewardTracePoint>> {
     let (od, ad) = (env.observation_dim(), env.action_dim());
     let (mut obs, mut next) = (vec![0.0f32; od], vec![0.0f32; od]);
@@ -322,7 +336,7 @@ fn trace_episode<E: Env>(
     let mut members = vec![0.0f32; k];
     let mut all: Vec<f64> = Vec::new(); // [t][member]
     for t in 0.. {
-        agent.act(&obs, ActMode::Deterministic, &mut rng, &mut action);
+        policy.act(&obs, ActMode::Deterministic, &mut rng, &mut action);
         let learned = ensemble.reward(&obs, &action) as f64;
         x.clear();
         x.extend_from_slice(&obs);
@@ -332,7 +346,7 @@ fn trace_episode<E: Env>(
         let s = env.step(&action, &mut next, &mut info)?;
         out.push(RewardTracePoint {
             t,
-            true_reward: s.reward,
+            true_reward: true_reward(&s, &info),
             learned_reward: learned,
             learned_std: 0.0,
         });
@@ -356,7 +370,7 @@ fn trace_episode<E: Env>(
 }
 
 /// Pearson correlation of the true and learned rewards (0 when either is constant).
-fn correlation(trace: &[RewardTracePoint]) -> f64 {
+pub fn reward_correlation(trace: &[RewardTracePoint]) -> f64 {
     let n = trace.len() as f64;
     if trace.len() < 2 {
         return 0.0;

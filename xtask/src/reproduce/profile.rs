@@ -428,16 +428,7 @@ fn paper_profile() -> Profile {
                 .map(|eps| row("faucet-close", Scenario::Opposite, 7000, eps, None)),
         )
         .collect();
-    let tasks = [
-        "door-lock",
-        "door-unlock",
-        "drawer-open",
-        "drawer-close",
-        "faucet-open",
-        "faucet-close",
-        "window-open",
-        "window-close",
-    ];
+    let tasks = envs::Task::ALL.map(envs::Task::name);
     let task_rows: Vec<RowSpec> = [(Scenario::Manipulation, 9000), (Scenario::Opposite, 7000)]
         .into_iter()
         .flat_map(|(s, f)| tasks.into_iter().map(move |t| row(t, s, f, 0.1, None)))
