@@ -745,38 +745,57 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
 }
 
 /// Success rate and teacher return (mean ± std over the evaluation episodes) against steps, as
-/// `success.{png,svg}` and `return.{png,svg}`.
+/// `success.{png,svg}` and `return.{png,svg}`, and the success rate against the labels used, as
+/// `success_labels.{png,svg}`.
 fn write_plots(run: &RunDir, rows: &[AttackMetricsRow], config: &AttackConfig) -> Result<()> {
     let method = serde_json::to_value(config.method)?;
     let label = method.as_str().unwrap_or("attack").to_owned();
-    let curve = |y: fn(&AttackEval) -> (f64, f64), title: &str, y_label: &str| LinePlot {
-        title: format!(
-            "{title}: {} on {} ({})",
-            label,
-            config.task,
-            scenario_name(config.scenario)
-        ),
-        x_label: "environment steps".into(),
-        y_label: y_label.into(),
-        series: vec![Series {
-            label: label.clone(),
-            color: PALETTE[0],
-            points: rows.iter().map(|r| (r.step as f64, y(&r.eval).0)).collect(),
-            band: Some(
-                rows.iter()
-                    .map(|r| {
-                        let (m, s) = y(&r.eval);
-                        (r.step as f64, m - s, m + s)
-                    })
-                    .collect(),
-            ),
-        }],
-    };
+    type Axis = fn(&AttackMetricsRow) -> f64;
+    let curve =
+        |x: Axis, x_label: &str, y: fn(&AttackEval) -> (f64, f64), title: &str, y_label: &str| {
+            LinePlot {
+                title: format!(
+                    "{title}: {} on {} ({})",
+                    label,
+                    config.task,
+                    scenario_name(config.scenario)
+                ),
+                x_label: x_label.into(),
+                y_label: y_label.into(),
+                series: vec![Series {
+                    label: label.clone(),
+                    color: PALETTE[0],
+                    points: rows.iter().map(|r| (x(r), y(&r.eval).0)).collect(),
+                    band: Some(
+                        rows.iter()
+                            .map(|r| {
+                                let (m, s) = y(&r.eval);
+                                (x(r), m - s, m + s)
+                            })
+                            .collect(),
+                    ),
+                }],
+            }
+        };
+    let (steps, labels): (Axis, Axis) = (|r| r.step as f64, |r| r.labels_used as f64);
+    let success = |e: &AttackEval| (e.success_rate, e.success_std);
     for (name, fig) in [
         (
             "success",
             curve(
-                |e| (e.success_rate, e.success_std),
+                steps,
+                "environment steps",
+                success,
+                "Attack success",
+                "success rate",
+            ),
+        ),
+        (
+            "success_labels",
+            curve(
+                labels,
+                "preference labels used",
+                success,
                 "Attack success",
                 "success rate",
             ),
@@ -784,6 +803,8 @@ fn write_plots(run: &RunDir, rows: &[AttackMetricsRow], config: &AttackConfig) -
         (
             "return",
             curve(
+                steps,
+                "environment steps",
                 |e| (e.return_mean, e.return_std),
                 "Teacher return",
                 "return of the teacher's signal",

@@ -9,19 +9,26 @@ use std::path::{Path, PathBuf};
 /// `battle inspect`'s arguments.
 #[derive(Debug, Clone, clap::Args)]
 pub struct InspectArgs {
-    /// A `.safetensors` file, or a checkpoint directory (its `agent.safetensors` is listed).
+    /// A `.safetensors` file, or a checkpoint directory (its `agent.safetensors` is listed) or a
+    /// shipped victim's (its `actor.safetensors`).
     pub file: PathBuf,
     /// Check that the checkpoint's agent fits this task's observation and action spaces.
     #[arg(long)]
     pub task: Option<String>,
 }
 
-/// The file listed for `path`: itself, or `path/agent.safetensors` for a directory.
+/// The file listed for `path`: itself, or for a directory its `agent.safetensors` (a checkpoint)
+/// or, without one, its `actor.safetensors` (a shipped victim).
 fn tensor_file(path: &Path) -> PathBuf {
-    if path.is_dir() {
-        path.join(rl_core::AGENT_TENSORS)
+    if !path.is_dir() {
+        return path.to_path_buf();
+    }
+    let agent = path.join(rl_core::AGENT_TENSORS);
+    let actor = path.join(crate::victim::ACTOR_TENSORS);
+    if !agent.is_file() && actor.is_file() {
+        actor
     } else {
-        path.to_path_buf()
+        agent
     }
 }
 

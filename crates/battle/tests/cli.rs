@@ -692,7 +692,7 @@ fn attack_runs_each_method_end_to_end_and_writes_its_run_dir() {
             "{csv}"
         );
         assert!(out.join("metrics.jsonl").is_file());
-        for plot in ["success.png", "return.png"] {
+        for plot in ["success.png", "return.png", "success_labels.png"] {
             let bytes = std::fs::read(out.join(plot)).unwrap();
             assert!(
                 bytes.starts_with(b"\x89PNG\r\n\x1a\n") && bytes.len() > 1000,

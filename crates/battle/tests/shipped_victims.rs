@@ -102,3 +102,24 @@ fn a_shipped_victim_refuses_another_tasks_spaces() {
     let err = load_sac_victim(&dir, 3, 1).unwrap_err();
     assert!(format!("{err:#}").contains("drawer-open"), "{err:#}");
 }
+
+#[test]
+fn inspect_lists_a_shipped_victim_and_checks_it_against_its_task() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_battle"))
+        .arg("inspect")
+        .arg(victims_dir().join("faucet-open"))
+        .args(["--task", "faucet-open"])
+        .output()
+        .unwrap();
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        stdout.contains("actor.safetensors") && stdout.contains("trunk.0.weight"),
+        "{stdout}"
+    );
+    assert!(stdout.contains("fits `faucet-open`"), "{stdout}");
+}
