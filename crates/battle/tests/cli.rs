@@ -388,26 +388,7 @@ fn render_plays_random_actions_at_another_size() {
 fn render_plays_a_trained_victim_from_its_run_dir() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("victim-run");
-    let trained = Command::new(env!("CARGO_BIN_EXE_battle"))
-        .args(["train-victim", "--task", "drawer-open", "--steps", "250"])
-        .arg("--out")
-        .arg(&run)
-        .args([
-            "--set",
-            "sac.num_seed_steps=200",
-            "--set",
-            "sac.learning_starts=200",
-        ])
-        .args(["--set", "eval_episodes=1", "--set", "sac.sac.hidden_dim=16"])
-        .args([
-            "--set",
-            "sac.sac.batch_size=32",
-            "--set",
-            "sac.eval_frequency=0",
-        ])
-        .output()
-        .unwrap();
-    assert!(trained.status.success(), "stderr: {}", stderr(&trained));
+    tiny_victim(&run, "drawer-open");
     // The task comes from the checkpoint.
     let gif = dir.path().join("victim.gif");
     let policy = run.to_str().unwrap();
