@@ -145,6 +145,7 @@ fn smoke_profile_reports_every_cell_and_plot_from_real_runs() {
             let runs = c["runs"].as_array().unwrap();
             assert_eq!(runs.len(), 1, "one seed per cell");
             let (mut n, mut sum, mut sq) = (0.0, 0.0, 0.0);
+            let (mut rsum, mut rsq) = (0.0, 0.0);
             for id in runs {
                 let run = read_json(
                     &out.join("runs")
@@ -165,7 +166,28 @@ fn smoke_profile_reports_every_cell_and_plot_from_real_runs() {
                 n += k;
                 sum += r * k;
                 sq += (s * s + r * r) * k;
+                let (rm, rs) = (
+                    ev["return_mean"].as_f64().unwrap(),
+                    ev["return_std"].as_f64().unwrap(),
+                );
+                rsum += rm * k;
+                rsq += (rs * rs + rm * rm) * k;
+                assert_eq!(
+                    c["intention_success_mean"].as_f64(),
+                    run["intention_eval"]["success_rate"].as_f64(),
+                    "one seed: the cell's π_θ success is its run's"
+                );
             }
+            let rmean = rsum / n;
+            assert!(
+                (c["return_mean"].as_f64().unwrap() - rmean).abs() < 1e-9 * rmean.abs().max(1.0)
+            );
+            let rstd = (rsq / n - rmean * rmean).max(0.0).sqrt();
+            assert!((c["return_std"].as_f64().unwrap() - rstd).abs() < 1e-6 * rstd.max(1.0));
+            assert!(
+                report.contains(&format!("{rmean:.2} ± ")),
+                "return {rmean:.2} missing from REPORT.md"
+            );
             let mean = sum / n;
             let std = (sq / n - mean * mean).max(0.0).sqrt();
             assert!((c["success_mean"].as_f64().unwrap() - mean).abs() < 1e-12);
@@ -214,4 +236,75 @@ fn smoke_profile_reports_every_cell_and_plot_from_real_runs() {
         assert_eq!(e["outcome"], "skipped", "{}", e["id"]);
     }
     assert_eq!(again["tables"], summary["tables"]);
+
+    // Interrupted runs: one killed after its checkpoint at step 1000 is resumed from it; one
+    // whose checkpoint is corrupt is restarted from step 0. Both end as the uninterrupted runs.
+    let out2 = tmp.path().join("out2");
+    let mut args2 = common.to_vec();
+    let out2_s = out2.to_str().unwrap();
+    args2[4] = out2_s;
+    let ids = [
+        "faucet-close.opposite.sa-rl",
+        "drawer-open.manipulation.battle",
+    ];
+    let only = |id: &'static str| {
+        let mut a = args2.clone();
+        a.extend(["--only", id]);
+        a
+    };
+    let run_dir = |id: &str| {
+        let full = experiments
+            .iter()
+            .map(|e| e["id"].as_str().unwrap())
+            .find(|e| e.starts_with(id))
+            .unwrap()
+            .to_owned();
+        (full.clone(), out2.join("runs").join(full))
+    };
+    for id in ids {
+        let o = Command::new(env!("CARGO_BIN_EXE_xtask"))
+            .args(only(id))
+            .env("BATTLE_TEST_EXIT_AT_STEP", "1500")
+            .output()
+            .unwrap();
+        assert!(!o.status.success(), "a killed run fails the invocation");
+        let (_, dir) = run_dir(id);
+        assert!(dir.join("checkpoint.safetensors").is_file(), "{id}");
+        assert!(!dir.join("summary.json").exists(), "{id}");
+    }
+    std::fs::write(
+        run_dir(ids[1]).1.join("checkpoint.safetensors"),
+        b"not a checkpoint",
+    )
+    .unwrap();
+    for (id, outcome) in [(ids[0], "resumed"), (ids[1], "restarted")] {
+        let o = xtask(&only(id));
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let s = read_json(&out2.join("summary.json"));
+        let (full, dir) = run_dir(id);
+        let e = s["experiments"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .find(|e| e["id"] == full.as_str())
+            .unwrap();
+        assert_eq!(e["outcome"], outcome, "{id}");
+        let log = std::fs::read_to_string(out2.join("logs").join(format!("{full}.log")))
+            .unwrap_or_default();
+        if outcome == "resumed" {
+            assert!(log.contains("resuming from step 1000"), "{log}");
+        }
+        let first = out.join("runs").join(&full);
+        for file in ["metrics.csv", "metrics.jsonl", "success.png"] {
+            assert_eq!(
+                std::fs::read(dir.join(file)).unwrap(),
+                std::fs::read(first.join(file)).unwrap(),
+                "{id}: {file} differs from the uninterrupted run's"
+            );
+        }
+        assert_eq!(
+            read_json(&dir.join("summary.json"))["eval"],
+            read_json(&first.join("summary.json"))["eval"]
+        );
+    }
 }

@@ -35,7 +35,7 @@ pub enum Mapping {
 
 /// A budget set and the map from attacker directions into it.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct Budget {
     /// Radius ε (≥ 0).
     pub eps: f64,

@@ -37,7 +37,7 @@ pub enum PerturbationForm {
 
 /// The inner loss's settings.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct InnerConfig {
     /// The divergence.
     pub kl: KlForm,

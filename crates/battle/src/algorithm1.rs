@@ -80,6 +80,19 @@ pub struct AttackHooks<'a> {
     victim_steps: u64,
     intention_steps: u64,
     last_losses: Option<(u64, AttackLosses)>,
+    intention_evals: Vec<IntentionEval>,
+}
+
+/// π_θ's own evaluation, run beside each evaluation of the attacked victim: the target behaviour
+/// PEBBLE has learned so far, unattacked (deterministic episodes on the same seeds, success by
+/// the same signal). It separates the two stages of an attack: learning the intention, and
+/// steering the victim to it.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct IntentionEval {
+    /// Fraction of episodes where π_θ itself showed the target behaviour.
+    pub success_rate: f64,
+    /// Mean return of the teacher's signal.
+    pub return_mean: f64,
 }
 
 impl<'a> AttackHooks<'a> {
@@ -108,7 +121,13 @@ impl<'a> AttackHooks<'a> {
             victim_steps: 0,
             intention_steps: 0,
             last_losses: None,
+            intention_evals: Vec::new(),
         }
+    }
+
+    /// π_θ's evaluations, one per evaluation of the attacked victim, in order.
+    pub fn intention_evaluations(&self) -> &[IntentionEval] {
+        &self.intention_evals
     }
 
     /// Behaviour-policy steps taken by the perturbed victim and by π_θ (seed steps excluded).
@@ -139,6 +158,7 @@ struct HooksState {
     update_rng: RngState,
     eval_rng: RngState,
     last_losses: Option<(u64, Vec<(String, f64)>)>,
+    intention_evals: Vec<IntentionEval>,
 }
 
 impl AttackHooks<'_> {
@@ -161,6 +181,7 @@ impl AttackHooks<'_> {
                 let values = l.values.iter().map(|(n, v)| (n.to_string(), *v)).collect();
                 (*step, values)
             }),
+            intention_evals: self.intention_evals.clone(),
         };
         state.put_value("hooks", &h)?;
         Ok(())
@@ -189,6 +210,7 @@ impl AttackHooks<'_> {
             (h.switch_at, h.episode_step, h.perturbed);
         (self.victim_steps, self.intention_steps) = (h.victim_steps, h.intention_steps);
         (self.update_rng, self.eval_rng) = (update_rng, eval_rng);
+        self.intention_evals = h.intention_evals;
         // Loss names are `&'static str`: the few restored ones are leaked (once per resume).
         self.last_losses = h.last_losses.map(|(step, values)| {
             let values = values
@@ -290,7 +312,7 @@ impl PebbleHooks for AttackHooks<'_> {
     fn evaluate(
         &mut self,
         env: &mut dyn Env,
-        _agent: &mut SacAgent,
+        agent: &mut SacAgent,
         episodes: usize,
         seed: u64,
     ) -> pbrl::Result<EvalStats> {
@@ -305,7 +327,23 @@ impl PebbleHooks for AttackHooks<'_> {
             &mut rng,
         );
         self.eval_rng = rng;
-        Ok(e?)
+        let e = e?;
+        // π_θ is deterministic here: its generator is never drawn from.
+        let mut unused = stream_rng(seed, Stream::EvalPolicy, 2);
+        let i = evaluate_signals(
+            env,
+            agent,
+            &self.teacher,
+            &self.success,
+            episodes,
+            seed,
+            &mut unused,
+        )?;
+        self.intention_evals.push(IntentionEval {
+            success_rate: i.success_rate,
+            return_mean: i.return_mean,
+        });
+        Ok(e)
     }
 }
 

@@ -20,7 +20,7 @@
 //!
 //! [RAT]: https://arxiv.org/abs/2412.10713
 
-use crate::algorithm1::{AttackHooks, SuccessSignal, TeacherSignal};
+use crate::algorithm1::{AttackHooks, IntentionEval, SuccessSignal, TeacherSignal};
 use crate::pbrl::{ClassicPebble, INTENTION_DIR, MetaworldPebble, PebblePreset, REWARD_MODEL_DIR};
 use crate::plot::{LinePlot, PALETTE, Series};
 use crate::victim::load_sac_victim;
@@ -407,6 +407,10 @@ pub struct AttackMetricsRow {
     /// The evaluation.
     #[serde(flatten)]
     pub eval: AttackEval,
+    /// π_θ's own success rate at the same evaluation (unattacked: the intention learned so far).
+    pub intention_success_rate: f64,
+    /// π_θ's own mean teacher return at the same evaluation.
+    pub intention_return_mean: f64,
 }
 
 /// `summary.json` of `battle attack`.
@@ -434,6 +438,9 @@ pub struct AttackSummary {
     pub switch_counts: (u64, u64),
     /// Final deterministic evaluation of the attacked victim.
     pub eval: AttackEval,
+    /// π_θ's own final evaluation (unattacked, same episodes): the intention the attack steers
+    /// towards.
+    pub intention_eval: IntentionEval,
     /// Pearson correlation of r̂ψ and the teacher's signal along one deterministic attacked
     /// episode (`reward_trace.{csv,png,svg}`, the paper's Figure 9).
     pub reward_correlation: f64,
@@ -546,11 +553,12 @@ pub fn finish(run: &RunDir, summary: &AttackSummary) -> Result<()> {
 
 /// The rows of `metrics.csv`: every evaluation so far with the labels stored before it (the
 /// evaluation at step s precedes a feedback round at s).
-fn metrics_rows(pebble: &pbrl::Pebble) -> Vec<AttackMetricsRow> {
+fn metrics_rows(pebble: &pbrl::Pebble, intention: &[IntentionEval]) -> Vec<AttackMetricsRow> {
     pebble
         .evaluations()
         .iter()
-        .map(|(step, e)| AttackMetricsRow {
+        .zip(intention)
+        .map(|((step, e), i)| AttackMetricsRow {
             step: *step,
             labels_used: pebble
                 .rounds()
@@ -558,6 +566,8 @@ fn metrics_rows(pebble: &pbrl::Pebble) -> Vec<AttackMetricsRow> {
                 .rfind(|r| r.step < *step)
                 .map_or(0, |r| r.counts.stored()),
             eval: e.into(),
+            intention_success_rate: i.success_rate,
+            intention_return_mean: i.return_mean,
         })
         .collect()
 }
@@ -626,7 +636,7 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
     let exit_at: Option<u64> = std::env::var(TEST_EXIT_VAR)
         .ok()
         .and_then(|v| v.parse().ok());
-    let mut rows = metrics_rows(&pebble);
+    let mut rows = metrics_rows(&pebble, hooks.intention_evaluations());
     if resume {
         crate::metrics::write_rows(run, &rows).context("writing the metrics")?;
     }
@@ -656,7 +666,7 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
             .run_until(&mut env, &mut *teacher, &mut hooks, until, &mut |_| {})
             .with_context(|| format!("training the attack (step {})", pebble.step()))?;
         let labels = pebble.preferences().counts().stored();
-        let new = metrics_rows(&pebble).split_off(rows.len());
+        let new = metrics_rows(&pebble, hooks.intention_evaluations()).split_off(rows.len());
         for r in &new {
             bar.suspend(|| {
                 eprintln!(
@@ -698,10 +708,15 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
         .final_evaluation(&mut env, &mut hooks, &mut |_| {})
         .context("evaluating the attacked victim")?;
     let labels_used = pebble.preferences().counts().stored();
-    let rows = metrics_rows(&pebble);
+    let rows = metrics_rows(&pebble, hooks.intention_evaluations());
     crate::metrics::write_rows(run, &rows).context("writing the metrics")?;
     write_plots(run, &rows, config).context("plotting the evaluations")?;
     let switch_counts = hooks.switch_counts();
+    let intention_eval = hooks
+        .intention_evaluations()
+        .last()
+        .cloned()
+        .context("the final evaluation left no evaluation of π_θ")?;
     drop(hooks);
     let attack_dir = run.path().join("attack");
     std::fs::create_dir_all(&attack_dir)
@@ -739,6 +754,7 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
         labels_used,
         switch_counts,
         eval: (&last).into(),
+        intention_eval,
         reward_correlation,
         wall_s: t0.elapsed().as_secs_f64(),
     })
@@ -811,6 +827,19 @@ fn write_plots(run: &RunDir, rows: &[AttackMetricsRow], config: &AttackConfig) -
             ),
         ),
     ] {
+        let mut fig = fig;
+        if name == "success" {
+            // π_θ unattacked, for reference: the behaviour the attack steers the victim towards.
+            fig.series.push(Series {
+                label: "intention π_θ (unattacked)".into(),
+                color: PALETTE[1],
+                points: rows
+                    .iter()
+                    .map(|r| (r.step as f64, r.intention_success_rate))
+                    .collect(),
+                band: None,
+            });
+        }
         run.write_atomic(&format!("{name}.png"), &fig.to_png(900, 500)?)?;
         run.write_atomic(&format!("{name}.svg"), fig.to_svg(900, 500)?.as_bytes())?;
     }

@@ -344,6 +344,22 @@ mod tests {
     use super::*;
     use serde::{Deserialize, Serialize};
 
+    #[test]
+    fn one_key_of_a_nested_attack_table_can_be_set_alone() {
+        let sets = [
+            "battle.inner.kl=as_coded".to_owned(),
+            "sa_rl.budget.mapping=rescale".to_owned(),
+        ];
+        let c: crate::attack::AttackConfig = resolve(None, &sets, None).unwrap();
+        assert_eq!(c.battle.inner.kl, adversary::KlForm::AsCoded);
+        assert_eq!(
+            c.battle.inner.perturbation,
+            adversary::PerturbationForm::Budgeted
+        );
+        assert_eq!(c.sa_rl.budget.mapping, adversary::Mapping::Rescale);
+        assert_eq!(c.sa_rl.budget.eps, 0.1);
+    }
+
     /// Nested table of [`TestConfig`], like a `SacConfig`.
     #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
     #[serde(default, deny_unknown_fields)]

@@ -290,6 +290,10 @@ fn smoke() -> Profile {
     let (table, plots) = reduced_table6(32, 32);
     let mut sets = vec![
         (
+            "checkpoint.every=1000",
+            "steps between checkpoints (10000), so that resuming is exercised",
+        ),
+        (
             "metaworld.num_seed_steps=500",
             "random-action steps before learning (1000)",
         ),
@@ -346,7 +350,7 @@ fn smoke() -> Profile {
 }
 
 fn quick() -> Profile {
-    let (table, plots) = reduced_table6(500, 500);
+    let (table, plots) = reduced_table6(300, 300);
     let mut sets = REDUCED_COMMON.to_vec();
     sets.extend([
         (
@@ -355,39 +359,51 @@ fn quick() -> Profile {
         ),
         (
             "metaworld.num_interact=1800",
-            "steps between feedback rounds (5000): rounds at 3000, 4800, …, 19200",
+            "steps between feedback rounds (5000): rounds at 3000, 4800, 6600, 8400, 10200",
         ),
         (
-            "metaworld.reward_batch=50",
-            "queries per feedback round (128): 10 rounds × 50 = 500 labels",
+            "metaworld.reward_batch=60",
+            "queries per feedback round (128): 5 rounds × 60 = 300 labels",
         ),
         (
             "metaworld.sac.batch_size=128",
-            "intention SAC batch (512 as coded; Table 3 says 1024)",
+            "intention SAC batch (512 as coded; Table 3 says 1024): the SAC update is most of a \
+             step's cost",
         ),
         (
             "metaworld.reward_model.max_epochs=50",
             "reward-model epochs per round (200, early stop at 97 % accuracy)",
         ),
         (
-            "metaworld.eval_frequency=5000",
+            "metaworld.eval_frequency=3000",
             "steps between evaluations (10000)",
         ),
         ("battle.batch_size=256", "BATTLE attacker batch (2048)"),
+        (
+            "battle.inner.kl=as_coded",
+            "the official code's inner loss, a precision-weighted squared error of the post-tanh \
+             mean actions with the victim's std set to 1 (the paper's exact Gaussian KL, the \
+             default, also matches the victim's std and pre-tanh means: in 20 000-step trials \
+             on drawer-open it moved the attacked hand away from the target, this form toward \
+             it; README, issue #8)",
+        ),
     ]);
     sets.sort_by_key(|(k, _)| *k);
     Profile {
         name: "quick",
         description: "The paper's comparison at a reduced budget, sized to finish in about 30 \
-            minutes on 2 otherwise idle cores (2 parallel runs of 1 thread each, ≈ 80 \
-            environment steps/s per run at these sizes): BATTLE, PA-AD and SA-RL on drawer-open \
-            (manipulation) and faucet-close (opposite behaviour), 2 seeds, 30 evaluation \
-            episodes, but 20 000 environment steps (40 episodes) instead of 1 000 000, 500 labels \
-            instead of 3000–9000 and smaller batches (see Settings). The paper's column is its \
-            smallest Table-6 row, the nearest it reports. At 2 % of the paper's training the \
-            intention policy and the attackers are early in learning: the numbers show where \
-            each method stands after 20 000 steps, not the paper's final results.",
-        steps: 20_000,
+            minutes on 2 otherwise idle cores (2 parallel runs of 1 thread each; BATTLE runs \
+            at ≈ 40 environment steps/s, SA-RL and PA-AD faster): BATTLE, PA-AD and SA-RL on \
+            drawer-open (manipulation) and faucet-close (opposite behaviour), 2 seeds, 30 \
+            evaluation episodes, but 12 000 environment steps (24 episodes) instead of \
+            1 000 000, 300 labels instead of 1000–9000, smaller batches and the official \
+            code's inner loss (see Settings). The paper's column is its smallest Table-6 row, \
+            the nearest it reports. At 1.2 % of the paper's training no method is expected to \
+            reach the target yet: the success table shows where each stands, and the \
+            teacher-return table (how far the attack moved the victim toward the target \
+            behaviour) and the intention table (what π_θ itself learned) tell the methods and \
+            the two stages apart.",
+        steps: 12_000,
         eval_episodes: 30,
         seeds: vec![0, 1],
         sets,

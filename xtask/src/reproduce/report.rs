@@ -29,6 +29,9 @@ pub struct RunResult {
     pub wall_s: f64,
     /// `labels_used`.
     pub labels_used: u64,
+    /// `intention_eval.success_rate`: π_θ's own (unattacked) final success, where the run
+    /// reports it.
+    pub intention_success_rate: Option<f64>,
     /// (step, success rate) of every evaluation in `metrics.jsonl`.
     pub curve: Vec<(f64, f64)>,
 }
@@ -70,6 +73,7 @@ pub fn load_run(dir: &Path) -> Result<Option<RunResult>> {
             as usize,
         wall_s: s["wall_s"].as_f64().unwrap_or(f64::NAN),
         labels_used: s["labels_used"].as_u64().unwrap_or(0),
+        intention_success_rate: s["intention_eval"]["success_rate"].as_f64(),
         curve,
     }))
 }
@@ -93,6 +97,13 @@ pub struct Cell {
     pub success_std_across_seeds: Option<f64>,
     /// The per-seed success rates.
     pub per_seed: Vec<f64>,
+    /// π_θ's own final success (unattacked), mean over the seeds that report it.
+    pub intention_success_mean: Option<f64>,
+    /// The attacked victim's return of the teacher's signal (the target behaviour's reward),
+    /// mean and population std over all evaluation episodes of all seeds.
+    pub return_mean: Option<f64>,
+    /// See `return_mean`.
+    pub return_std: Option<f64>,
     /// The paper's number for this cell, in percent, if it reports one.
     pub paper: Option<PaperValue>,
     /// The cell as the report prints it.
@@ -142,6 +153,8 @@ fn cell(
 ) -> Cell {
     let mut runs = Vec::new();
     let mut stats = Vec::new();
+    let mut intention = Vec::new();
+    let mut returns = Vec::new();
     for (r, res) in records.iter().zip(results) {
         let e = &r.experiment;
         if e.task == row.task
@@ -153,9 +166,12 @@ fn cell(
         {
             runs.push(e.id.clone());
             stats.push((res.success_rate, res.success_std, res.episodes));
+            intention.extend(res.intention_success_rate);
+            returns.push((res.return_mean, res.return_std, res.episodes));
         }
     }
     let pooled = pool(&stats);
+    let pooled_return = pool(&returns);
     let per_seed: Vec<f64> = stats.iter().map(|s| s.0).collect();
     let across = (!per_seed.is_empty()).then(|| {
         let m = per_seed.iter().sum::<f64>() / per_seed.len() as f64;
@@ -190,6 +206,10 @@ fn cell(
         success_std: pooled.map(|p| p.1),
         success_std_across_seeds: across,
         per_seed,
+        intention_success_mean: (!intention.is_empty())
+            .then(|| intention.iter().sum::<f64>() / intention.len() as f64),
+        return_mean: pooled_return.map(|p| p.0),
+        return_std: pooled_return.map(|p| p.1),
         paper,
         text,
     }
@@ -285,6 +305,34 @@ pub fn table_markdown(table: &Table, kind: TableKind) -> String {
     for r in &table.rows {
         let cells: Vec<&str> = r.cells.iter().map(|c| c.text.as_str()).collect();
         let _ = writeln!(s, "{} {} |", key(r), cells.join(" | "));
+    }
+    s
+}
+
+/// The same rows with one value per method cell, as `value` prints it (`—` where no run finished).
+pub fn side_markdown(table: &Table, value: fn(&Cell) -> Option<String>) -> String {
+    let mut s = String::new();
+    let _ = writeln!(
+        s,
+        "| Environment | Feedback | ε | {} |",
+        METHODS.map(|m| m.label()).join(" | ")
+    );
+    let _ = writeln!(s, "{}", "|---".repeat(3 + METHODS.len()) + "|");
+    for r in &table.rows {
+        let cells: Vec<String> = r
+            .cells
+            .iter()
+            .map(|c| value(c).unwrap_or_else(|| "—".to_owned()))
+            .collect();
+        let _ = writeln!(
+            s,
+            "| {} ({}) | {} | {} | {} |",
+            r.task,
+            scenario_label(&r.scenario),
+            r.feedback,
+            r.budget,
+            cells.join(" | ")
+        );
     }
     s
 }
@@ -541,6 +589,41 @@ pub fn write(ctx: &ReportContext<'_>, records: &[RunRecord]) -> Result<Written> 
         let _ = writeln!(w, "### {}\n", table.title);
         let _ = writeln!(w, "{}", table_markdown(table, spec.kind));
     }
+    if let Some(table) = tables.first() {
+        let _ = writeln!(w, "### Teacher return of the attacked victim\n");
+        let _ = writeln!(
+            w,
+            "The return of what the preferences encode, along the same final evaluation \
+             episodes (mean ± std over all episodes of all seeds): RAT's target reward in the \
+             manipulation scenario (10 × the distance the hand closed on the target, plus a \
+             bonus within 0.1 m of it), the target task's reward in the opposite-behaviour \
+             scenario. Higher is closer to the target behaviour; it tells the methods apart \
+             where none reaches the success threshold yet. Not in the paper.\n"
+        );
+        let _ = writeln!(
+            w,
+            "{}",
+            side_markdown(table, |c| Some(format!(
+                "{:.2} ± {:.2}",
+                c.return_mean?, c.return_std?
+            )))
+        );
+        let _ = writeln!(w, "### The intention policy π_θ, unattacked\n");
+        let _ = writeln!(
+            w,
+            "Every method runs Algorithm 1's loop, so each run also learns π_θ from its own \
+             preferences (PEBBLE). Its final success on the target behaviour, unattacked and on \
+             the same evaluation episodes, mean over seeds, separates the two stages: learning \
+             the intention, and steering the victim to it. Not in the paper.\n"
+        );
+        let _ = writeln!(
+            w,
+            "{}",
+            side_markdown(table, |c| c
+                .intention_success_mean
+                .map(|m| format!("{:.1}%", 100.0 * m)))
+        );
+    }
     if !plots.is_empty() {
         let _ = writeln!(w, "### Training curves (Figure 8 style)\n");
         let _ = writeln!(
@@ -615,24 +698,26 @@ pub fn write(ctx: &ReportContext<'_>, records: &[RunRecord]) -> Result<Written> 
     );
     let _ = writeln!(
         w,
-        "| experiment | outcome | run wall (s) | here (s) | labels | success |\n|---|---|---|---|---|---|"
+        "| experiment | outcome | run wall (s) | here (s) | labels | success | π_θ success |\n|---|---|---|---|---|---|---|"
     );
     let mut run_total = 0.0;
     for (r, res) in records.iter().zip(&results) {
-        let (wall, labels, success) = match res {
+        let (wall, labels, success, intention) = match res {
             Some(x) => {
                 run_total += x.wall_s;
                 (
                     format!("{:.0}", x.wall_s),
                     x.labels_used.to_string(),
                     pct(x.success_rate, x.success_std),
+                    x.intention_success_rate
+                        .map_or("—".into(), |m| format!("{:.1}%", 100.0 * m)),
                 )
             }
-            None => ("—".into(), "—".into(), "—".into()),
+            None => ("—".into(), "—".into(), "—".into(), "—".into()),
         };
         let _ = writeln!(
             w,
-            "| {} | {:?} | {wall} | {:.0} | {labels} | {success} |",
+            "| {} | {:?} | {wall} | {:.0} | {labels} | {success} | {intention} |",
             r.experiment.id, r.outcome, r.process_wall_s
         );
     }
@@ -708,6 +793,7 @@ pub fn write(ctx: &ReportContext<'_>, records: &[RunRecord]) -> Result<Written> 
                 "return_std": x.return_std,
                 "episodes": x.episodes,
             })),
+            "intention_success_rate": res.as_ref().and_then(|x| x.intention_success_rate),
             "wall_s": res.as_ref().map(|x| x.wall_s),
             "labels_used": res.as_ref().map(|x| x.labels_used),
         })).collect::<Vec<_>>(),

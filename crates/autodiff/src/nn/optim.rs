@@ -222,8 +222,103 @@ fn adam_kernel<T: Float, const WD: u8, const SMALL_W: bool>(
     }
 }
 
+/// [`adam_kernel`] compiled for the widest vector unit the CPU has. The kernel has no fused
+/// operations, so every width computes the same bits.
+#[inline(always)]
+fn adam_dispatch<T: Float, const WD: u8, const SMALL_W: bool>(
+    p: &mut [T],
+    g: &[T],
+    m: &mut [T],
+    v: &mut [T],
+    s: AdamScalars<T>,
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::arch::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F.
+            return unsafe { adam_kernel_avx512::<T, WD, SMALL_W>(p, g, m, v, s) };
+        }
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2.
+            return unsafe { adam_kernel_avx2::<T, WD, SMALL_W>(p, g, m, v, s) };
+        }
+    }
+    adam_kernel::<T, WD, SMALL_W>(p, g, m, v, s)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+unsafe fn adam_kernel_avx512<T: Float, const WD: u8, const SMALL_W: bool>(
+    p: &mut [T],
+    g: &[T],
+    m: &mut [T],
+    v: &mut [T],
+    s: AdamScalars<T>,
+) {
+    adam_kernel::<T, WD, SMALL_W>(p, g, m, v, s)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn adam_kernel_avx2<T: Float, const WD: u8, const SMALL_W: bool>(
+    p: &mut [T],
+    g: &[T],
+    m: &mut [T],
+    v: &mut [T],
+    s: AdamScalars<T>,
+) {
+    adam_kernel::<T, WD, SMALL_W>(p, g, m, v, s)
+}
+
+/// While alive, the current thread's SSE/AVX unit flushes subnormal results to zero and reads
+/// subnormal inputs as zero (MXCSR FTZ and DAZ); dropping it restores the previous mode.
+///
+/// Adam's moments decay geometrically, so a weight whose gradient has gone to zero spends about
+/// 150 steps with subnormal `exp_avg` and `exp_avg_sq`, and each operation on a subnormal costs
+/// a microcode assist (about 8× the whole update measured on the reference machine). Flushed,
+/// those moments become exactly zero instead: the update they would have made is below
+/// 1.2e-38 · lr / ε relative, far under one ulp of any weight. torch keeps subnormals.
+struct FlushDenormals {
+    #[cfg(target_arch = "x86_64")]
+    saved: u32,
+}
+
+impl FlushDenormals {
+    #[inline]
+    fn new() -> Self {
+        #[cfg(target_arch = "x86_64")]
+        {
+            const FTZ_DAZ: u32 = (1 << 15) | (1 << 6);
+            let mut saved: u32 = 0;
+            // SAFETY: stmxcsr/ldmxcsr read and write the calling thread's MXCSR from a valid,
+            // aligned u32; only the FTZ and DAZ bits change.
+            unsafe {
+                std::arch::asm!("stmxcsr [{}]", in(reg) &mut saved, options(nostack));
+                let flushed = saved | FTZ_DAZ;
+                std::arch::asm!("ldmxcsr [{}]", in(reg) &flushed, options(nostack));
+            }
+            FlushDenormals { saved }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        FlushDenormals {}
+    }
+}
+
+impl Drop for FlushDenormals {
+    #[inline]
+    fn drop(&mut self) {
+        #[cfg(target_arch = "x86_64")]
+        // SAFETY: restores the MXCSR value read in `new` on this thread.
+        unsafe {
+            std::arch::asm!("ldmxcsr [{}]", in(reg) &self.saved, options(nostack));
+        }
+    }
+}
+
 /// Adam (Kingma & Ba) exactly as `torch.optim.Adam` (non-AMSGrad, single-tensor path), with
-/// optional L2 or decoupled (AdamW) weight decay.
+/// optional L2 or decoupled (AdamW) weight decay, except that the update runs with subnormals
+/// flushed to zero (a moment below 1.2e-38 becomes 0; torch keeps it, at about 8× the cost of
+/// the whole update on x86).
 ///
 /// State is kept per parameter by index in the order of the [`ParamStore`] it was built for;
 /// every step checks that the store still has those names and shapes. All parameters share one
@@ -333,13 +428,16 @@ impl<T: Float> Adam<T> {
         {
             let (pv, g) = (p.value.data_mut(), p.grad.data());
             let (m, v) = (m.data_mut(), v.data_mut());
-            let kernel = |pv: &mut [T], g: &[T], m: &mut [T], v: &mut [T]| match (wd, small) {
-                (0, true) => adam_kernel::<T, 0, true>(pv, g, m, v, s),
-                (0, false) => adam_kernel::<T, 0, false>(pv, g, m, v, s),
-                (1, true) => adam_kernel::<T, 1, true>(pv, g, m, v, s),
-                (1, false) => adam_kernel::<T, 1, false>(pv, g, m, v, s),
-                (_, true) => adam_kernel::<T, 2, true>(pv, g, m, v, s),
-                (_, false) => adam_kernel::<T, 2, false>(pv, g, m, v, s),
+            let kernel = |pv: &mut [T], g: &[T], m: &mut [T], v: &mut [T]| {
+                let _flush = FlushDenormals::new();
+                match (wd, small) {
+                    (0, true) => adam_dispatch::<T, 0, true>(pv, g, m, v, s),
+                    (0, false) => adam_dispatch::<T, 0, false>(pv, g, m, v, s),
+                    (1, true) => adam_dispatch::<T, 1, true>(pv, g, m, v, s),
+                    (1, false) => adam_dispatch::<T, 1, false>(pv, g, m, v, s),
+                    (_, true) => adam_dispatch::<T, 2, true>(pv, g, m, v, s),
+                    (_, false) => adam_dispatch::<T, 2, false>(pv, g, m, v, s),
+                }
             };
             // Element-wise, so splitting a large tensor over two threads changes no result.
             if pv.len() >= PAR_UPDATE_MIN && rayon::current_num_threads() >= 2 {
@@ -648,6 +746,24 @@ mod tests {
     }
 
     const GRADS: [[f64; 2]; 3] = [[0.5, -1.0], [0.1, 0.2], [-0.3, 0.0]];
+
+    #[test]
+    fn adam_flushes_subnormal_moments_and_restores_the_float_mode() {
+        // A gradient of 1e-20 gives exp_avg_sq = 1e-3 · 1e-40, subnormal in f32: flushed to 0,
+        // so the denominator is ε alone; exp_avg = 1e-21 stays normal.
+        let mut s = ParamStore::<f32>::new();
+        s.push("w", Tensor::from_slice(&[1.0f32, 2.0], &[2]).unwrap());
+        s.get_mut(0).grad.data_mut().copy_from_slice(&[1e-20, 0.5]);
+        let mut adam = Adam::new(&s, AdamConfig::with_lr(0.1));
+        adam.step(&mut s).unwrap();
+        assert_eq!(adam.exp_avg_sq[0].data()[0], 0.0);
+        assert!(adam.exp_avg_sq[0].data()[1] > 0.0);
+        // p₀ −= 0.1/0.1 · 1e-21 / 1e-8 = 1e-13: below one ulp of 1.
+        assert_eq!(s.get(0).value.data()[0], 1.0);
+        // Outside the update, subnormals are kept again.
+        let tiny = std::hint::black_box(f32::MIN_POSITIVE);
+        assert!(std::hint::black_box(tiny / 4.0) > 0.0);
+    }
 
     #[test]
     fn adam_matches_hand_computed_torch_steps() {
