@@ -1,5 +1,7 @@
-//! Suite `autodiff`: one MLP training step against its GEMM floor, batch-1 inference, and heap
-//! allocations per steady-state step.
+//! Suite `autodiff`: one MLP training step against its GEMM floor, batch-1 inference, heap
+//! allocations per steady-state step, and one Adam step over a SAC update's 430 000 parameters with
+//! ordinary and with tiny gradients (whose squared moments are subnormal in f32: the
+//! `adam_step_430k_tiny_over_normal` ratio is ≈ 1 with subnormals flushed, ≈ 8 without).
 //!
 //! The network is 39 → 256 → 256 → 256 → 8 with ReLU (the SAC actor's shape), batch 1024, an MSE
 //! loss and one Adam step.
@@ -10,7 +12,7 @@ use anyhow::Result;
 use autodiff::kernels::gemm;
 use autodiff::nn::mlp::{Mlp, MlpConfig, MlpScratch};
 use autodiff::nn::optim::{Adam, AdamConfig};
-use autodiff::{Tape, Tensor};
+use autodiff::{ParamStore, Tape, Tensor};
 use faer::MatRef;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -230,6 +232,63 @@ pub fn run(threads: &[usize], s: Sampling) -> Result<Vec<Record>> {
             allocs,
             "allocs",
         ));
+
+        let (normal_ms, tiny_ms, ratio) = with_threads(t, || {
+            let mut normal = AdamStep::new(1e-2);
+            let mut tiny = AdamStep::new(1e-20);
+            paired_median_ms(s, || normal.step(), || tiny.step())
+        })?;
+        out.push(Record::timing(SUITE, "adam_step_430k", t, normal_ms, None));
+        out.push(Record::timing(
+            SUITE,
+            "adam_step_430k_tiny_grads",
+            t,
+            tiny_ms,
+            None,
+        ));
+        out.push(Record::value(
+            SUITE,
+            "adam_step_430k_tiny_over_normal",
+            t,
+            ratio,
+            "ratio",
+        ));
     }
     Ok(out)
+}
+
+/// Adam over the parameters of one SAC update (actor 39→256→256→256→8 and two critics
+/// 43→256→256→256→1: 430 000 values), with a fixed gradient of magnitude `scale`.
+struct AdamStep {
+    store: ParamStore<f32>,
+    adam: Adam<f32>,
+}
+
+impl AdamStep {
+    fn new(scale: f32) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(2);
+        let mut store = ParamStore::new();
+        for (name, cfg) in [
+            ("actor", MlpConfig::relu(IN, HIDDEN, DEPTH, OUT)),
+            ("q1", MlpConfig::relu(IN + 4, HIDDEN, DEPTH, 1)),
+            ("q2", MlpConfig::relu(IN + 4, HIDDEN, DEPTH, 1)),
+        ] {
+            let net = Mlp::<f32>::new(name, cfg, &mut rng);
+            store.extend_prefixed(name, net.params().clone());
+        }
+        for p in store.iter_mut() {
+            let g = p.grad.data_mut();
+            for (i, v) in g.iter_mut().enumerate() {
+                *v = scale * ((i % 17) as f32 - 8.0) / 8.0;
+            }
+        }
+        let adam = Adam::new(&store, AdamConfig::with_lr(3e-4));
+        AdamStep { store, adam }
+    }
+
+    fn step(&mut self) {
+        self.adam
+            .step(&mut self.store)
+            .expect("the layout it was built for");
+    }
 }

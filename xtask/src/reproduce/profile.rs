@@ -392,17 +392,19 @@ fn quick() -> Profile {
     Profile {
         name: "quick",
         description: "The paper's comparison at a reduced budget, sized to finish in about 30 \
-            minutes on 2 otherwise idle cores (2 parallel runs of 1 thread each; BATTLE runs \
-            at ≈ 40 environment steps/s, SA-RL and PA-AD faster): BATTLE, PA-AD and SA-RL on \
-            drawer-open (manipulation) and faucet-close (opposite behaviour), 2 seeds, 30 \
-            evaluation episodes, but 12 000 environment steps (24 episodes) instead of \
-            1 000 000, 300 labels instead of 1000–9000, smaller batches and the official \
-            code's inner loss (see Settings). The paper's column is its smallest Table-6 row, \
-            the nearest it reports. At 1.2 % of the paper's training no method is expected to \
-            reach the target yet: the success table shows where each stands, and the \
-            teacher-return table (how far the attack moved the victim toward the target \
-            behaviour) and the intention table (what π_θ itself learned) tell the methods and \
-            the two stages apart.",
+            minutes on 2 otherwise idle cores (2 parallel runs of 1 thread each; a BATTLE run \
+            takes about 4 minutes on drawer-open): BATTLE, PA-AD and SA-RL on drawer-open \
+            (manipulation) and faucet-close (opposite behaviour), 2 seeds, 30 evaluation \
+            episodes, but 12 000 environment steps (24 episodes) instead of 1 000 000, 300 \
+            labels instead of 1000–9000, smaller batches and the official code's inner loss \
+            (see Settings). The paper's column is its smallest Table-6 row, the nearest it \
+            reports. At 1.2 % of the paper's training the paper's rates are not expected: the \
+            success table shows where each method stands, the teacher-return table how far each \
+            attack moved the victim toward the target behaviour, and the intention table what \
+            π_θ itself learned. On drawer-open at ε = 0.1 our shipped victim leaves little room \
+            to any attack: a white-box PGD oracle that knows the target does not get the hand \
+            within 0.08 m either (`cargo run --release -p battle --example oracle_steer`, \
+            README).",
         steps: 12_000,
         eval_episodes: 30,
         seeds: vec![0, 1],

@@ -842,6 +842,7 @@ fn compact(v: &Value) -> String {
                         if !y.is_object()
                             && !y.is_array()
                             && !y.is_null()
+                            && !y.as_str().is_some_and(|t| t.contains('\n'))
                             && !skip.contains(&k2.as_str())
                         {
                             parts.push(format!("{k}.{k2} {}", fmt(y)));
@@ -850,6 +851,8 @@ fn compact(v: &Value) -> String {
                 }
                 Value::Array(_) | Value::Null => {}
                 _ if skip.contains(&k.as_str()) => {}
+                // A multi-line text (the resolved config) would break the table row.
+                Value::String(t) if t.contains('\n') => {}
                 other => parts.push(format!("{k} {}", fmt(other))),
             }
         }
