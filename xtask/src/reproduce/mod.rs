@@ -169,7 +169,10 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
     let resume = runner::resume_supported(&battle)?;
     std::fs::create_dir_all(&out).with_context(|| format!("creating `{}`", out.display()))?;
     let victims = if args.report_only {
-        runner::prepare_victims(&battle, &victims_dir, &[], None)?
+        // Describe the victims the runs used where they are still there; a missing one is no
+        // reason to refuse a report of finished runs.
+        runner::prepare_victims(&battle, &victims_dir, &all, None)
+            .or_else(|_| runner::prepare_victims(&battle, &victims_dir, &[], None))?
     } else {
         let needed: Vec<profile::Experiment> = all
             .iter()
