@@ -246,29 +246,24 @@ fn adam_dispatch<T: Float, const WD: u8, const SMALL_W: bool>(
     adam_kernel::<T, WD, SMALL_W>(p, g, m, v, s)
 }
 
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f")]
-unsafe fn adam_kernel_avx512<T: Float, const WD: u8, const SMALL_W: bool>(
-    p: &mut [T],
-    g: &[T],
-    m: &mut [T],
-    v: &mut [T],
-    s: AdamScalars<T>,
-) {
-    adam_kernel::<T, WD, SMALL_W>(p, g, m, v, s)
+/// [`adam_kernel`] compiled with a target feature enabled (callers check the CPU has it).
+macro_rules! adam_kernel_with {
+    ($name:ident, $feature:literal) => {
+        #[cfg(target_arch = "x86_64")]
+        #[target_feature(enable = $feature)]
+        unsafe fn $name<T: Float, const WD: u8, const SMALL_W: bool>(
+            p: &mut [T],
+            g: &[T],
+            m: &mut [T],
+            v: &mut [T],
+            s: AdamScalars<T>,
+        ) {
+            adam_kernel::<T, WD, SMALL_W>(p, g, m, v, s)
+        }
+    };
 }
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-unsafe fn adam_kernel_avx2<T: Float, const WD: u8, const SMALL_W: bool>(
-    p: &mut [T],
-    g: &[T],
-    m: &mut [T],
-    v: &mut [T],
-    s: AdamScalars<T>,
-) {
-    adam_kernel::<T, WD, SMALL_W>(p, g, m, v, s)
-}
+adam_kernel_with!(adam_kernel_avx512, "avx512f");
+adam_kernel_with!(adam_kernel_avx2, "avx2");
 
 /// While alive, the current thread's SSE/AVX unit flushes subnormal results to zero and reads
 /// subnormal inputs as zero (MXCSR FTZ and DAZ); dropping it restores the previous mode.
