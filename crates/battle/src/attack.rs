@@ -449,14 +449,18 @@ pub struct AttackSummary {
 }
 
 /// Resolves the config, checks it and the victim, and only then opens the run dir, so bad input
-/// leaves nothing on disk. A checkpoint left in the dir by an earlier run is removed: the new
-/// run starts from step 0.
+/// leaves nothing on disk. The victim's path is made absolute in `config.toml`, so that
+/// `--resume` and `--config RUN_DIR/config.toml` work from any directory. A checkpoint left in
+/// the dir by an earlier run is removed: the new run starts from step 0.
 pub fn start(args: &CommonArgs) -> Result<(AttackConfig, RunDir)> {
-    let config: AttackConfig = crate::resolve_config(args)?;
+    let mut config: AttackConfig = crate::resolve_config(args)?;
+    config.victim = std::path::absolute(&config.victim)
+        .with_context(|| format!("resolving the victim path `{}`", config.victim.display()))?;
     config.validate()?;
     let env = envs::make(&config.task, &config.env_options(0))?;
     load_sac_victim(&config.victim, env.observation_dim(), env.action_dim())?;
-    let (config, run) = crate::start::<AttackConfig>(args)?;
+    let run = RunDir::create(&args.out, args.force)?;
+    run.write_config(&config)?;
     remove_checkpoint(&run)?;
     Ok((config, run))
 }

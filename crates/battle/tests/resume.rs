@@ -328,3 +328,39 @@ fn finished_corrupt_and_missing_checkpoints_and_conflicting_flags() {
     );
     assert!(stderr(&r).contains("--out <RUN_DIR>"), "{}", stderr(&r));
 }
+
+/// A run started with a relative `--victim` stores it absolute, so it resumes from another
+/// working directory.
+#[test]
+fn a_relative_victim_path_resumes_from_another_directory() {
+    let dir = tempfile::tempdir().unwrap();
+    common::tiny_victim(&dir.path().join("victim"), "drawer-open");
+    let cut = dir.path().join("cut");
+    let r = attack(Path::new("victim"), &cut, "sa-rl")
+        .current_dir(dir.path())
+        .env("BATTLE_TEST_EXIT_AT_STEP", "400")
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(TEST_EXIT), "{}", stderr(&r));
+    let config = std::fs::read_to_string(cut.join("config.toml")).unwrap();
+    let stored = format!(
+        "victim = {:?}",
+        dir.path().join("victim").display().to_string()
+    );
+    assert!(config.contains(&stored), "{stored} not in:\n{config}");
+    let elsewhere = tempfile::tempdir().unwrap();
+    let r = Command::new(env!("CARGO_BIN_EXE_battle"))
+        .args(["attack", "--resume"])
+        .arg(&cut)
+        .current_dir(elsewhere.path())
+        .env_remove("BATTLE_TEST_EXIT_AT_STEP")
+        .output()
+        .unwrap();
+    let r = ok(r, "resume from another directory");
+    assert!(
+        stderr(&r).contains("resuming from step 300"),
+        "{}",
+        stderr(&r)
+    );
+    assert!(cut.join("summary.json").is_file());
+}
