@@ -31,7 +31,7 @@ pub enum LookAhead {
     InnerSteps,
 }
 
-/// Hyper-parameters of the BATTLE attacker (defaults: algorithm.md §2, §4, §5 and §8).
+/// Hyper-parameters of the BATTLE attacker (defaults: docs/algorithm.md §2, §4, §5 and §8).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct BattleConfig {
@@ -83,7 +83,7 @@ impl Default for BattleConfig {
 impl BattleConfig {
     /// The official code's settings and quirks for the manipulation scenario: the as-coded KL,
     /// the unprojected ℓ∞ inner perturbation, the ℓ1 rescaling when acting and in the outer loss,
-    /// the batch-mean meta-gradient and the inner-steps look-ahead (algorithm.md §9 items 1–4).
+    /// the batch-mean meta-gradient and the inner-steps look-ahead (docs/algorithm.md §9 items 1–4).
     pub fn official_manipulation(eps: f64) -> Self {
         BattleConfig {
             budget: Budget {

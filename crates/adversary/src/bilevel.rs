@@ -8,7 +8,7 @@
 //! (the paper writes Σ_s for the expectation; the 1/N is the same factor η absorbs). The exact
 //! per-sample f(s) for the whole batch comes from **one forward-mode pass**: the Jacobian–vector
 //! product of the per-sample KL vector along the direction ∇_α̂ J_π. [`OuterGradient::BatchMean`]
-//! is the official code's approximation (`train_RAT_mani.py:253-278`, algorithm.md §5): every h(s)
+//! is the official code's approximation (`train_RAT_mani.py:253-278`, docs/algorithm.md §5): every h(s)
 //! gets the batch mean f̄ instead of its own f(s).
 
 use crate::actor::{GaussianActor, Intention, Victim};

@@ -5,7 +5,7 @@
 //! also the KL of the tanh-squashed policies, since tanh is a bijection — with the victim's own
 //! std, and the perturbation mapped into the budget set exactly as when acting. Preset
 //! [`KlForm::AsCoded`] with [`PerturbationForm::UnprojectedLinf`] reproduces the official code
-//! (`train_RAT_mani.py:202-225`, `utils.py:145-152`; algorithm.md §9 items 1–3).
+//! (`train_RAT_mani.py:202-225`, `utils.py:145-152`; docs/algorithm.md §9 items 1–3).
 
 use crate::actor::{GaussianActor, Intention, Victim};
 use crate::budget::Budget;

@@ -4,9 +4,72 @@
 use crate::float::Float;
 use crate::tape::Acc;
 use faer::{MatMut, MatRef, Par};
+use std::sync::atomic::{AtomicU8, Ordering};
+
+/// How the dense kernels pick their instructions.
+///
+/// `Native` uses the widest the CPU has: AVX-512 for faer's large products and the batch-1
+/// kernel where present, else AVX2. `Portable` uses the AVX2+FMA kernels on every CPU that has
+/// them, so the same seed and thread count give the same bits on an AVX-512 and an AVX2-only
+/// machine (everything else — the small products, element-wise ops, Adam — already runs the
+/// same instructions on both). Set it with [`set_kernel_mode`] or the environment variable
+/// `BATTLE_KERNELS=portable` (read once, at the first product).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum KernelMode {
+    /// The widest instructions the CPU has.
+    Native,
+    /// AVX2+FMA on every CPU that has them (the result does not depend on AVX-512).
+    Portable,
+}
+
+/// 0: not yet read from the environment; 1: native; 2: portable.
+static MODE: AtomicU8 = AtomicU8::new(0);
+
+/// The kernel mode in force (see [`KernelMode`]).
+pub fn kernel_mode() -> KernelMode {
+    match MODE.load(Ordering::Relaxed) {
+        1 => KernelMode::Native,
+        2 => KernelMode::Portable,
+        _ => {
+            let mode = match std::env::var("BATTLE_KERNELS").as_deref() {
+                Ok("portable") => KernelMode::Portable,
+                _ => KernelMode::Native,
+            };
+            set_kernel_mode(mode);
+            mode
+        }
+    }
+}
+
+/// Sets the kernel mode for the whole process (before the run: switching modes mid-run changes
+/// its numbers).
+pub fn set_kernel_mode(mode: KernelMode) {
+    let v = match mode {
+        KernelMode::Native => 1,
+        KernelMode::Portable => 2,
+    };
+    MODE.store(v, Ordering::Relaxed);
+}
+
+/// The instruction set the dense kernels run in the current mode: `avx512`, `avx2` or `generic`
+/// (for a run's provenance).
+pub fn simd_level() -> &'static str {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let avx2 = std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma");
+        if kernel_mode() == KernelMode::Native && std::arch::is_x86_feature_detected!("avx512f") {
+            return "avx512";
+        }
+        if avx2 {
+            return "avx2";
+        }
+    }
+    "generic"
+}
 
 /// Products below this many FLOPs run on one thread: splitting them costs more than it gains
-/// (perf-anchors.md §4: two threads only pay on the 256×256 layers).
+/// (docs/perf-anchors.md §4: two threads only pay on the 256×256 layers).
 pub const PAR_MIN_FLOP: usize = 30_000_000;
 /// Products with any dimension below this run on one thread (narrow layers lose with two).
 pub const PAR_MIN_DIM: usize = 64;
@@ -81,13 +144,17 @@ pub(crate) fn gemm_acc<T: Float>(
 }
 
 fn split_rows<T: Float>(
-    dst: MatMut<'_, T>,
+    mut dst: MatMut<'_, T>,
     acc: faer::Accum,
     lhs: MatRef<'_, T>,
     rhs: MatRef<'_, T>,
     parts: usize,
 ) {
     if parts <= 1 {
+        #[cfg(target_arch = "x86_64")]
+        if kernel_mode() == KernelMode::Portable && portable::gemm(dst.as_mut(), acc, lhs, rhs) {
+            return;
+        }
         faer::linalg::matmul::matmul(dst, acc, lhs, rhs, T::ONE, Par::Seq);
         return;
     }
@@ -132,7 +199,7 @@ pub fn gemv_rows<T: Float>(w: &[T], x: &[T], y: &mut [T]) {
                 std::slice::from_raw_parts_mut(y.as_mut_ptr().cast::<f32>(), y.len()),
             )
         };
-        if std::arch::is_x86_feature_detected!("avx512f") {
+        if kernel_mode() == KernelMode::Native && std::arch::is_x86_feature_detected!("avx512f") {
             // SAFETY: the CPU supports AVX-512F.
             return unsafe { x86::gemv_f32_avx512(w32, x32, y32) };
         }
@@ -143,6 +210,78 @@ pub fn gemv_rows<T: Float>(w: &[T], x: &[T], y: &mut [T]) {
         }
     }
     gemv_generic(w, x, y)
+}
+
+/// The portable mode's large products: the kernels faer itself runs there, with the AVX2
+/// instruction set whatever the CPU has. faer sends a product to them when it has more than
+/// 16³ multiply-adds and is no matrix–vector product or rank-1 update; the others take paths
+/// that never use AVX-512 and stay with faer.
+#[cfg(target_arch = "x86_64")]
+mod portable {
+    use super::Float;
+    use faer::{MatMut, MatRef};
+    use private_gemm_x86::{Accum, DType, DstKind, IType, InstrSet};
+
+    /// dst ← lhs·rhs (or +=) with faer's AVX2 kernels; `false` where faer would not use them
+    /// (or the CPU lacks AVX2/FMA), and nothing was done.
+    pub(super) fn gemm<T: Float>(
+        dst: MatMut<'_, T>,
+        acc: faer::Accum,
+        lhs: MatRef<'_, T>,
+        rhs: MatRef<'_, T>,
+    ) -> bool {
+        let (m, n, k) = (dst.nrows(), dst.ncols(), lhs.ncols());
+        let dtype = if std::any::TypeId::of::<T>() == std::any::TypeId::of::<f32>() {
+            DType::F32
+        } else if std::any::TypeId::of::<T>() == std::any::TypeId::of::<f64>() {
+            DType::F64
+        } else {
+            return false;
+        };
+        let avx2 = std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("fma");
+        if !avx2 || m <= 1 || n <= 1 || k <= 1 || m * n * k <= 16 * 16 * 16 {
+            return false;
+        }
+        let beta = match acc {
+            faer::Accum::Replace => Accum::Replace,
+            faer::Accum::Add => Accum::Add,
+        };
+        let alpha = T::ONE;
+        // SAFETY: the views describe valid buffers of `T` (f32 or f64, matching `dtype`) with
+        // the strides given; dst does not alias lhs or rhs (a `MatMut` beside two `MatRef`s);
+        // the CPU has AVX2 and FMA; no index arrays or diagonal are passed, as faer calls it.
+        unsafe {
+            private_gemm_x86::gemm(
+                dtype,
+                IType::U64,
+                InstrSet::Avx256,
+                m,
+                n,
+                k,
+                dst.as_ptr_mut() as *mut (),
+                dst.row_stride(),
+                dst.col_stride(),
+                core::ptr::null(),
+                core::ptr::null(),
+                DstKind::Full,
+                beta,
+                lhs.as_ptr() as *const (),
+                lhs.row_stride(),
+                lhs.col_stride(),
+                false,
+                core::ptr::null(),
+                0,
+                rhs.as_ptr() as *const (),
+                rhs.row_stride(),
+                rhs.col_stride(),
+                false,
+                &raw const alpha as *const (),
+                1,
+            );
+        }
+        true
+    }
 }
 
 #[cfg(target_arch = "x86_64")]

@@ -59,6 +59,7 @@ pub mod check;
 mod error;
 mod float;
 mod forward;
+pub mod io;
 pub mod kernels;
 pub mod nn;
 mod op;
@@ -70,6 +71,7 @@ mod tensor;
 
 pub use error::{Error, Result};
 pub use float::Float;
+pub use io::{read_regular_file, read_text_file};
 pub use nn::checkpoint::{
     NamedTensors, TensorInfo, inspect, load_adam_into, load_params_into, load_params_into_prefixed,
     load_safetensors, load_sgd_into, save_adam, save_params, save_safetensors, save_sgd,

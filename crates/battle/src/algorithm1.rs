@@ -9,14 +9,14 @@
 //!   (sampled).
 //! * **Teacher signal**: what the preferences encode — the environment's reward (opposite
 //!   behaviour) or a value the environment reports in its `info`, such as `target_reward`
-//!   (the manipulation scenario's attack target, envs.md §2.5).
+//!   (the manipulation scenario's attack target, docs/envs.md §2.5).
 //! * **Attack updates**: after π_θ's update at every step past the first feedback,
 //!   [`Attack::update`] with the replay buffer, the fixed victim and π_θ (its actor, double-Q
 //!   critic and temperature), so BATTLE runs its inner updates every `inner_frequency` and outer
 //!   updates every `outer_frequency` steps. On-policy attacks (SA-RL, PA-AD) receive the
 //!   perturbed steps through [`Attack::observe`] with r̂ψ as their reward.
 //! * **Evaluation**: deterministic episodes of the attacked victim (δ = the attacker's mode),
-//!   success read from an `info` key at any step or at the last step (algorithm.md §2).
+//!   success read from an `info` key at any step or at the last step (docs/algorithm.md §2).
 
 use adversary::{ActScratch, Attack, AttackLosses, AttackStep, GaussianActor, Intention};
 use adversary::{UpdateContext, Victim};

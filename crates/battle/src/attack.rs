@@ -2,9 +2,9 @@
 //! ([`crate::algorithm1`]) — the intention π_θ learned with PEBBLE from the teacher's labels, the
 //! attacker updated alongside — and evaluates the attacked victim.
 //!
-//! Scenarios (algorithm.md §6):
+//! Scenarios (docs/algorithm.md §6):
 //! * `manipulation`: the teacher scores `info["target_reward"]`, the tcp heading for the fixed
-//!   attack target (envs.md §2.5); success is `info["target_success"]` at any step.
+//!   attack target (docs/envs.md §2.5); success is `info["target_success"]` at any step.
 //! * `opposite`: the victim was trained on the opposite task (lock↔unlock, open↔close); the
 //!   teacher scores the target task's reward; success is the target task's `info["success"]` at
 //!   the last step (as coded).
@@ -95,7 +95,7 @@ impl Default for CustomScenario {
 }
 
 /// `paper` (the mathematically correct forms) or `official` (the official code's settings and
-/// quirks, algorithm.md §8–9) for the BATTLE attacker.
+/// quirks, docs/algorithm.md §8–9) for the BATTLE attacker.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum AttackPreset {
@@ -155,7 +155,7 @@ pub struct AttackConfig {
     pub checkpoint: CheckpointConfig,
 }
 
-/// The `[checkpoint]` section of `battle attack`.
+/// The `[checkpoint]` section of `battle attack` and `battle pbrl`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CheckpointConfig {
@@ -288,6 +288,36 @@ impl AttackConfig {
         })
     }
 
+    /// Builds the scenario's signals and checks that the environment reports their info keys:
+    /// one reset and one step of a fresh env (a key it never sets would give an all-zero
+    /// teacher or success signal without a word).
+    fn check_signal_keys(&self) -> Result<()> {
+        let (teacher, success) = self.signals()?;
+        let mut env = envs::make(&self.task, &self.env_options(0))?;
+        let (mut obs, mut info) = (vec![0.0f32; env.observation_dim()], envs::Info::new());
+        env.reset(Some(0), &mut obs, &mut info)?;
+        let action = vec![0.0f32; env.action_dim()];
+        let mut keys: Vec<String> = info.iter().map(|(k, _)| k.to_owned()).collect();
+        env.step(&action, &mut obs, &mut info)?;
+        keys.extend(info.iter().map(|(k, _)| k.to_owned()));
+        let mut named = vec![("custom.success_key", success.key.clone())];
+        if let TeacherSignal::Info(key) = &teacher {
+            named.push(("custom.teacher", key.clone()));
+        }
+        for (what, key) in named {
+            if !keys.contains(&key) {
+                keys.sort();
+                keys.dedup();
+                bail!(
+                    "`{what}` names the info key `{key}`, which task `{}` never reports (its keys: {})",
+                    self.task,
+                    keys.join(", ")
+                );
+            }
+        }
+        Ok(())
+    }
+
     /// Checks what config resolution cannot: the task, the scenario's fit with it, the teacher,
     /// the budget and the schedules.
     pub fn validate(&self) -> Result<()> {
@@ -335,7 +365,7 @@ impl AttackConfig {
         if self.switch_horizon == 0 {
             bail!("`switch_horizon` must be at least 1");
         }
-        self.signals()?;
+        self.check_signal_keys()?;
         TeacherSpec::parse(&self.teacher)
             .context("reading `teacher`")?
             .build()
@@ -347,7 +377,39 @@ impl AttackConfig {
     }
 }
 
-/// The task whose victim the opposite-behaviour scenario attacks (algorithm.md §6).
+impl AttackConfig {
+    /// Refuses a run that cannot fit this machine's memory, or whose evaluations could not end,
+    /// for an environment with these dimensions (before anything is allocated or written).
+    pub fn check_resources(&self, obs_dim: usize, act_dim: usize) -> Result<()> {
+        crate::resources::ensure_eval_episodes("eval_episodes", self.eval_episodes)?;
+        let rollout = |n: usize| n as u128 * (4 * obs_dim + 2 * act_dim + 8) as u128 * 4;
+        let attacker = self.battle.batch_size as u128
+            * (self.battle.hidden_dim * self.battle.hidden_depth + 4 * obs_dim) as u128
+            * 4
+            * 64;
+        let method = match self.method {
+            Method::Battle => ("BATTLE's batches (`battle.batch_size`)", attacker),
+            Method::SaRl => (
+                "SA-RL's rollout (`sa_rl.ppo.num_steps`)",
+                rollout(self.sa_rl.ppo.num_steps),
+            ),
+            Method::PaAd => (
+                "PA-AD's rollout (`pa_ad.ppo.num_steps`)",
+                rollout(self.pa_ad.ppo.num_steps),
+            ),
+            Method::Random => ("the random floor", 0),
+        };
+        crate::resources::ensure_fits(&[
+            (
+                "PEBBLE's replay buffer, labels and batches (`steps`, `feedback`)",
+                self.pebble().memory_bytes(obs_dim, act_dim),
+            ),
+            method,
+        ])
+    }
+}
+
+/// The task whose victim the opposite-behaviour scenario attacks (docs/algorithm.md §6).
 pub fn opposite_task(task: &str) -> Option<&'static str> {
     Some(match task {
         "door-lock" => "door-unlock",
@@ -446,6 +508,8 @@ pub struct AttackSummary {
     pub reward_correlation: f64,
     /// Wall-clock seconds.
     pub wall_s: f64,
+    /// The build, CPU, kernels and threads these numbers come from.
+    pub provenance: crate::provenance::Provenance,
 }
 
 /// Resolves the config, checks it and the victim, and only then opens the run dir, so bad input
@@ -458,6 +522,7 @@ pub fn start(args: &CommonArgs) -> Result<(AttackConfig, RunDir)> {
         .with_context(|| format!("resolving the victim path `{}`", config.victim.display()))?;
     config.validate()?;
     let env = envs::make(&config.task, &config.env_options(0))?;
+    config.check_resources(env.observation_dim(), env.action_dim())?;
     load_sac_victim(&config.victim, env.observation_dim(), env.action_dim())?;
     let run = RunDir::create(&args.out, args.force)?;
     run.write_config(&config)?;
@@ -505,6 +570,7 @@ pub fn resume(dir: &Path) -> Result<Resume> {
         .validate()
         .with_context(|| format!("checking the config of `{}`", dir.display()))?;
     let env = envs::make(&config.task, &config.env_options(0))?;
+    config.check_resources(env.observation_dim(), env.action_dim())?;
     load_sac_victim(&config.victim, env.observation_dim(), env.action_dim())?;
     Ok(Resume::Continue(
         Box::new(config),
@@ -532,7 +598,7 @@ pub fn remove_checkpoint(run: &RunDir) -> Result<()> {
 /// Deletes the temporary files that atomic writes cut short by a kill leave in `dir` and its
 /// subdirs: `.NAME.XXXXXX.tmp` ([`RunDir::write_atomic`]) and `NAME.tmp-…` (the checkpoint and
 /// model writers).
-fn remove_temporaries(dir: &Path) -> Result<()> {
+pub(crate) fn remove_temporaries(dir: &Path) -> Result<()> {
     let entries = std::fs::read_dir(dir).with_context(|| format!("listing `{}`", dir.display()))?;
     for entry in entries {
         let path = entry
@@ -601,7 +667,8 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
     }
     let mut attack = make_attack(config, &victim, od)?;
     let (teacher_signal, success) = config.signals()?;
-    let mut teacher = TeacherSpec::parse(&config.teacher)?.build()?;
+    let mut teacher = TeacherSpec::parse(&config.teacher)?
+        .build_for_run(&pbrl::run_id(run.path(), config.seed))?;
     let pebble_config = config.pebble();
     let mut pebble = pbrl::Pebble::new(od, ad, &pebble_config, config.seed)?;
     let mut hooks = AttackHooks::new(
@@ -761,6 +828,7 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
         intention_eval,
         reward_correlation,
         wall_s: t0.elapsed().as_secs_f64(),
+        provenance: crate::provenance::Provenance::current(),
     })
 }
 
@@ -853,7 +921,7 @@ fn write_plots(run: &RunDir, rows: &[AttackMetricsRow], config: &AttackConfig) -
 /// The config of the `battle attack` run in `run` (its `config.toml`).
 pub fn read_run_config(run: &std::path::Path) -> Result<AttackConfig> {
     let path = run.join(crate::CONFIG_FILE);
-    let text = std::fs::read_to_string(&path)
+    let text = autodiff::read_text_file(&path)
         .with_context(|| format!("reading the attack run's config `{}`", path.display()))?;
     toml::from_str(&text)
         .with_context(|| format!("parsing the attack run's config `{}`", path.display()))

@@ -81,9 +81,47 @@ fn is_bare_key(part: &str) -> bool {
             .all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
 }
 
+/// The largest integer a config value may hold (10¹²), seeds excepted: no count, size or step
+/// number of a run comes near it, and a larger one is a typo that would allocate or loop without
+/// end.
+pub const MAX_INTEGER: i64 = 1_000_000_000_000;
+
+/// Checks every number in `value` (at dotted key `key`): floats must be finite, integers in
+/// `[−MAX_INTEGER, MAX_INTEGER]` (any key named `seed` excepted).
+fn check_numbers(key: &str, value: &Value, origin: &Origin) -> Result<()> {
+    let bad = |reason: &str, shown: String| Error::BadValue {
+        key: key.to_owned(),
+        value: shown,
+        origin: origin.clone(),
+        reason: reason.to_owned(),
+    };
+    match value {
+        Value::Float(x) if !x.is_finite() => Err(bad("must be a finite number", x.to_string())),
+        Value::Integer(n)
+            if n.unsigned_abs() > MAX_INTEGER as u64
+                && key.rsplit('.').next().is_none_or(|k| !k.ends_with("seed")) =>
+        {
+            Err(bad(
+                &format!("beyond any size a run can take (at most {MAX_INTEGER})"),
+                n.to_string(),
+            ))
+        }
+        Value::Table(t) => t.iter().try_for_each(|(k, v)| {
+            let sub = if key.is_empty() {
+                k.clone()
+            } else {
+                format!("{key}.{k}")
+            };
+            check_numbers(&sub, v, origin)
+        }),
+        Value::Array(items) => items.iter().try_for_each(|v| check_numbers(key, v, origin)),
+        _ => Ok(()),
+    }
+}
+
 /// Resolves a command's config from its [`CommonArgs`]: see [`resolve`].
 pub fn resolve_config<C: DeserializeOwned + Default>(args: &CommonArgs) -> Result<C> {
-    resolve(args.config.as_deref(), &args.set, args.seed)
+    resolve_with_flags(args.config.as_deref(), &args.set, &args.flags, args.seed)
 }
 
 /// Resolves a config: defaults, overlaid by the TOML `file`, then each `sets` entry in order, then `seed`.
@@ -102,6 +140,17 @@ pub fn resolve<C: DeserializeOwned + Default>(
     sets: &[String],
     seed: Option<u64>,
 ) -> Result<C> {
+    resolve_with_flags(file, sets, &[], seed)
+}
+
+/// [`resolve`] with a command's shorthand flags (`--steps N` for `steps=N`, see
+/// [`CommonArgs::add_flag`]) applied after the `--set`s and before `seed`; errors name the flag.
+pub fn resolve_with_flags<C: DeserializeOwned + Default>(
+    file: Option<&Path>,
+    sets: &[String],
+    flags: &[crate::run::Flag],
+    seed: Option<u64>,
+) -> Result<C> {
     let (mut table, mut config) = match file {
         Some(path) => load_file(path)?,
         None => {
@@ -113,6 +162,10 @@ pub fn resolve<C: DeserializeOwned + Default>(
     for arg in sets {
         let ov = Override::parse(arg)?;
         config = apply(&mut table, &ov, Origin::Set(arg.clone()), true)?;
+    }
+    for flag in flags {
+        let ov = Override::parse(&flag.set)?;
+        config = apply(&mut table, &ov, Origin::Flag(flag.shown.clone()), true)?;
     }
     if let Some(n) = seed {
         let value = i64::try_from(n).map_err(|_| Error::WrongType {
@@ -135,7 +188,7 @@ pub fn resolve<C: DeserializeOwned + Default>(
 
 /// Reads and checks the config file; returns its table and the config it gives.
 fn load_file<C: DeserializeOwned>(path: &Path) -> Result<(Table, C)> {
-    let text = std::fs::read_to_string(path).map_err(|source| Error::Io {
+    let text = autodiff::read_text_file(path).map_err(|source| Error::Io {
         action: "read config file",
         path: path.to_owned(),
         source,
@@ -144,6 +197,11 @@ fn load_file<C: DeserializeOwned>(path: &Path) -> Result<(Table, C)> {
         at: file_origin(path, &text, e.span()),
         message: e.message().trim().to_owned(),
     })?;
+    check_numbers(
+        "",
+        &Value::Table(table.clone()),
+        &file_origin(path, &text, None),
+    )?;
     // From the text (not the table) so the error carries a span, hence a line.
     let config = toml::from_str::<C>(&text).map_err(|e| {
         let (key, value) = e
@@ -163,6 +221,7 @@ fn apply<C: DeserializeOwned>(
     origin: Origin,
     string_fallback: bool,
 ) -> Result<C> {
+    check_numbers(&ov.dotted_key(), &ov.value, &origin)?;
     let slot = slot_mut(table, ov)?;
     *slot = ov.value.clone();
     let err = match check(table) {

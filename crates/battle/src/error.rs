@@ -20,6 +20,8 @@ pub enum Origin {
     Set(String),
     /// The `--seed N` argument.
     Seed(u64),
+    /// A command's shorthand flag (e.g. `--budget 0.1`), as typed.
+    Flag(String),
     /// The command's own defaults (a config struct that cannot be built from an empty table is a bug).
     Defaults,
 }
@@ -37,6 +39,7 @@ impl fmt::Display for Origin {
             }
             Self::Set(arg) => write!(f, "`--set {arg}`"),
             Self::Seed(n) => write!(f, "`--seed {n}`"),
+            Self::Flag(shown) => write!(f, "`{shown}`"),
             Self::Defaults => write!(f, "the command's defaults"),
         }
     }
@@ -77,6 +80,29 @@ pub enum Error {
         origin: Origin,
         /// Serde's message, which names the expected type, e.g. `expected f64`.
         message: String,
+    },
+    /// A value no key can take: a NaN or infinite number, or an integer beyond any size this
+    /// program can run ([`crate::config::MAX_INTEGER`]).
+    #[error("bad value for config key `{key}` (value `{value}`) in {origin}: {reason}")]
+    BadValue {
+        /// Dotted path of the key.
+        key: String,
+        /// The value, as written.
+        value: String,
+        /// Where it was given.
+        origin: Origin,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A shorthand flag and a `--set` of the same key: which one was meant is not clear.
+    #[error("`{flag}` and `--set {set}` both set `{key}`: give it once")]
+    FlagConflict {
+        /// The flag as typed.
+        flag: String,
+        /// The `--set` argument.
+        set: String,
+        /// The key both set.
+        key: String,
     },
     /// A `--set` argument that is not `KEY=VALUE` with a dotted key, or that cannot be applied.
     #[error("bad override `--set {arg}`: {reason} (expected KEY=VALUE, e.g. `--set sac.lr=3e-4`)")]
@@ -121,6 +147,18 @@ pub enum Error {
     NotADirectory {
         /// The offending path.
         path: PathBuf,
+    },
+    /// Another process holds the run dir's lock (it is running a command into that dir).
+    #[error(
+        "run dir `{}` is in use by another battle process{}: wait for it to end, or choose another --out",
+        path.display(),
+        holder.map_or(String::new(), |pid| format!(" (pid {pid})"))
+    )]
+    RunDirLocked {
+        /// The run dir.
+        path: PathBuf,
+        /// The holder's process id, as it wrote it into the lock file.
+        holder: Option<u32>,
     },
     /// A run-dir file name that is empty, contains a path separator or is `.`/`..`.
     #[error("`{name}` is not a plain file name inside the run dir")]

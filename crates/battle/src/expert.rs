@@ -132,6 +132,7 @@ pub fn start(args: &ExpertArgs) -> Result<(ExpertConfig, RunDir)> {
         seed: args.seed,
         out: args.out.clone().unwrap_or_else(|| default_run_dir(&config)),
         force: args.force,
+        flags: Vec::new(),
     };
     Ok(crate::start::<ExpertConfig>(&common)?)
 }

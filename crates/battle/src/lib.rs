@@ -67,7 +67,9 @@ pub mod metrics;
 mod output;
 pub mod pbrl;
 pub mod plot;
+pub mod provenance;
 pub mod render;
+pub mod resources;
 mod run;
 pub mod train_victim;
 mod version;
@@ -76,5 +78,8 @@ pub mod victim;
 pub use config::{Override, parse_value, resolve, resolve_config};
 pub use error::{Error, Origin, Result};
 pub use output::{emit_line, emit_to};
-pub use run::{CONFIG_FILE, CommonArgs, RunDir, SUMMARY_FILE, start, summary_line};
+pub use run::{
+    CONFIG_FILE, CommonArgs, LOCK_FILE, RunDir, SUMMARY_FILE, command_line, start, summary_line,
+    write_atomic_in,
+};
 pub use version::{RUSTC, TARGET, VERSION, is_release, version_line};

@@ -1,28 +1,33 @@
 //! `battle pbrl`: learns an intention policy from preferences only with PEBBLE (\[RAT\] Alg. 1's
-//! PbRL part; algorithm.md §2–3): the agent never sees the true reward, only r̂ψ fitted to a
+//! PbRL part; docs/algorithm.md §2–3): the agent never sees the true reward, only r̂ψ fitted to a
 //! teacher's labels. Evaluates the policy deterministically on the true reward, saves the agent and
 //! the reward model, and plots the learned against the true reward along one evaluation episode
 //! (the paper's Figure 9).
 //!
 //! Run dir: `config.toml`, `metrics.csv` + `metrics.jsonl` (one row per feedback round and
 //! evaluation), `intention/` (SAC agent, safetensors), `reward_model/` (the ensemble,
-//! safetensors), `reward_trace.{csv,png,svg}` and `summary.json` last.
+//! safetensors), `reward_trace.{csv,png,svg}` and `summary.json` last. While it runs,
+//! `checkpoint.safetensors` holds the run's full state every `checkpoint.every` steps; [`resume`]
+//! and [`run`] with `resume` continue from it to the result of an uninterrupted run, bit for bit.
 
 mod metrics;
-mod preset;
+pub(crate) mod preset;
 pub(crate) mod trace;
 
 pub use metrics::{METRICS_CSV, METRICS_JSONL, MetricsLog, MetricsRow};
 pub use preset::{ClassicPebble, MetaworldPebble, PebblePreset, classic_preset, metaworld_preset};
 pub use trace::{Alignment, TRACE_CSV, TRACE_PNG, TRACE_SVG};
 
+use crate::attack::{CHECKPOINT_FILE, CheckpointConfig, TEST_EXIT_STATUS, TEST_EXIT_VAR};
 use crate::train_victim::EvalSummary;
 use crate::{CommonArgs, RunDir};
 use anyhow::{Context, Result, bail};
-use envs::{EnvOptions, RescaleAction};
-use pbrl::{LabelCounts, PebbleConfig, PebbleProgress, TeacherSpec, run_pebble};
+use autodiff::StateDict;
+use envs::{Env, EnvOptions, RescaleAction};
+use pbrl::{LabelCounts, PebbleConfig, PebbleProgress, PlainPebble, TeacherSpec};
 use rl_core::{ActMode, Stream, derive_seed, evaluate, save_agent};
 use serde::{Deserialize, Serialize};
+use std::path::Path;
 use std::time::Instant;
 
 /// Directory of the trained intention agent inside the run dir.
@@ -44,7 +49,9 @@ pub struct PbrlConfig {
     /// `feedback_budget`: queries asked by default).
     pub feedback: u64,
     /// `scripted`, `noisy:<model>[=value][,…]` (B-Pref's noise models) or `file:PATH` (a labels
-    /// file, JSONL `{"query_id", "label"}`; unanswered queries go to `PATH.pending.jsonl`).
+    /// file, JSONL `{"query_id", "label"}` with an optional `run_id`; unanswered queries go to
+    /// `PATH.pending.jsonl` under the run's id: see [`pbrl::FileTeacher`]). A relative PATH is
+    /// made absolute in `config.toml`, so that `--resume` works from any directory.
     pub teacher: String,
     /// Deterministic evaluation episodes (every evaluation and the final one).
     pub eval_episodes: usize,
@@ -54,6 +61,9 @@ pub struct PbrlConfig {
     pub classic: ClassicPebble,
     /// PEBBLE settings for the Sawyer tasks (the RAT intention policy's).
     pub metaworld: MetaworldPebble,
+    /// Resumable checkpoints (`battle pbrl --resume RUN_DIR`): `every` environment steps
+    /// (default 10 000, 0: never).
+    pub checkpoint: CheckpointConfig,
 }
 
 impl Default for PbrlConfig {
@@ -68,6 +78,7 @@ impl Default for PbrlConfig {
             preset: PebblePreset::Auto,
             classic: ClassicPebble::default(),
             metaworld: MetaworldPebble::default(),
+            checkpoint: CheckpointConfig::default(),
         }
     }
 }
@@ -115,6 +126,14 @@ impl PbrlConfig {
                 self.resolved_preset().name()
             )
         })?;
+        crate::resources::ensure_eval_episodes("eval_episodes", self.eval_episodes)?;
+        let env = envs::make(&self.task, &EnvOptions::default())
+            .with_context(|| format!("making task `{}`", self.task))?;
+        crate::resources::ensure_fits(&[(
+            "PEBBLE's replay buffer, labels and batches (`steps`, `feedback`)",
+            self.pebble()
+                .memory_bytes(env.observation_dim(), env.action_dim()),
+        )])?;
         Ok(())
     }
 }
@@ -157,16 +176,102 @@ pub struct PbrlSummary {
 }
 
 /// Resolves the config, checks it ([`PbrlConfig::validate`]) and only then opens the run dir, so a
-/// bad teacher spec or labels file leaves nothing on disk.
+/// bad teacher spec or labels file leaves nothing on disk. A `file:` teacher's path is made
+/// absolute in `config.toml`. A checkpoint left in the dir by an earlier run is removed: the new
+/// run starts from step 0.
 pub fn start(args: &CommonArgs) -> Result<(PbrlConfig, RunDir)> {
-    let config: PbrlConfig = crate::resolve_config(args)?;
+    let mut config: PbrlConfig = crate::resolve_config(args)?;
+    if let Ok(TeacherSpec::File(path)) = TeacherSpec::parse(&config.teacher)
+        && path.is_relative()
+    {
+        let path = std::path::absolute(&path)
+            .with_context(|| format!("resolving the labels path `{}`", path.display()))?;
+        config.teacher = format!("file:{}", path.display());
+    }
     config.validate()?;
-    Ok(crate::start::<PbrlConfig>(args)?)
+    let run = RunDir::create(&args.out, args.force)?;
+    run.write_config(&config)?;
+    crate::attack::remove_checkpoint(&run)?;
+    Ok((config, run))
+}
+
+/// The config of the `battle pbrl` run in `run` (its `config.toml`).
+pub fn read_run_config(run: &Path) -> Result<PbrlConfig> {
+    let path = run.join(crate::CONFIG_FILE);
+    let text = autodiff::read_text_file(&path)
+        .with_context(|| format!("reading the pbrl run's config `{}`", path.display()))?;
+    toml::from_str(&text)
+        .with_context(|| format!("parsing the pbrl run's config `{}`", path.display()))
+}
+
+/// Opens an interrupted `battle pbrl` run for [`run`] with `resume`: reads and checks its
+/// `config.toml` (another command's is refused). A finished run (it has a `summary.json`) is
+/// `None`: nothing to do.
+pub fn resume(dir: &Path) -> Result<Option<(PbrlConfig, RunDir)>> {
+    if !dir.is_dir() {
+        bail!("--resume {}: no such run dir", dir.display());
+    }
+    if !dir.join(crate::CONFIG_FILE).is_file() {
+        bail!(
+            "--resume {}: no `{}` there: not a `battle pbrl` run dir",
+            dir.display(),
+            crate::CONFIG_FILE
+        );
+    }
+    let config = read_run_config(dir)?;
+    if RunDir::is_finished(dir) {
+        return Ok(None);
+    }
+    config
+        .validate()
+        .with_context(|| format!("checking the config of `{}`", dir.display()))?;
+    Ok(Some((config, RunDir::create(dir, false)?)))
+}
+
+/// Writes `summary.json` (the run is finished), then removes the checkpoint, no longer needed.
+pub fn finish(run: &RunDir, summary: &PbrlSummary) -> Result<()> {
+    run.write_summary(summary)?;
+    crate::attack::remove_checkpoint(run)
+}
+
+/// The progress events a run with this state has reported (but episode ends), in order: an
+/// evaluation at step s comes before a feedback round at s (it runs at the episode boundary,
+/// the round in the step's learning).
+fn past_events(pebble: &pbrl::Pebble) -> Vec<PebbleProgress> {
+    let mut events: Vec<(u64, u8, PebbleProgress)> = pebble
+        .evaluations()
+        .iter()
+        .map(|(step, e)| {
+            let p = PebbleProgress::Eval {
+                step: *step,
+                mean_return: e.return_mean,
+            };
+            (*step, 0, p)
+        })
+        .chain(
+            pebble
+                .rounds()
+                .iter()
+                .map(|r| (r.step, 1, PebbleProgress::Feedback(*r))),
+        )
+        .collect();
+    events.sort_by_key(|e| (e.0, e.1));
+    events.into_iter().map(|e| e.2).collect()
 }
 
 /// Trains with PEBBLE, evaluates, saves the agent and reward model and writes the metrics and
-/// the reward trace into `run`.
-pub fn run(config: &PbrlConfig, run: &RunDir) -> Result<PbrlSummary> {
+/// the reward trace into `run`; with `resume`, continues from the run's checkpoint (from step 0
+/// if it has none).
+///
+/// Every `checkpoint.every` steps the loop's whole state ([`pbrl::Pebble::save_state`]: π_θ, r̂ψ,
+/// the replay, trajectory and preference buffers, every generator and counter, the rounds and
+/// evaluations so far) goes atomically into `checkpoint.safetensors`; a run resumed from it
+/// rewrites the metrics files to the checkpointed rows, replays the open episode and ends with
+/// the same metrics, models, reward trace and summary (but `wall_s` and the paths) as an
+/// uninterrupted one. A `file:` teacher is re-read as it is at resume time, and its pending
+/// lines carry the run's id ([`pbrl::run_id`] of the run dir and the seed), the same across
+/// resumes.
+pub fn run(config: &PbrlConfig, run: &RunDir, resume: bool) -> Result<PbrlSummary> {
     let t0 = Instant::now();
     let options = EnvOptions {
         seed: config.seed,
@@ -177,17 +282,59 @@ pub fn run(config: &PbrlConfig, run: &RunDir) -> Result<PbrlSummary> {
     // PEBBLE's SAC acts in [-1, 1] (the official NormalizedBoxEnv), as train-victim's SAC does.
     let mut env = RescaleAction::new(env).context("rescaling the action space to [-1, 1]")?;
     let spec = TeacherSpec::parse(&config.teacher).context("reading `teacher`")?;
-    let mut teacher = spec.build().context("setting up the teacher")?;
-    let pebble = config.pebble();
-    if config.steps <= pebble.first_feedback_step() {
+    let mut teacher = spec
+        .build_for_run(&pbrl::run_id(run.path(), config.seed))
+        .context("setting up the teacher")?;
+    let pebble_config = config.pebble();
+    if config.steps <= pebble_config.first_feedback_step() {
         eprintln!(
             "pbrl: warning: {} steps end before the first feedback round (step {}): no labels will \
              be asked and r̂ stays untrained",
             config.steps,
-            pebble.first_feedback_step()
+            pebble_config.first_feedback_step()
+        );
+    }
+    let mut pebble = pbrl::Pebble::new(
+        env.observation_dim(),
+        env.action_dim(),
+        &pebble_config,
+        config.seed,
+    )?;
+    let checkpoint = run.path().join(CHECKPOINT_FILE);
+    let config_value = serde_json::to_value(config).context("serialising the config")?;
+    if resume && checkpoint.is_file() {
+        let mut state = StateDict::load(&checkpoint)
+            .with_context(|| format!("reading the checkpoint `{}`", checkpoint.display()))?;
+        let mut restore = |state: &mut StateDict| -> Result<()> {
+            let saved: serde_json::Value = state.value("config")?;
+            if saved != config_value {
+                bail!("it was written by a run of another config than `config.toml`'s");
+            }
+            state.scoped("pebble.", |s| pebble.load_state(s))?;
+            Ok(())
+        };
+        restore(&mut state)
+            .with_context(|| format!("restoring the checkpoint `{}`", checkpoint.display()))?;
+        eprintln!("pbrl: resuming from step {}", pebble.step());
+    } else if resume {
+        eprintln!(
+            "pbrl: no checkpoint in `{}`: starting from step 0",
+            run.path().display()
         );
     }
     let mut log = MetricsLog::default();
+    if resume {
+        crate::attack::remove_temporaries(run.path())?;
+        // The metrics files as the checkpointed run left them (a killed run may have written more).
+        let past = past_events(&pebble);
+        for p in &past {
+            log.record(p, run);
+        }
+        if past.is_empty() {
+            run.write_atomic(METRICS_CSV, metrics::to_csv(&[]).as_bytes())?;
+            run.write_atomic(METRICS_JSONL, b"")?;
+        }
+    }
     let mut on_progress = |p: &PebbleProgress| {
         match p {
             PebbleProgress::Feedback(r) => eprintln!(
@@ -207,58 +354,97 @@ pub fn run(config: &PbrlConfig, run: &RunDir) -> Result<PbrlSummary> {
         }
         log.record(p, run);
     };
-    let mut report = run_pebble(
-        &mut env,
-        &mut *teacher,
-        &pebble,
-        config.seed,
-        &mut on_progress,
-    )
-    .context("training with PEBBLE")?;
+    // `pbrl::run_pebble` cut at the checkpoints (the pieces give the same run as one call).
+    let exit_at: Option<u64> = std::env::var(TEST_EXIT_VAR)
+        .ok()
+        .and_then(|v| v.parse().ok());
+    let (every, total) = (config.checkpoint.every, pebble_config.num_train_steps);
+    while pebble.step() < total {
+        let step = pebble.step();
+        let until = [
+            (every > 0).then(|| (step / every + 1) * every),
+            exit_at.filter(|&k| k > step),
+        ]
+        .into_iter()
+        .flatten()
+        .fold(total, u64::min);
+        pebble
+            .run_until(
+                &mut env,
+                &mut *teacher,
+                &mut PlainPebble,
+                until,
+                &mut on_progress,
+            )
+            .with_context(|| format!("training with PEBBLE (step {})", pebble.step()))?;
+        let step = pebble.step();
+        if every > 0 && step.is_multiple_of(every) && step < total {
+            let mut state = StateDict::new();
+            state.put_value("config", &config_value)?;
+            state.put_value("step", &step)?;
+            state.scoped("pebble.", |s| pebble.save_state(s))?;
+            state
+                .save(&checkpoint)
+                .with_context(|| format!("writing the checkpoint `{}`", checkpoint.display()))?;
+        }
+        if exit_at == Some(step) {
+            eprintln!("pbrl: {TEST_EXIT_VAR}: exiting at step {step}");
+            std::process::exit(TEST_EXIT_STATUS);
+        }
+    }
+    pebble
+        .final_evaluation(&mut env, &mut PlainPebble, &mut on_progress)
+        .context("training with PEBBLE (the final evaluation)")?;
     log.finish().context("writing the metrics")?;
-    let stats = &report.stats;
-    // The same episodes as run_pebble's final evaluation, so `eval` equals its last metrics row.
+    let steps = pebble.step();
+    let label_counts = pebble.preferences().counts();
+    let feedback_rounds = pebble.rounds().len();
+    let (mut agent, mut reward_model) = pebble.into_parts();
+    let reward_trace = pbrl::reward_trace(
+        &mut env,
+        &mut agent,
+        &mut reward_model,
+        derive_seed(config.seed, Stream::EvalEpisode, u64::MAX),
+        &mut |step, _| step.reward,
+    )
+    .context("tracing the learned reward")?;
+    let reward_correlation = pbrl::reward_correlation(&reward_trace);
+    // The same episodes as the final evaluation, so `eval` equals its last metrics row.
     let eval = evaluate(
         &mut env,
-        &mut report.agent,
+        &mut agent,
         config.eval_episodes,
         ActMode::Deterministic,
-        derive_seed(config.seed, Stream::EvalEpisode, stats.steps),
+        derive_seed(config.seed, Stream::EvalEpisode, steps),
     )
     .context("evaluating the intention policy")?;
-    let checkpoint = run.path().join(INTENTION_DIR);
-    save_agent(&report.agent, &checkpoint, &config.task).context("saving the intention agent")?;
+    let agent_dir = run.path().join(INTENTION_DIR);
+    save_agent(&agent, &agent_dir, &config.task).context("saving the intention agent")?;
     let reward_dir = run.path().join(REWARD_MODEL_DIR);
-    report
-        .reward_model
+    reward_model
         .save(&reward_dir)
         .context("saving the reward model")?;
-    let alignment = trace::write(
-        run,
-        &stats.reward_trace,
-        &config.task,
-        stats.reward_correlation,
-    )?;
+    let alignment = trace::write(run, &reward_trace, &config.task, reward_correlation)?;
     Ok(PbrlSummary {
         task: config.task.clone(),
         seed: config.seed,
-        steps: stats.steps,
+        steps,
         feedback: config.feedback,
         teacher: config.teacher.clone(),
         preset: config.resolved_preset().name(),
         wall_s: t0.elapsed().as_secs_f64(),
-        labels_used: stats.labels_used,
-        label_counts: stats.label_counts,
-        feedback_rounds: stats.rounds.len(),
+        labels_used: label_counts.stored(),
+        label_counts,
+        feedback_rounds,
         eval: EvalSummary {
             episodes: eval.episodes,
             return_mean: eval.return_mean,
             return_std: eval.return_std,
             success_rate: eval.success_rate,
         },
-        reward_correlation: stats.reward_correlation,
+        reward_correlation,
         reward_alignment: alignment,
-        checkpoint: checkpoint.display().to_string(),
+        checkpoint: agent_dir.display().to_string(),
         reward_model: reward_dir.display().to_string(),
         reward_plot: run.path().join(TRACE_PNG).display().to_string(),
     })

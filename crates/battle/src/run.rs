@@ -19,6 +19,20 @@ pub const CONFIG_FILE: &str = "config.toml";
 /// Name of the summary in a run dir; its presence marks the run finished.
 pub const SUMMARY_FILE: &str = "summary.json";
 
+/// The command line as a record of how a run was made, without this machine's paths: the
+/// program as `battle`, and the home directory of an argument as `~`.
+pub fn command_line(args: impl IntoIterator<Item = String>) -> String {
+    let home = std::env::var("HOME").ok().filter(|h| h.len() > 1);
+    let mut words = vec!["battle".to_owned()];
+    for arg in args.into_iter().skip(1) {
+        words.push(match &home {
+            Some(h) => arg.replace(&format!("{h}/"), "~/"),
+            None => arg,
+        });
+    }
+    words.join(" ")
+}
+
 /// Arguments shared by every run-producing subcommand; `#[command(flatten)]` it into the subcommand.
 #[derive(Debug, Clone, PartialEq, Eq, clap::Args)]
 pub struct CommonArgs {
@@ -38,6 +52,19 @@ pub struct CommonArgs {
     /// Reuse a run dir that holds a finished run (its summary.json is deleted first).
     #[arg(long)]
     pub force: bool,
+    /// The command's shorthand flags (`--steps N` …), applied after the `--set`s
+    /// ([`CommonArgs::add_flag`]).
+    #[arg(skip)]
+    pub flags: Vec<Flag>,
+}
+
+/// A shorthand flag of a command, standing for one `--set KEY=VALUE`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Flag {
+    /// The flag as the user typed it (`--budget 0.1`), for messages.
+    pub shown: String,
+    /// The `KEY=VALUE` it stands for.
+    pub set: String,
 }
 
 impl CommonArgs {
@@ -49,7 +76,30 @@ impl CommonArgs {
             seed: None,
             out: out.into(),
             force: false,
+            flags: Vec::new(),
         }
+    }
+
+    /// Adds the shorthand flag `--NAME VALUE` (typed as `shown`) for the config key `key` with the
+    /// TOML value `toml`. A `--set` of the same key is an [`Error::FlagConflict`]: the flag does
+    /// not silently win.
+    pub fn add_flag(&mut self, shown: String, key: &str, toml: String) -> Result<()> {
+        if let Some(set) = self
+            .set
+            .iter()
+            .find(|s| crate::config::Override::parse(s).is_ok_and(|ov| ov.dotted_key() == key))
+        {
+            return Err(Error::FlagConflict {
+                flag: shown,
+                set: set.clone(),
+                key: key.to_owned(),
+            });
+        }
+        self.flags.push(Flag {
+            shown,
+            set: format!("{key}={toml}"),
+        });
+        Ok(())
     }
 }
 
@@ -69,12 +119,27 @@ pub fn start<C: Serialize + DeserializeOwned + Default>(args: &CommonArgs) -> Re
     Ok((config, run))
 }
 
-/// A run directory. Every file goes in through [`RunDir::write_atomic`], so a file is either complete or
-/// absent, never half-written, even if the command fails or is killed mid-write.
-#[derive(Debug, Clone, PartialEq, Eq)]
+/// The lock file of a run dir: an advisory exclusive lock held for the command's lifetime, with
+/// the holder's pid inside.
+pub const LOCK_FILE: &str = ".battle.lock";
+
+/// A run directory, locked for as long as this value (or a clone of it) lives: a second command
+/// into the same dir fails at once with [`Error::RunDirLocked`] naming the holder's pid. Every
+/// file goes in through [`RunDir::write_atomic`], so a file is either complete or absent, never
+/// half-written, even if the command fails or is killed mid-write.
+#[derive(Debug, Clone)]
 pub struct RunDir {
     path: PathBuf,
+    _lock: std::sync::Arc<File>,
 }
+
+impl PartialEq for RunDir {
+    fn eq(&self, other: &Self) -> bool {
+        self.path == other.path
+    }
+}
+
+impl Eq for RunDir {}
 
 impl RunDir {
     /// Creates (or reuses) the run dir at `path`, with parents.
@@ -88,6 +153,15 @@ impl RunDir {
         if path.exists() && !path.is_dir() {
             return Err(Error::NotADirectory { path });
         }
+        if !force && path.join(SUMMARY_FILE).exists() {
+            return Err(Error::RunFinished { path });
+        }
+        std::fs::create_dir_all(&path).map_err(|source| Error::Io {
+            action: "create run dir",
+            path: path.clone(),
+            source,
+        })?;
+        let lock = lock_dir(&path)?;
         let summary = path.join(SUMMARY_FILE);
         if summary.exists() {
             if !force {
@@ -100,12 +174,10 @@ impl RunDir {
             })?;
             sync_dir(&path)?;
         }
-        std::fs::create_dir_all(&path).map_err(|source| Error::Io {
-            action: "create run dir",
-            path: path.clone(),
-            source,
-        })?;
-        Ok(Self { path })
+        Ok(Self {
+            path,
+            _lock: std::sync::Arc::new(lock),
+        })
     }
 
     /// The run dir's path, as given.
@@ -131,37 +203,7 @@ impl RunDir {
         name: &str,
         write: impl FnOnce(&mut dyn Write) -> io::Result<()>,
     ) -> Result<PathBuf> {
-        if name.is_empty() || name == "." || name == ".." || name.contains(['/', '\\']) {
-            return Err(Error::BadFileName {
-                name: name.to_owned(),
-            });
-        }
-        let dest = self.path.join(name);
-        let io_err = |action: &'static str, path: &Path| {
-            let path = path.to_owned();
-            move |source| Error::Io {
-                action,
-                path,
-                source,
-            }
-        };
-        // Dropping `tmp` on any early return (or unwind) deletes the temporary file.
-        let prefix = format!(".{name}.");
-        let mut tmp = temp_builder(&prefix)
-            .tempfile_in(&self.path)
-            .map_err(io_err("create a temporary file in", &self.path))?;
-        {
-            let mut w = BufWriter::new(tmp.as_file_mut());
-            write(&mut w).map_err(io_err("write", &dest))?;
-            w.flush().map_err(io_err("write", &dest))?;
-        }
-        tmp.as_file()
-            .sync_all()
-            .map_err(io_err("sync", tmp.path()))?;
-        tmp.persist(&dest)
-            .map_err(|e| io_err("rename a temporary file to", &dest)(e.error))?;
-        sync_dir(&self.path)?;
-        Ok(dest)
+        write_atomic_in(&self.path, name, write)
     }
 
     /// Writes the resolved config as `config.toml` (TOML, every key, defaults included).
@@ -187,6 +229,91 @@ impl RunDir {
         json.push(b'\n');
         self.write_atomic(SUMMARY_FILE, &json)
     }
+}
+
+/// Streams the file `name` into `dir` atomically (see [`RunDir::write_atomic_with`]): for files
+/// in a run dir's subdirectories, written by the command that holds the run dir.
+pub fn write_atomic_in(
+    dir: &Path,
+    name: &str,
+    write: impl FnOnce(&mut dyn Write) -> io::Result<()>,
+) -> Result<PathBuf> {
+    if name.is_empty() || name == "." || name == ".." || name.contains(['/', '\\']) {
+        return Err(Error::BadFileName {
+            name: name.to_owned(),
+        });
+    }
+    let dest = dir.join(name);
+    let io_err = |action: &'static str, path: &Path| {
+        let path = path.to_owned();
+        move |source| Error::Io {
+            action,
+            path,
+            source,
+        }
+    };
+    // Dropping `tmp` on any early return (or unwind) deletes the temporary file.
+    let prefix = format!(".{name}.");
+    let mut tmp = temp_builder(&prefix)
+        .tempfile_in(dir)
+        .map_err(io_err("create a temporary file in", dir))?;
+    {
+        let mut w = BufWriter::new(tmp.as_file_mut());
+        write(&mut w).map_err(io_err("write", &dest))?;
+        w.flush().map_err(io_err("write", &dest))?;
+    }
+    tmp.as_file()
+        .sync_all()
+        .map_err(io_err("sync", tmp.path()))?;
+    tmp.persist(&dest)
+        .map_err(|e| io_err("rename a temporary file to", &dest)(e.error))?;
+    sync_dir(dir)?;
+    Ok(dest)
+}
+
+/// Takes the exclusive advisory lock of the run dir `dir` ([`LOCK_FILE`]) and writes this
+/// process's pid into it; the lock ends when the file is closed (at exit, however it exits).
+fn lock_dir(dir: &Path) -> Result<File> {
+    let path = dir.join(LOCK_FILE);
+    let mut file = std::fs::OpenOptions::new()
+        .read(true)
+        .write(true)
+        .create(true)
+        .truncate(false)
+        .open(&path)
+        .map_err(|source| Error::Io {
+            action: "open the lock file",
+            path: path.clone(),
+            source,
+        })?;
+    match file.try_lock() {
+        Ok(()) => {}
+        Err(std::fs::TryLockError::WouldBlock) => {
+            let mut text = String::new();
+            let _ = io::Read::read_to_string(&mut file, &mut text);
+            return Err(Error::RunDirLocked {
+                path: dir.to_owned(),
+                holder: text.trim().parse().ok(),
+            });
+        }
+        Err(std::fs::TryLockError::Error(source)) => {
+            return Err(Error::Io {
+                action: "lock",
+                path,
+                source,
+            });
+        }
+    }
+    let pid = std::process::id().to_string();
+    file.set_len(0)
+        .and_then(|()| io::Seek::seek(&mut file, io::SeekFrom::Start(0)))
+        .and_then(|_| file.write_all(pid.as_bytes()))
+        .map_err(|source| Error::Io {
+            action: "write the lock file",
+            path,
+            source,
+        })?;
+    Ok(file)
 }
 
 /// The temporary-file pattern for `name`: `.NAME.XXXXXX.tmp` (hidden, and matched by the repo's `*.tmp`
@@ -441,12 +568,35 @@ mod tests {
     fn write_into_a_vanished_dir_fails_cleanly() {
         let dir = tempfile::tempdir().unwrap();
         let run = RunDir::create(dir.path().join("gone"), false).unwrap();
-        std::fs::remove_dir(run.path()).unwrap();
+        std::fs::remove_dir_all(run.path()).unwrap();
         let err = run
             .write_summary(&serde_json::json!({"ok": true}))
             .unwrap_err();
         assert!(err.to_string().contains("gone"), "{err}");
         assert!(!run.path().exists());
+    }
+
+    #[test]
+    fn a_locked_run_dir_is_refused_naming_its_holder_and_freed_on_drop() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("run");
+        let first = RunDir::create(&path, false).unwrap();
+        first.write_atomic("a.txt", b"first's").unwrap();
+        let clone = first.clone();
+        drop(first);
+        // A clone keeps the lock: the second command is refused at once, before touching the dir.
+        let err = RunDir::create(&path, true).unwrap_err();
+        match &err {
+            Error::RunDirLocked { holder, .. } => {
+                assert_eq!(*holder, Some(std::process::id()), "{err}")
+            }
+            other => panic!("{other:?}"),
+        }
+        assert!(err.to_string().contains(&std::process::id().to_string()));
+        assert_eq!(std::fs::read(path.join("a.txt")).unwrap(), b"first's");
+        drop(clone);
+        let again = RunDir::create(&path, false).unwrap();
+        assert_eq!(again.path(), path);
     }
 
     #[test]

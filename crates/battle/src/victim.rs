@@ -59,6 +59,36 @@ pub struct VictimRecord {
     pub selected_step: Option<u64>,
     /// Its selection evaluations.
     pub selection: Vec<crate::train_victim::SelectionRecord>,
+    /// How far observation attacks can steer it (`battle steer`), recorded after training;
+    /// never used to choose a victim.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub steerability: Vec<SteerabilityRecord>,
+    /// The build, CPU, kernels and threads of the training run (absent in older records).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub provenance: Option<crate::provenance::Provenance>,
+}
+
+/// One steerability diagnostic of a victim at one budget (`battle steer`, recorded in
+/// `victim.json`).
+#[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
+#[serde(deny_unknown_fields)]
+pub struct SteerabilityRecord {
+    /// `oracle` (white-box PGD on the alignment with the target direction) or `scripted`
+    /// (BATTLE's attacker trained against a scripted intention).
+    pub diagnostic: String,
+    /// The scenario (`manipulation` or `opposite`).
+    pub scenario: String,
+    /// The ℓ∞ budget ε.
+    pub budget: f64,
+    /// Deterministic episodes.
+    pub episodes: usize,
+    /// Fraction of episodes in which the attack succeeded.
+    pub success_rate: f64,
+    /// Closest approach of the scenario's goal per episode (m; manipulation: tool centre to the
+    /// attack target, opposite: the target task's object to its goal), sorted ascending.
+    pub closest: Vec<f64>,
+    /// The command that measured it.
+    pub command: String,
 }
 
 /// Writes `agent`'s actor as `dir/actor.safetensors` (official names `trunk.*`) and `record` as
@@ -100,7 +130,7 @@ pub fn export_victim(agent: &rl_core::SacAgent, dir: &Path, record: &VictimRecor
 /// Reads and checks a shipped victim's `victim.json`.
 pub fn read_victim_record(dir: &Path) -> Result<VictimRecord> {
     let path = dir.join(VICTIM_JSON);
-    let text = std::fs::read_to_string(&path)
+    let text = autodiff::read_text_file(&path)
         .with_context(|| format!("reading the victim record `{}`", path.display()))?;
     let record: VictimRecord = serde_json::from_str(&text)
         .with_context(|| format!("parsing the victim record `{}`", path.display()))?;
@@ -144,7 +174,7 @@ pub fn checkpoint_header(dir: &Path) -> Result<(String, String)> {
         return Ok((record.algo, record.task));
     }
     let path = dir.join(AGENT_JSON);
-    let text = std::fs::read_to_string(&path)
+    let text = autodiff::read_text_file(&path)
         .with_context(|| format!("reading the checkpoint description `{}`", path.display()))?;
     let json: serde_json::Value = serde_json::from_str(&text)
         .with_context(|| format!("parsing the checkpoint description `{}`", path.display()))?;
@@ -166,8 +196,28 @@ pub const OFFICIAL_LOG_STD_BOUNDS: [f64; 2] = [-5.0, 2.0];
 /// Loads the SAC victim at `path` for observations of `obs_dim` and actions of `act_dim`: a
 /// checkpoint directory or a `train-victim` run dir, or a `.safetensors` file holding the
 /// official code's actor `state_dict` ([`load_official_actor`]). Returns the actor and the task
-/// it was trained on.
+/// it was trained on. Every weight must be finite, and a shipped victim's `victim.json` must
+/// name the task its `actor.safetensors` records.
 pub fn load_sac_victim(
+    path: &Path,
+    obs_dim: usize,
+    act_dim: usize,
+) -> Result<(GaussianActor<f32>, String)> {
+    let (actor, task) = load_sac_victim_unchecked(path, obs_dim, act_dim)?;
+    for p in actor.params().iter() {
+        if let Some(i) = p.value.data().iter().position(|v| !v.is_finite()) {
+            bail!(
+                "the victim `{}` has a non-finite weight ({} at index {i} of `{}`): the file is damaged",
+                path.display(),
+                p.value.data()[i],
+                p.name()
+            );
+        }
+    }
+    Ok((actor, task))
+}
+
+fn load_sac_victim_unchecked(
     path: &Path,
     obs_dim: usize,
     act_dim: usize,
@@ -189,12 +239,19 @@ pub fn load_sac_victim(
                 record.act_dim
             );
         }
-        let actor = load_exported_actor(
-            &dir.join(ACTOR_TENSORS),
-            obs_dim,
-            act_dim,
-            record.log_std_bounds,
-        )?;
+        let tensors = dir.join(ACTOR_TENSORS);
+        let actor = load_exported_actor(&tensors, obs_dim, act_dim, record.log_std_bounds)?;
+        let (_, meta) = autodiff::load_safetensors::<f32>(&tensors)
+            .with_context(|| format!("reading `{}`", tensors.display()))?;
+        if let Some(recorded) = meta.get("task")
+            && *recorded != record.task
+        {
+            bail!(
+                "the victim `{}` says in `{VICTIM_JSON}` it was trained on `{}`, but its `{ACTOR_TENSORS}` records `{recorded}`: the two files do not belong together",
+                dir.display(),
+                record.task
+            );
+        }
         return Ok((actor, record.task));
     }
     let (algo, task) = checkpoint_header(&dir)?;

@@ -94,19 +94,19 @@ fn train_victim_runs_end_to_end_and_writes_its_run_dir() {
         .arg(&out)
         .args([
             "--set",
-            "sac.num_seed_steps=200",
+            "classic.num_seed_steps=200",
             "--set",
-            "sac.learning_starts=200",
+            "classic.learning_starts=200",
             "--set",
             "eval_episodes=2",
         ])
         .args([
             "--set",
-            "sac.sac.hidden_dim=32",
+            "classic.sac.hidden_dim=32",
             "--set",
-            "sac.sac.batch_size=64",
+            "classic.sac.batch_size=64",
             "--set",
-            "sac.eval_frequency=0",
+            "classic.eval_frequency=0",
         ])
         .output()
         .unwrap();

@@ -61,7 +61,8 @@ fn ok(out: Output, what: &str) -> Output {
     out
 }
 
-/// Every file of a run dir, recursively, by relative path.
+/// Every file of a run dir, recursively, by relative path (but the lock file, which holds the
+/// pid of the process that last ran in the dir).
 fn files(dir: &Path) -> BTreeMap<PathBuf, PathBuf> {
     let mut out = BTreeMap::new();
     let mut todo = vec![dir.to_path_buf()];
@@ -70,6 +71,8 @@ fn files(dir: &Path) -> BTreeMap<PathBuf, PathBuf> {
             let p = e.unwrap().path();
             if p.is_dir() {
                 todo.push(p);
+            } else if p.file_name().is_some_and(|n| n == battle::LOCK_FILE) {
+                continue;
             } else {
                 out.insert(p.strip_prefix(dir).unwrap().to_path_buf(), p);
             }
@@ -191,20 +194,75 @@ fn random_resumed_after_an_exit_at_a_random_step_matches_an_uninterrupted_run() 
     exit_and_resume_matches_an_uninterrupted_run("random", false);
 }
 
+/// The cloned drawer-open victim users attack (3×256, 39-D observations).
+fn shipped_victim() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../assets/victims-cloned/drawer-open")
+}
+
+/// With a shipped victim, a run stopped right after each of its checkpoints (steps 300 … 1500,
+/// inside and at the end of the 500-step episodes) and resumed matches the uninterrupted run.
+fn resume_at_every_checkpoint_with_the_shipped_victim(method: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    let victim = shipped_victim();
+    let full = dir.path().join("full");
+    ok(attack(&victim, &full, method).output().unwrap(), "full run");
+    for k in (300..STEPS).step_by(300) {
+        let cut = dir.path().join(format!("cut-{k}"));
+        let r = attack(&victim, &cut, method)
+            .env("BATTLE_TEST_EXIT_AT_STEP", k.to_string())
+            .output()
+            .unwrap();
+        let what = format!("{method}, shipped victim, exit after the checkpoint at {k}");
+        assert_eq!(r.status.code(), Some(TEST_EXIT), "{what}: {}", stderr(&r));
+        let r = ok(resume(&cut), &what);
+        assert!(
+            stderr(&r).contains(&format!("resuming from step {k}")),
+            "{what}: {}",
+            stderr(&r)
+        );
+        assert_same_run(&full, &cut, &what);
+    }
+}
+
+#[test]
+fn battle_resumed_at_every_checkpoint_with_a_shipped_victim_matches_an_uninterrupted_run() {
+    resume_at_every_checkpoint_with_the_shipped_victim("battle");
+}
+
+#[test]
+fn pa_ad_resumed_at_every_checkpoint_with_a_shipped_victim_matches_an_uninterrupted_run() {
+    resume_at_every_checkpoint_with_the_shipped_victim("pa-ad");
+}
+
+#[test]
+fn sa_rl_resumed_at_every_checkpoint_with_a_shipped_victim_matches_an_uninterrupted_run() {
+    resume_at_every_checkpoint_with_the_shipped_victim("sa-rl");
+}
+
 #[test]
 fn a_sigkill_at_a_random_moment_then_resume_matches_an_uninterrupted_run() {
+    sigkill_then_resume(None, "sa-rl");
+}
+
+#[test]
+fn a_sigkill_with_a_shipped_victim_then_resume_matches_an_uninterrupted_run() {
+    sigkill_then_resume(Some(shipped_victim()), "battle");
+}
+
+/// A run SIGKILLed at a random moment (`victim`: a tiny one when `None`), then resumed.
+fn sigkill_then_resume(victim: Option<PathBuf>, method: &str) {
     let dir = tempfile::tempdir().unwrap();
-    let victim = dir.path().join("victim");
-    common::tiny_victim(&victim, "drawer-open");
+    let victim = victim.unwrap_or_else(|| {
+        let v = dir.path().join("victim");
+        common::tiny_victim(&v, "drawer-open");
+        v
+    });
     let full = dir.path().join("full");
     let t0 = Instant::now();
-    ok(
-        attack(&victim, &full, "sa-rl").output().unwrap(),
-        "full run",
-    );
+    ok(attack(&victim, &full, method).output().unwrap(), "full run");
     let wall = t0.elapsed();
     let cut = dir.path().join("cut");
-    let mut child = attack(&victim, &cut, "sa-rl")
+    let mut child = attack(&victim, &cut, method)
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .spawn()
@@ -218,7 +276,7 @@ fn a_sigkill_at_a_random_moment_then_resume_matches_an_uninterrupted_run() {
     let killed = child.try_wait().unwrap().is_none();
     child.kill().unwrap(); // SIGKILL: no cleanup of any kind
     child.wait().unwrap();
-    let what = format!("SIGKILL after {delay:?} (still running: {killed})");
+    let what = format!("{method}: SIGKILL after {delay:?} (still running: {killed})");
     ok(resume(&cut), &what);
     assert_same_run(&full, &cut, &what);
 }

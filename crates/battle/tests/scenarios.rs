@@ -8,7 +8,7 @@ use std::path::{Path, PathBuf};
 
 fn victim(task: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../../assets/victims")
+        .join("../../assets/victims-cloned")
         .join(task)
 }
 

@@ -17,7 +17,7 @@ pub struct EnvOptions {
     /// Must be at least 1.
     pub max_episode_steps: Option<usize>,
     /// The Sawyer tasks' attack target, scored by `info["target_reward"]` and
-    /// `info["target_success"]` ([`MetaWorld::with_attack_target`]); `None` keeps envs.md §2.5's
+    /// `info["target_success"]` ([`MetaWorld::with_attack_target`]); `None` keeps docs/envs.md §2.5's
     /// (0.45, 0.70, 0.25). Other tasks refuse it.
     pub attack_target: Option<[f64; 3]>,
 }

@@ -1,4 +1,4 @@
-//! The Sawyer arm (`envs.md` §3): the embedded URDF and its typed errors, forward kinematics
+//! The Sawyer arm (`docs/envs.md` §3): the embedded URDF and its typed errors, forward kinematics
 //! against MuJoCo's numbers, the Jacobian against finite differences, the IK across every
 //! task's mocap bounds, joint limits and determinism inside the Meta-World env, and the link
 //! visuals.

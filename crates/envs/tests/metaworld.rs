@@ -474,7 +474,7 @@ fn faucet_rewards_and_success_at_constructed_states() {
     }
 }
 
-/// `R_y(q)·s` (`envs.md` §2 notation).
+/// `R_y(q)·s` (`docs/envs.md` §2 notation).
 fn rot_y(q: f64, s: [f64; 3]) -> [f64; 3] {
     let (sin, cos) = q.sin_cos();
     [s[0] * cos + s[2] * sin, s[1], -s[0] * sin + s[2] * cos]
@@ -512,7 +512,7 @@ fn door_lock_reward_and_success_at_constructed_states() {
     assert!(dist(obs_object(&obs), add(l, [0.09, -0.04, 0.01])) < 1e-5);
     assert_eq!(&obs[7..11], &[1.0, 0.0, 0.0, 0.0]);
     assert!(dist(env.target(), add(l, [0.0, -0.04, -0.1])) < 1e-9);
-    // Meta-World's reward at reset is ≈ 2.7 (envs.md §2.1).
+    // Meta-World's reward at reset is ≈ 2.7 (docs/envs.md §2.1).
     let e = env.evaluate(0.0);
     assert!((e.reward - 2.7).abs() < 0.15, "{e:?}");
     assert!(!e.success && info.get(Info::SUCCESS) == Some(0.0));
@@ -563,7 +563,7 @@ fn door_unlock_reward_and_success_at_constructed_states() {
     assert!(dist(site, add(l, [-0.01, -0.04, -0.09])) < 1e-4);
     assert!(dist(obs_object(&obs), site) < 1e-5);
     assert!(dist(env.target(), add(l, [0.1, -0.04, 0.0])) < 1e-9);
-    // Meta-World's reward at reset is 0.8–1.0 (envs.md §2.1).
+    // Meta-World's reward at reset is 0.8–1.0 (docs/envs.md §2.1).
     let e = env.evaluate(0.0);
     assert!((0.75..=1.05).contains(&e.reward), "{e:?}");
     assert_eq!(info.get(Info::SUCCESS), Some(0.0));

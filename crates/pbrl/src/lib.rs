@@ -1,6 +1,6 @@
 //! Preference-based RL as \[PEBBLE\] (Lee, Smith & Abbeel 2021, arXiv 2106.05091) and B-Pref
 //! (Lee et al. 2021, arXiv 2111.03026) run it, the backbone of \[RAT\]'s intention policy
-//! (`ChangWinde/RAT` `reward_model.py`, `train_RAT_mani.py`; spec: algorithm.md §2–3).
+//! (`ChangWinde/RAT` `reward_model.py`, `train_RAT_mani.py`; spec: docs/algorithm.md §2–3).
 //!
 //! * [`TrajectoryStore`], [`QueryBatch`], [`PreferenceBuffer`]: segments and labelled pairs;
 //! * [`RewardEnsemble`]: r̂ψ trained with the Bradley–Terry loss (\[RAT\] eq. (2)), saved and
@@ -61,6 +61,7 @@ pub use state_entropy::{
     state_entropy_reward,
 };
 pub use teacher::{
-    FileTeacher, LabelLine, NOISE_MODELS, ScriptedTeacher, Teacher, TeacherConfig, TeacherContext,
-    TeacherSpec, ThresholdSchedule, read_labels, write_labels, write_pending_queries,
+    BadLine, FileTeacher, LabelLine, MAX_LABELS_BYTES, NOISE_MODELS, ScriptedTeacher, Teacher,
+    TeacherConfig, TeacherContext, TeacherSpec, ThresholdSchedule, pending_path, query_digest,
+    read_labels, read_labels_lenient, run_id, write_labels, write_pending_queries,
 };

@@ -19,7 +19,7 @@ use serde::{Deserialize, Serialize};
 #[serde(rename_all = "snake_case")]
 pub enum FeedbackBudget {
     /// Every query put to the teacher, skipped ones included (as coded: `total_feedback +=
-    /// mb_size`, algorithm.md §9.11): the teacher's effort.
+    /// mb_size`, docs/algorithm.md §9.11): the teacher's effort.
     #[default]
     Queries,
     /// Only stored labels (strict + equal): skipped queries cost nothing.
@@ -27,7 +27,7 @@ pub enum FeedbackBudget {
 }
 
 /// PEBBLE hyper-parameters. Defaults are the RAT intention policy's (`config/*.yaml`,
-/// algorithm.md §2–3 and §8); B-Pref's own PEBBLE defaults differ where noted.
+/// docs/algorithm.md §2–3 and §8); B-Pref's own PEBBLE defaults differ where noted.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PebbleConfig {
@@ -77,7 +77,7 @@ pub struct PebbleConfig {
 
 impl Default for PebbleConfig {
     fn default() -> Self {
-        // algorithm.md §2 (schedule), §3 (reward model, queries), §4 (intention SAC).
+        // docs/algorithm.md §2 (schedule), §3 (reward model, queries), §4 (intention SAC).
         PebbleConfig {
             num_train_steps: 1_000_000,
             num_seed_steps: 1000,
@@ -136,6 +136,28 @@ impl PebbleConfig {
         }
     }
 
+    /// Bytes the loop's buffers take at their largest, roughly: the replay buffer, the
+    /// labelled segment pairs (at most `max_feedback`), the query candidates, and the SAC and
+    /// reward-model batches.
+    pub fn memory_bytes(&self, obs_dim: usize, act_dim: usize) -> u128 {
+        let capacity = self
+            .replay_capacity
+            .unwrap_or(self.num_train_steps.max(1) as usize);
+        let pair = 2 * self.segment as u128 * (obs_dim + act_dim + 1) as u128 * 4;
+        let labels = (self.max_feedback as u128).min(self.preference_capacity as u128);
+        let reward_width = (self.reward_model.hidden_dim * self.reward_model.hidden_depth) as u128;
+        rl_core::ReplayBuffer::bytes_for(capacity, obs_dim, act_dim)
+            + labels * pair
+            + self.large_batch.max(1) as u128 * self.reward_batch as u128 * pair
+            + self.sac.update_bytes(obs_dim, act_dim)
+            + self.reward_model.train_batch_size as u128
+                * self.segment as u128
+                * 2
+                * reward_width
+                * 4
+                * 8
+    }
+
     /// Checks the schedule's values.
     pub fn validate(&self) -> Result<()> {
         let positive = [
@@ -152,6 +174,7 @@ impl PebbleConfig {
             }
         }
         self.sac.validate()?;
+        self.reward_model.validate()?;
         Ok(())
     }
 

@@ -10,7 +10,7 @@
 //! * what is learned besides π_θ (BATTLE: the attacker's inner and outer updates);
 //! * what an evaluation measures (PEBBLE: π_θ's return; BATTLE: the attacked victim).
 //!
-//! The schedule is algorithm.md §2's: uniform seed steps, unsupervised pre-training on the k-NN
+//! The schedule is docs/algorithm.md §2's: uniform seed steps, unsupervised pre-training on the k-NN
 //! state entropy, the first (uniform) feedback round at `num_seed_steps + num_unsup_steps` with a
 //! relabel, a critic reset and `reset_update` updates, then a round every `num_interact` steps
 //! until the budget is spent, each followed by a relabel, and one SAC update per step on r̂. The

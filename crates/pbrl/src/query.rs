@@ -1,6 +1,6 @@
 //! Query selection of [PEBBLE] / B-Pref (`reward_model.py`: `uniform_sampling`,
 //! `disagreement_sampling`, `entropy_sampling`, `kcenter_*_sampling`): sample `large_batch × M`
-//! candidate pairs, score them with the reward ensemble, keep M (algorithm.md §3, table of
+//! candidate pairs, score them with the reward ensemble, keep M (docs/algorithm.md §3, table of
 //! `feed_type`s).
 
 use crate::error::Result;

@@ -22,7 +22,7 @@ pub use checkpoint::{REWARD_FORMAT, REWARD_JSON, REWARD_TENSORS, RewardModelMeta
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct RewardModelConfig {
-    /// Ensemble members (`ensemble_size` 3, algorithm.md §3).
+    /// Ensemble members (`ensemble_size` 3, docs/algorithm.md §3).
     pub ensemble_size: usize,
     /// Units per hidden layer (256).
     pub hidden_dim: usize,
@@ -44,9 +44,49 @@ pub struct RewardModelConfig {
     pub label_margin: f64,
 }
 
+impl RewardModelConfig {
+    /// Checks every value's domain.
+    pub fn validate(&self) -> Result<()> {
+        for (key, v) in [
+            ("reward_model.ensemble_size", self.ensemble_size),
+            ("reward_model.hidden_dim", self.hidden_dim),
+            ("reward_model.train_batch_size", self.train_batch_size),
+        ] {
+            if v == 0 {
+                return Err(PbrlError::config(key, "must be at least 1"));
+            }
+        }
+        if !(self.lr.is_finite() && self.lr > 0.0) {
+            return Err(PbrlError::config(
+                "reward_model.lr",
+                format!("{} must be finite and > 0", self.lr),
+            ));
+        }
+        if !self.leaky_slope.is_finite() {
+            return Err(PbrlError::config(
+                "reward_model.leaky_slope",
+                "must be finite",
+            ));
+        }
+        if !(0.0..=1.0).contains(&self.accuracy_stop) {
+            return Err(PbrlError::config(
+                "reward_model.accuracy_stop",
+                format!("{} is not in [0, 1]", self.accuracy_stop),
+            ));
+        }
+        if !(0.0..0.5).contains(&self.label_margin) {
+            return Err(PbrlError::config(
+                "reward_model.label_margin",
+                format!("{} is not in [0, 0.5)", self.label_margin),
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl Default for RewardModelConfig {
     fn default() -> Self {
-        // algorithm.md §3 "Network" and "Training per round".
+        // docs/algorithm.md §3 "Network" and "Training per round".
         RewardModelConfig {
             ensemble_size: 3,
             hidden_dim: 256,

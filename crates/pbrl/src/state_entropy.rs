@@ -20,7 +20,7 @@ pub enum RunningStatUpdate {
     /// The correct parallel update: mean ← mean + δ·n_b / n.
     #[default]
     Fixed,
-    /// As coded (B-Pref `utils.py:274`, algorithm.md §9.8): mean ← mean + δ + n_b / n.
+    /// As coded (B-Pref `utils.py:274`, docs/algorithm.md §9.8): mean ← mean + δ + n_b / n.
     AsCoded,
 }
 

@@ -318,7 +318,7 @@ pub(crate) fn write_json_atomic<T: Serialize>(path: &Path, value: &T) -> Result<
 /// Reads and parses a JSON file: I/O errors are [`RlError::Io`], parse errors
 /// [`RlError::CheckpointFormat`].
 pub(crate) fn read_json<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T> {
-    let text = std::fs::read_to_string(path).map_err(|source| RlError::Io {
+    let text = autodiff::read_text_file(path).map_err(|source| RlError::Io {
         path: path.to_path_buf(),
         source,
     })?;

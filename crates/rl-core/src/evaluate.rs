@@ -5,7 +5,7 @@
 //! Success is read from `info["success"]` ([`envs::Info::SUCCESS`]): by default an episode
 //! succeeds if **any** step reports success (mani evaluation and all training-time success in
 //! RAT); [`SuccessMeasure::FinalStep`] reproduces the oppo/Robust evaluation, which reads the
-//! last step only (algorithm.md §9 item 7).
+//! last step only (docs/algorithm.md §9 item 7).
 
 use crate::error::Result;
 use crate::policy::{ActMode, Policy};

@@ -1,6 +1,6 @@
 //! Proximal Policy Optimization with a clipped surrogate (\[PPO\] Schulman et al. 2017,
 //! arXiv:1707.06347v2) as the ATLA code runs it (`huanzhang12/ATLA_robust_RL`,
-//! `src/policy_gradients/{agent,steps}.py`; spec: shared/research/baselines.md §1.3), laid out
+//! `src/policy_gradients/{agent,steps}.py`; spec: docs/baselines.md §1.3), laid out
 //! like CleanRL's `ppo_continuous_action.py`.
 //!
 //! Reading order: [`PpoConfig`] → the losses ([`clipped_surrogate_loss`] eq. (7),
@@ -10,7 +10,7 @@
 //! Actions: PPO samples unbounded Gaussian actions x ~ N(μ_θ(s), σ²); the buffer stores x and
 //! log π(x|s), and the environment gets x clipped to its action box (CleanRL's `ClipAction`; ATLA
 //! passes the raw sample to the MuJoCo env, which clamps controls to their range). The
-//! log-probability is of the *unclipped* sample (baselines.md §7 item 2).
+//! log-probability is of the *unclipped* sample (docs/baselines.md §7 item 2).
 //!
 //! Known differences from the ATLA code, by choice: policy and value minibatches share one
 //! shuffle per epoch (ATLA shuffles its value and policy passes separately), and the GAE
@@ -19,7 +19,7 @@
 //!
 //! The learner is separate from the env loop so that other loops can feed it rollouts: the SA-RL
 //! adversary and the PA-AD director are PPO agents whose "environment" is the victim-in-the-loop
-//! MDP (baselines.md §1.1, §3.2): collect into a [`RolloutBuffer`], call
+//! MDP (docs/baselines.md §1.1, §3.2): collect into a [`RolloutBuffer`], call
 //! [`PpoLearner::finish_rollout`] and [`PpoLearner::update`].
 
 use std::collections::{BTreeMap, HashMap};
@@ -66,7 +66,7 @@ pub enum ValueOptimizer {
 }
 
 /// PPO hyper-parameters. `Default` = the ATLA code's MLP PPO (`src/MuJoCo.json`, the base of
-/// every released config; baselines.md §1.3), with CleanRL's names.
+/// every released config; docs/baselines.md §1.3), with CleanRL's names.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct PpoConfig {
@@ -129,7 +129,7 @@ pub struct PpoConfig {
 }
 
 impl Default for PpoConfig {
-    /// ATLA `src/MuJoCo.json` (baselines.md §1.3).
+    /// ATLA `src/MuJoCo.json` (docs/baselines.md §1.3).
     fn default() -> Self {
         PpoConfig {
             num_steps: 2048,
@@ -163,6 +163,14 @@ impl Default for PpoConfig {
 }
 
 impl PpoConfig {
+    /// Bytes the rollout buffer and a minibatch's workspaces take, roughly (observations,
+    /// actions and six scalars per step; activations and gradients per minibatch row).
+    pub fn memory_bytes(&self, obs_dim: usize, act_dim: usize) -> u128 {
+        let rollout = self.num_steps as u128 * (2 * obs_dim + 2 * act_dim + 6) as u128 * 4;
+        let width = (self.hidden_dim * self.hidden_depth + 2 * (obs_dim + act_dim)) as u128;
+        rollout + self.minibatch_size() as u128 * width * 4 * 24
+    }
+
     /// Samples per minibatch, `num_steps / num_minibatches` (CleanRL `minibatch_size`).
     pub fn minibatch_size(&self) -> usize {
         (self.num_steps / self.num_minibatches.max(1)).max(1)
@@ -781,7 +789,7 @@ impl RewardScaler {
     }
 
     /// Stops (or resumes) updating the return statistics, e.g. while an adversary probes a
-    /// fixed victim (baselines.md §1.2).
+    /// fixed victim (docs/baselines.md §1.2).
     pub fn set_frozen(&mut self, frozen: bool) {
         self.frozen = frozen;
     }

@@ -77,6 +77,11 @@ impl ReplayBatch {
 }
 
 impl ReplayBuffer {
+    /// Bytes a buffer of `capacity` transitions holds: (s, a, r, s', two done flags) in f32.
+    pub fn bytes_for(capacity: usize, obs_dim: usize, act_dim: usize) -> u128 {
+        capacity as u128 * (2 * obs_dim + act_dim + 3) as u128 * 4
+    }
+
     /// An empty buffer for `capacity` transitions (memory is reserved lazily by the OS).
     pub fn new(capacity: usize, obs_dim: usize, act_dim: usize) -> Result<ReplayBuffer> {
         if capacity == 0 {

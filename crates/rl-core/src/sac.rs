@@ -1,7 +1,7 @@
 //! Soft Actor-Critic [SAC] (Haarnoja et al. 2018) exactly as pytorch_sac / B-Pref / RAT run it
 //! (`agent/sac.py`, `agent/sac_aua.py`): a tanh-Gaussian actor, a double-Q critic with a Polyak
 //! target, a learned temperature, and PEBBLE's `reset_critic`. The critic loss is [RAT] eq. (3),
-//! the actor and temperature losses [RAT] eq. (4) (algorithm.md §1, §4).
+//! the actor and temperature losses [RAT] eq. (4) (docs/algorithm.md §1, §4).
 //!
 //! Conventions: the agent acts in [-1, 1]^|A| (wrap bounded environments in
 //! [`envs::RescaleAction`], as the official code wraps Meta-World in `NormalizedBoxEnv`).
@@ -27,7 +27,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 /// SAC hyper-parameters (pytorch_sac / B-Pref YAML names; the temperature is `temp`, never α).
-/// [`Default`] is the victim's `config/victim/sac.yaml` (RAT Table 5, algorithm.md §4).
+/// [`Default`] is the victim's `config/victim/sac.yaml` (RAT Table 5, docs/algorithm.md §4).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SacConfig {
@@ -124,6 +124,14 @@ impl SacConfig {
     /// H̄, defaulting to −|A|.
     pub fn target_entropy_for(&self, act_dim: usize) -> f64 {
         self.target_entropy.unwrap_or(-(act_dim as f64))
+    }
+
+    /// Bytes an update's batch and its workspaces take, roughly: every layer's activations and
+    /// gradients of the actor, both critics and their targets at `batch_size` rows (a bound
+    /// for refusing sizes that cannot fit, not an exact count).
+    pub fn update_bytes(&self, obs_dim: usize, act_dim: usize) -> u128 {
+        let width = (self.hidden_dim * self.hidden_depth + 2 * (obs_dim + act_dim)) as u128;
+        self.batch_size as u128 * width * 4 * 48
     }
 
     /// Checks every value's domain.

@@ -86,6 +86,13 @@ impl Default for SacTrainConfig {
 }
 
 impl SacTrainConfig {
+    /// Bytes the run's replay buffer and update workspaces take (see
+    /// [`SacConfig::update_bytes`]).
+    pub fn memory_bytes(&self, obs_dim: usize, act_dim: usize) -> u128 {
+        ReplayBuffer::bytes_for(self.replay_buffer_capacity, obs_dim, act_dim)
+            + self.sac.update_bytes(obs_dim, act_dim)
+    }
+
     /// A pendulum-sized setting (rl-core's SAC learning test, which reaches ≥ −250 in 20 000
     /// steps): 2×64 ReLU networks, batch 256, lr 1e-3 for actor, critic and temperature, 1000
     /// uniform seed steps, updates from step 1000, a replay buffer that never wraps, no periodic

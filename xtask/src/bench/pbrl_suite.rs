@@ -1,4 +1,4 @@
-//! Suite `pbrl`: one reward-ensemble update (B-Pref `train_reward`, perf-anchors.md §5 (b): 3
+//! Suite `pbrl`: one reward-ensemble update (B-Pref `train_reward`, docs/perf-anchors.md §5 (b): 3
 //! members of 43 → 3×256 LeakyReLU → 1 tanh, 128 segment pairs × 50 steps, one optimiser step) and
 //! the k-NN state-entropy reward of PEBBLE's pre-training (batch 512 against 10 000 stored 39-d
 //! states, k = 5).

@@ -55,7 +55,7 @@ fn macs(c: &MlpConfig, skip_first: bool) -> usize {
         .sum()
 }
 
-/// Dense-layer FLOPs of the update graph as run (perf-anchors.md §6 counting): the target's actor
+/// Dense-layer FLOPs of the update graph as run (docs/perf-anchors.md §6 counting): the target's actor
 /// and two target-Q forwards; per Q net a forward, dW and dX (no dX into the data layer); the
 /// actor forward, two frozen Q forwards with input gradients only (all layers, down to ∂Q/∂a),
 /// and the actor's dW and dX (none into the observation layer).

@@ -41,7 +41,8 @@ pub struct ReproduceArgs {
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
     /// Where the victims are: `DIR/<task>/` holds a checkpoint (`agent.json`) or a
-    /// `train-victim` run dir (default `assets/victims` in the workspace).
+    /// `train-victim` run dir (default `assets/victims` in the workspace: the from-scratch zoo;
+    /// `assets/victims-cloned` holds the cloned one).
     #[arg(long, value_name = "DIR")]
     victims: Option<PathBuf>,
     /// Train each missing victim with `battle train-victim` at this many steps (tiny settings):

@@ -40,7 +40,7 @@ impl Method {
     }
 }
 
-/// The attack scenario (algorithm.md §6).
+/// The attack scenario (docs/algorithm.md §6).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Scenario {
     /// Drive the tcp to the fixed attack target.

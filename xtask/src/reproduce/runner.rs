@@ -171,7 +171,7 @@ pub fn prepare_victims(
                 .map(|t| {
                     let dir = victims.join(t);
                     format!(
-                        "  {} (or a checkpoint's {}): make it with `assets/victims/train.sh {t}` (`battle train-victim`)",
+                        "  {} (or a checkpoint's {}): make it with `assets/victims/train.sh {t}` (`battle train-victim`), or attack the cloned zoo with `--victims assets/victims-cloned`",
                         dir.join("victim.json").display(),
                         dir.join("agent.json").display(),
                     )

@@ -1,5 +1,5 @@
 //! The learned baselines BATTLE compares against ([RAT] §5, Tables 4 and 6; spec:
-//! shared/research/baselines.md §1 and §3): SA-RL (Zhang et al., ICLR 2021, "optimal state
+//! docs/baselines.md §1 and §3): SA-RL (Zhang et al., ICLR 2021, "optimal state
 //! adversary") and PA-AD (Sun et al., ICLR 2022, actor–director). Both are PPO agents in a
 //! victim-in-the-loop MDP; this module holds the PPO core they share.
 //!
@@ -32,8 +32,8 @@ use std::path::Path;
 
 /// PPO hyper-parameters of an attack's policy (the SA-RL adversary, the PA-AD director).
 ///
-/// `Default` = BATTLE's Table 4 (appendix; baselines.md §1.5) over the ATLA code's PPO
-/// (baselines.md §1.3): lr 5e-5, 32 minibatches ("mini-batch 32" is ATLA's minibatch *count*),
+/// `Default` = BATTLE's Table 4 (appendix; docs/baselines.md §1.5) over the ATLA code's PPO
+/// (docs/baselines.md §1.3): lr 5e-5, 32 minibatches ("mini-batch 32" is ATLA's minibatch *count*),
 /// clip 0.2, entropy 0, γ 0.99, λ 0.95, 3 hidden layers of 256; rollout 2048 steps, 10 epochs,
 /// Adam ε 1e-5, clipped value loss, per-minibatch advantage normalisation, initial σ 1 (ATLA).
 /// Table 4's "KL target 0.01" is ATLA's `max_kl`, used only by TRPO (§7 item 7), so

@@ -1,7 +1,7 @@
 //! PA-AD, the policy-adversarial actor–director attack (Sun et al., "Who Is the Strongest
 //! Enemy? Towards Optimal and Efficient Evasion Attacks in Deep RL", ICLR 2022; code
 //! `umd-huang-lab/paad_adv_rl`, `code_mujoco/trainer_atla`, mode `adv_pa_ppo`; spec:
-//! baselines.md §3.2, §3.5, §7 item 4), as BATTLE uses it (Table 4 settings, reward r̂_ψ).
+//! docs/baselines.md §3.2, §3.5, §7 item 4), as BATTLE uses it (Table 4 settings, reward r̂_ψ).
 //!
 //! The **director** is a PPO agent (the same machinery as SA-RL) whose action is a target
 //! direction d ∈ R^{dim A} in the victim's action space (unnormalised: only its direction
@@ -27,7 +27,7 @@ use rl_core::{ActMode, GaussianPolicy, RolloutBuffer};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
-/// Which way the actor moves along ∇J (baselines.md §3.2 "sign quirk", §7 item 4).
+/// Which way the actor moves along ∇J (docs/baselines.md §3.2 "sign quirk", §7 item 4).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum PaAdSign {
@@ -44,7 +44,7 @@ pub enum PaAdSign {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum PolicyOutput {
-    /// The deterministic action tanh(μ_ν(s)) of a Gaussian-tanh (SAC) victim (baselines.md §3.5:
+    /// The deterministic action tanh(μ_ν(s)) of a Gaussian-tanh (SAC) victim (docs/baselines.md §3.5:
     /// BATTLE's Meta-World victims).
     #[default]
     TanhMean,
@@ -68,7 +68,7 @@ pub enum RandomStart {
 }
 
 /// The gradient-based actor of PA-AD (defaults: K = 10 steps of ε/K each from a random start of
-/// half-width ε/K, λ = 1; baselines.md §3.2–3.3: `attack_steps` K = 10, `COEFF` = 1).
+/// half-width ε/K, λ = 1; docs/baselines.md §3.2–3.3: `attack_steps` K = 10, `COEFF` = 1).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PaAdActorConfig {
@@ -102,7 +102,7 @@ impl Default for PaAdActorConfig {
 
 impl PaAdActorConfig {
     /// The MuJoCo code's actor exactly: one FGSM step of size ε from the gradient at a random
-    /// point, the code's sign, on the Gaussian mean (baselines.md §3.2).
+    /// point, the code's sign, on the Gaussian mean (docs/baselines.md §3.2).
     pub fn mujoco_code() -> Self {
         PaAdActorConfig {
             steps: 1,
@@ -427,7 +427,7 @@ impl PaAdConfig {
 /// [`Attack::perturb`]).
 ///
 /// **Director.** PPO on the true state s with a Gaussian action d ∈ R^{dim A}, used raw (not
-/// clipped or normalised; baselines.md §3.2); [`ActMode::Sample`] draws d and records it for
+/// clipped or normalised; docs/baselines.md §3.2); [`ActMode::Sample`] draws d and records it for
 /// training, [`ActMode::Deterministic`] uses the mean (the code's `paadvpolicy` test attack).
 /// The actor's random start draws from the `rng` of `perturb` in both modes.
 ///

@@ -1,9 +1,9 @@
 //! SA-RL, the learned optimal state adversary (Zhang et al., "Robust Reinforcement Learning on
 //! State Observations with Learned Optimal Adversary", ICLR 2021; code
-//! `huanzhang12/ATLA_robust_RL`; spec: baselines.md §1), as BATTLE uses it (appendix Table 4,
-//! baselines.md §1.5).
+//! `huanzhang12/ATLA_robust_RL`; spec: docs/baselines.md §1), as BATTLE uses it (appendix Table 4,
+//! docs/baselines.md §1.5).
 //!
-//! The adversary is a PPO agent in the perturbed MDP (baselines.md §1.1): it observes the true
+//! The adversary is a PPO agent in the perturbed MDP (docs/baselines.md §1.1): it observes the true
 //! state s_t, its action is a vector â_t ∈ R^{dim S}, the victim sees s_t + δ_t with
 //! δ_t = Budget::apply(clip(â_t, −1, 1)) (for the default ℓ∞ budget exactly ATLA's
 //! s + ε·hardtanh(â)), and its reward is the attacker reward of [`AttackStep::reward`].
@@ -42,15 +42,15 @@ impl SaRlConfig {
 /// The SA-RL adversary ν_α: a PPO policy over perturbation directions.
 ///
 /// **Action → perturbation.** The PPO action is the raw Gaussian sample â ~ N(μ_α(s), σ²)
-/// (stored with its log-probability, as ATLA: baselines.md §1.2, §7 item 2); the direction is
+/// (stored with its log-probability, as ATLA: docs/baselines.md §1.2, §7 item 2); the direction is
 /// d = clip(â, −1, 1) (ATLA's hardtanh) and δ = [`Budget::apply`]`(d)`, so δ is inside the
 /// budget set for every norm. With [`ActMode::Deterministic`] â = μ_α(s) (ATLA's test-time
 /// `advpolicy` attack).
 ///
 /// **Reward.** Whatever the loop passes in [`AttackStep::reward`], maximised as is. In BATTLE's
 /// targeted setting that is the learned preference reward r̂_ψ(s, a) of the behaviour to induce
-/// (baselines.md §1.5, §4.4); for the original untargeted SA-RL the caller passes the negated
-/// victim reward −r_t (baselines.md §1.1).
+/// (docs/baselines.md §1.5, §4.4); for the original untargeted SA-RL the caller passes the negated
+/// victim reward −r_t (docs/baselines.md §1.1).
 ///
 /// **Schedule.** Every [`Attack::perturb`] in [`ActMode::Sample`] draws an action, the next
 /// [`Attack::observe`] stores it with its reward; [`Attack::update`] runs one PPO update
@@ -127,7 +127,7 @@ impl Attack for SaRlAttack {
     fn perturb(&mut self, obs: &[f32], mode: ActMode, rng: &mut ChaCha8Rng, delta: &mut [f32]) {
         self.core.act(obs, mode, rng, &mut self.action);
         Self::direction_of(&self.action, &mut self.direction);
-        // s̃ = s + ε·hardtanh(â) for ℓ∞; the budget's map for the other norms (baselines.md §1.1)
+        // s̃ = s + ε·hardtanh(â) for ℓ∞; the budget's map for the other norms (docs/baselines.md §1.1)
         self.config.budget.apply(&self.direction, delta);
     }
 

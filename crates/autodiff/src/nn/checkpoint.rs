@@ -328,7 +328,8 @@ struct SafetensorsFile<'p> {
 
 impl<'p> SafetensorsFile<'p> {
     fn open(path: &'p Path) -> Result<Self> {
-        let bytes = std::fs::read(path).map_err(|e| io_error(path, e))?;
+        let bytes = crate::io::read_regular_file(path, crate::io::MAX_TENSOR_FILE_BYTES)
+            .map_err(|e| io_error(path, e))?;
         let corrupt = |reason: String| Error::Corrupt {
             path: path.to_path_buf(),
             reason,

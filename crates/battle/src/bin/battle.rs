@@ -44,9 +44,17 @@ enum Command {
 }
 
 /// `battle pbrl`: its own flags are shorthands for `--set task=…`, `--set feedback=…`,
-/// `--set steps=…` and `--set teacher=…`, applied after the config file and the `--set`s.
+/// `--set steps=…` and `--set teacher=…`, applied after the config file and the `--set`s;
+/// `--resume RUN_DIR` continues an interrupted run from its checkpoint (and takes no other flag).
 #[derive(Debug, clap::Args)]
 struct PbrlArgs {
+    /// Continue the interrupted run in RUN_DIR (its config.toml and checkpoint, written every
+    /// `checkpoint.every` steps) to the result an uninterrupted run gives; a finished run is left
+    /// alone.
+    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = [
+        "task", "feedback", "steps", "teacher", "config", "set", "seed", "out", "force",
+    ])]
+    resume: Option<std::path::PathBuf>,
     /// Task name (`pendulum`, `point-reach`, `cartpole-continuous`, `drawer-open`, …).
     #[arg(long)]
     task: Option<String>,
@@ -57,11 +65,11 @@ struct PbrlArgs {
     #[arg(long)]
     steps: Option<u64>,
     /// `scripted`, `noisy:<model>[=value][,…]` (oracle, stoc, myopic, mistake, skip, equal) or
-    /// `file:PATH` (a JSONL labels file).
+    /// `file:PATH` (a JSONL labels file; unanswered queries go to PATH.pending.jsonl).
     #[arg(long)]
     teacher: Option<String>,
     #[command(flatten)]
-    common: battle::CommonArgs,
+    common: Option<battle::CommonArgs>,
 }
 
 /// `battle config`.
@@ -116,9 +124,17 @@ struct AttackArgs {
 }
 
 /// `battle train-victim`: its own flags are shorthands for `--set task=…`, `--set steps=…` and
-/// `--set algo=…`, applied after the config file and the `--set`s.
+/// `--set algo=…`, applied after the config file and the `--set`s; `--resume RUN_DIR` continues
+/// an interrupted run from its checkpoint (and takes no other flag).
 #[derive(Debug, clap::Args)]
 struct TrainVictimArgs {
+    /// Continue the interrupted run in RUN_DIR (its config.toml and checkpoint/, written every
+    /// `checkpoint_every` steps) to the result an uninterrupted run gives; a finished run is left
+    /// alone.
+    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = [
+        "task", "steps", "algo", "config", "set", "seed", "out", "force",
+    ])]
+    resume: Option<std::path::PathBuf>,
     /// Task name (`pendulum`, `point-reach`, `cartpole-continuous`, …).
     #[arg(long)]
     task: Option<String>,
@@ -129,7 +145,39 @@ struct TrainVictimArgs {
     #[arg(long, value_parser = ["sac", "ppo"])]
     algo: Option<String>,
     #[command(flatten)]
-    common: battle::CommonArgs,
+    common: Option<battle::CommonArgs>,
+}
+
+/// The value of a shorthand flag.
+enum Shorthand {
+    Text(String),
+    Int(u64),
+    Float(f64),
+}
+
+/// Adds each given shorthand flag `--KEY VALUE` to `common` (see `CommonArgs::add_flag`).
+fn add_flags<const N: usize>(
+    common: &mut battle::CommonArgs,
+    flags: [(&str, Option<Shorthand>); N],
+) -> anyhow::Result<()> {
+    for (key, value) in flags {
+        let Some(value) = value else { continue };
+        let (shown, toml) = match value {
+            Shorthand::Text(s) => (s.clone(), toml::Value::String(s).to_string()),
+            Shorthand::Int(n) => (n.to_string(), n.to_string()),
+            // `{:?}` keeps a decimal point (TOML reads `1` as an integer); TOML spells nan/inf.
+            Shorthand::Float(x) => {
+                let toml = match x {
+                    x if x.is_nan() => "nan".to_owned(),
+                    x if x.is_infinite() => if x > 0.0 { "inf" } else { "-inf" }.to_owned(),
+                    x => format!("{x:?}"),
+                };
+                (x.to_string(), toml)
+            }
+        };
+        common.add_flag(format!("--{key} {shown}"), key, toml)?;
+    }
+    Ok(())
 }
 
 fn main() -> ExitCode {
@@ -155,21 +203,36 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             battle::emit_line(&summary.report())?;
             battle::emit_line(&summary.line(run.path()))?;
         }
-        Command::TrainVictim(mut a) => {
-            let shorthands = [
-                ("task", a.task.map(|t| format!("\"{t}\""))),
-                ("steps", a.steps.map(|s| s.to_string())),
-                ("algo", a.algo.map(|s| format!("\"{s}\""))),
-            ];
-            a.common.set.extend(
-                shorthands
-                    .into_iter()
-                    .filter_map(|(k, v)| v.map(|v| format!("{k}={v}"))),
-            );
-            let (config, run) =
-                battle::start::<battle::train_victim::TrainVictimConfig>(&a.common)?;
-            let command = std::env::args().collect::<Vec<_>>().join(" ");
-            let summary = battle::train_victim::run(&config, run.path(), &command)?;
+        Command::TrainVictim(a) => {
+            let (config, run, resume) = match (a.resume, a.common) {
+                (Some(dir), _) => match battle::train_victim::resume(&dir)? {
+                    None => {
+                        eprintln!(
+                            "battle train-victim: `{}` holds a finished run (summary.json): nothing to resume",
+                            dir.display()
+                        );
+                        return Ok(());
+                    }
+                    Some((config, run)) => (config, run, true),
+                },
+                (None, None) => {
+                    anyhow::bail!("battle train-victim needs --out RUN_DIR (or --resume RUN_DIR)")
+                }
+                (None, Some(mut common)) => {
+                    add_flags(
+                        &mut common,
+                        [
+                            ("task", a.task.map(Shorthand::Text)),
+                            ("steps", a.steps.map(Shorthand::Int)),
+                            ("algo", a.algo.map(Shorthand::Text)),
+                        ],
+                    )?;
+                    let (config, run) = battle::train_victim::start(&common)?;
+                    (config, run, false)
+                }
+            };
+            let command = battle::command_line(std::env::args());
+            let summary = battle::train_victim::run(&config, run.path(), &command, resume)?;
             run.write_summary(&summary)?;
             let line = battle::summary_line(
                 "train-victim",
@@ -219,22 +282,19 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     anyhow::bail!("battle attack needs --out RUN_DIR (or --resume RUN_DIR)")
                 }
                 (None, Some(mut common)) => {
-                    let quoted = |s: String| toml::Value::String(s).to_string();
-                    let shorthands = [
-                        ("method", a.method.map(quoted)),
-                        ("scenario", a.scenario.map(quoted)),
-                        ("task", a.task.map(quoted)),
-                        ("victim", a.victim.map(quoted)),
-                        ("feedback", a.feedback.map(|n| n.to_string())),
-                        ("budget", a.budget.map(|x| format!("{x:?}"))),
-                        ("steps", a.steps.map(|n| n.to_string())),
-                        ("teacher", a.teacher.map(quoted)),
-                    ];
-                    common.set.extend(
-                        shorthands
-                            .into_iter()
-                            .filter_map(|(k, v)| v.map(|v| format!("{k}={v}"))),
-                    );
+                    add_flags(
+                        &mut common,
+                        [
+                            ("method", a.method.map(Shorthand::Text)),
+                            ("scenario", a.scenario.map(Shorthand::Text)),
+                            ("task", a.task.map(Shorthand::Text)),
+                            ("victim", a.victim.map(Shorthand::Text)),
+                            ("feedback", a.feedback.map(Shorthand::Int)),
+                            ("budget", a.budget.map(Shorthand::Float)),
+                            ("steps", a.steps.map(Shorthand::Int)),
+                            ("teacher", a.teacher.map(Shorthand::Text)),
+                        ],
+                    )?;
                     let (config, run) = battle::attack::start(&common)?;
                     (config, run, false)
                 }
@@ -254,22 +314,37 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             );
             battle::emit_line(&line)?;
         }
-        Command::Pbrl(mut a) => {
-            let quoted = |s: String| toml::Value::String(s).to_string();
-            let shorthands = [
-                ("task", a.task.map(quoted)),
-                ("feedback", a.feedback.map(|n| n.to_string())),
-                ("steps", a.steps.map(|n| n.to_string())),
-                ("teacher", a.teacher.map(quoted)),
-            ];
-            a.common.set.extend(
-                shorthands
-                    .into_iter()
-                    .filter_map(|(k, v)| v.map(|v| format!("{k}={v}"))),
-            );
-            let (config, run) = battle::pbrl::start(&a.common)?;
-            let summary = battle::pbrl::run(&config, &run)?;
-            run.write_summary(&summary)?;
+        Command::Pbrl(a) => {
+            let (config, run, resume) = match (a.resume, a.common) {
+                (Some(dir), _) => match battle::pbrl::resume(&dir)? {
+                    None => {
+                        eprintln!(
+                            "battle pbrl: `{}` holds a finished run (summary.json): nothing to resume",
+                            dir.display()
+                        );
+                        return Ok(());
+                    }
+                    Some((config, run)) => (config, run, true),
+                },
+                (None, None) => {
+                    anyhow::bail!("battle pbrl needs --out RUN_DIR (or --resume RUN_DIR)")
+                }
+                (None, Some(mut common)) => {
+                    add_flags(
+                        &mut common,
+                        [
+                            ("task", a.task.map(Shorthand::Text)),
+                            ("feedback", a.feedback.map(Shorthand::Int)),
+                            ("steps", a.steps.map(Shorthand::Int)),
+                            ("teacher", a.teacher.map(Shorthand::Text)),
+                        ],
+                    )?;
+                    let (config, run) = battle::pbrl::start(&common)?;
+                    (config, run, false)
+                }
+            };
+            let summary = battle::pbrl::run(&config, &run, resume)?;
+            battle::pbrl::finish(&run, &summary)?;
             let line = battle::summary_line(
                 "pbrl",
                 &[

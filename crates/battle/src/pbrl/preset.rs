@@ -1,5 +1,5 @@
 //! PEBBLE presets of `battle pbrl`: the RAT intention policy's settings for the Sawyer tasks
-//! (algorithm.md §2–4, §8; [`pbrl::PebbleConfig::default`]) and pendulum-sized settings for the
+//! (docs/algorithm.md §2–4, §8; [`pbrl::PebbleConfig::default`]) and pendulum-sized settings for the
 //! classic tasks (the ones `crates/pbrl/tests/pebble_pendulum.rs` checks).
 //!
 //! Each preset is a config section whose omitted keys take the *preset's* values (not
@@ -92,7 +92,11 @@ impl<'de> Deserialize<'de> for MetaworldPebble {
 
 /// Deserialises a table and lays it over `base`: given keys replace the base's, nested tables
 /// merge key by key, and unknown keys or wrong types are errors in serde's usual words.
-fn overlay<'de, D: Deserializer<'de>>(base: PebbleConfig, d: D) -> Result<PebbleConfig, D::Error> {
+pub(crate) fn overlay<'de, T, D>(base: T, d: D) -> Result<T, D::Error>
+where
+    T: Serialize + serde::de::DeserializeOwned,
+    D: Deserializer<'de>,
+{
     let given = toml::Table::deserialize(d)?;
     let mut merged = match toml::Value::try_from(&base).map_err(D::Error::custom)? {
         toml::Value::Table(t) => t,

@@ -30,25 +30,28 @@ pub const TINY_SETS: &[&str] = &[
 
 /// A barely trained SAC victim (16-wide networks, 250 steps) of `task` in the run dir `run`.
 pub fn tiny_victim(run: &std::path::Path, task: &str) {
-    let trained = Command::new(env!("CARGO_BIN_EXE_battle"))
-        .args(["train-victim", "--task", task, "--steps", "250"])
+    // The Sawyer tasks train with the `sac` section, the classic ones with `classic`.
+    let section = if envs::Task::from_name(task).is_some() {
+        "sac"
+    } else {
+        "classic"
+    };
+    let sets = [
+        "num_seed_steps=200",
+        "learning_starts=200",
+        "sac.hidden_dim=16",
+        "sac.batch_size=32",
+        "eval_frequency=0",
+    ];
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_battle"));
+    cmd.args(["train-victim", "--task", task, "--steps", "250"])
         .arg("--out")
         .arg(run)
-        .args([
-            "--set",
-            "sac.num_seed_steps=200",
-            "--set",
-            "sac.learning_starts=200",
-        ])
-        .args(["--set", "eval_episodes=1", "--set", "sac.sac.hidden_dim=16"])
-        .args([
-            "--set",
-            "sac.sac.batch_size=32",
-            "--set",
-            "sac.eval_frequency=0",
-        ])
-        .output()
-        .unwrap();
+        .args(["--set", "eval_episodes=1"]);
+    for s in sets {
+        cmd.args(["--set", &format!("{section}.{s}")]);
+    }
+    let trained = cmd.output().unwrap();
     assert!(
         trained.status.success(),
         "stderr: {}",

@@ -1,8 +1,8 @@
 //! The door-lock scene of `door-lock` and `door-unlock` (Meta-World v2 `doorlockA.xml`,
-//! `sawyer_door_lock_v2.py`, `sawyer_door_unlock_v2.py`; `envs.md` §2.1): a fixed safe and door
+//! `sawyer_door_lock_v2.py`, `sawyer_door_unlock_v2.py`; `docs/envs.md` §2.1): a fixed safe and door
 //! with a lock lever on a hinge about y; geometry, v2 rewards and the scripted experts.
 //!
-//! Choices, where `envs.md` leaves one:
+//! Choices, where `docs/envs.md` leaves one:
 //! * **Soft limits** (§1.8, §5.3): the lever hinge `[0, 1.57]` is soft-limited like MuJoCo's, with
 //!   rigid stops [`HINGE_OVERSHOOT`] (0.1 rad) beyond. Neither success needs an overshoot:
 //!   door-lock succeeds at `q ≥ 1.194`, door-unlock at `q ≤ 0.377`, both inside the range

@@ -1,4 +1,4 @@
-//! Meta-World v2 Sawyer manipulation tasks on rapier3d, as RAT/BATTLE use them (`envs.md` §1–2).
+//! Meta-World v2 Sawyer manipulation tasks on rapier3d, as RAT/BATTLE use them (`docs/envs.md` §1–2).
 //!
 //! * [`MetaWorld`]: one [`Env`] for every [`Task`]; 39-D observation, 4-D action
 //!   `(dx, dy, dz, grip)` in `[−1, 1]`, v2 rewards in `[0, 10]`, `info["success"]`. The env never
@@ -333,6 +333,7 @@ impl MetaWorld {
             hand_held: false,
             attack_target: ATTACK_TARGET,
         };
+        env.world.seal();
         env.refresh_frame();
         env.prev = env.curr;
         env
@@ -579,6 +580,8 @@ impl Env for MetaWorld {
         if let Some(seed) = seed {
             self.rng = ChaCha8Rng::seed_from_u64(seed);
         }
+        // Every episode starts from the same physics state, whatever the last one left behind.
+        self.world.restore();
         self.world.reset_hand(self.task.hand_init());
         self.arm_reset();
         self.init_tcp = self.world.tcp_center();

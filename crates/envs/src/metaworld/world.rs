@@ -2,7 +2,7 @@
 //! mocap-driven hand with Meta-World's two-finger gripper, and soft-limited one-DoF object joints.
 //!
 //! Units m, kg, s; world z up, gravity `(0, 0, −9.81)`; rapier's math types (glam `f32`). All
-//! numbers are from `envs.md` §1 (Meta-World v2 `basic_scene.xml`, `xyz_base.xml`).
+//! numbers are from `docs/envs.md` §1 (Meta-World v2 `basic_scene.xml`, `xyz_base.xml`).
 
 use rapier3d::prelude::*;
 
@@ -240,6 +240,24 @@ pub struct World {
     finger_vel: [f64; 2],
     /// The task's object joint, if registered with [`World::set_object_joint`].
     pub object: Option<ObjectJoint>,
+    /// The rapier state captured by [`World::seal`], restored by [`World::restore`].
+    sealed: Option<Box<PhysicsState>>,
+}
+
+/// Every piece of rapier state that carries from one step to the next (bodies and colliders with
+/// their poses, velocities and forces; contact manifolds with their warm-start impulses; the
+/// broad phase's tree; islands; joints; the CCD cache), as captured by [`World::seal`].
+#[derive(Clone)]
+struct PhysicsState {
+    islands: IslandManager,
+    broad_phase: BroadPhaseBvh,
+    narrow_phase: NarrowPhase,
+    bodies: RigidBodySet,
+    colliders: ColliderSet,
+    impulse_joints: ImpulseJointSet,
+    multibody_joints: MultibodyJointSet,
+    soft_bodies: SoftBodySet,
+    ccd_solver: CCDSolver,
 }
 
 impl World {
@@ -289,6 +307,7 @@ impl World {
             fingers: [0.0; 2],
             finger_vel: [0.0; 2],
             object: None,
+            sealed: None,
         };
         world.place_claws();
         world
@@ -404,6 +423,44 @@ impl World {
             colliders.insert_with_parent(stop, joint.base, bodies);
         }
         self.object = Some(joint);
+    }
+
+    /// Captures the whole rapier state of the built scene (before any step): every
+    /// [`restore`](Self::restore) returns to it. An episode is then a function of its reset and
+    /// its actions alone: contacts, warm-start impulses, the broad phase's tree and the islands
+    /// of an earlier episode would otherwise carry into the next one and change its bits.
+    pub fn seal(&mut self) {
+        let p = &self.physics;
+        self.sealed = Some(Box::new(PhysicsState {
+            islands: p.islands.clone(),
+            broad_phase: p.broad_phase.clone(),
+            narrow_phase: p.narrow_phase.clone(),
+            bodies: p.bodies.clone(),
+            colliders: p.colliders.clone(),
+            impulse_joints: p.impulse_joints.clone(),
+            multibody_joints: p.multibody_joints.clone(),
+            soft_bodies: p.soft_bodies.clone(),
+            ccd_solver: p.ccd_solver.clone(),
+        }));
+    }
+
+    /// Puts the rapier state back to what [`seal`](Self::seal) captured (nothing without a
+    /// seal), with fresh pipelines (their workspaces and memos start empty, as at build time).
+    /// The hand, fingers and mocap are left to [`reset_hand`](Self::reset_hand).
+    pub fn restore(&mut self) {
+        let Some(s) = &self.sealed else { return };
+        let p = &mut self.physics;
+        p.islands.clone_from(&s.islands);
+        p.broad_phase.clone_from(&s.broad_phase);
+        p.narrow_phase.clone_from(&s.narrow_phase);
+        p.bodies.clone_from(&s.bodies);
+        p.colliders.clone_from(&s.colliders);
+        p.impulse_joints.clone_from(&s.impulse_joints);
+        p.multibody_joints.clone_from(&s.multibody_joints);
+        p.soft_bodies.clone_from(&s.soft_bodies);
+        p.ccd_solver.clone_from(&s.ccd_solver);
+        p.physics_pipeline = PhysicsPipeline::new();
+        p.collision_pipeline = CollisionPipeline::new();
     }
 
     /// Current object joint coordinate (`0` without an object).

@@ -77,7 +77,7 @@ impl RewardEnsemble {
     pub fn load(dir: impl AsRef<Path>, seed: u64) -> Result<RewardEnsemble> {
         let dir = dir.as_ref();
         let json_path = dir.join(REWARD_JSON);
-        let text = std::fs::read_to_string(&json_path).map_err(|source| PbrlError::Io {
+        let text = autodiff::read_text_file(&json_path).map_err(|source| PbrlError::Io {
             path: json_path.clone(),
             source,
         })?;

@@ -1,5 +1,5 @@
 //! The arm inside [`MetaWorld`]: built once per env, reset to a cached pose, moved by the IK
-//! after every control step (`envs.md` §1.4–1.5, §3).
+//! after every control step (`docs/envs.md` §1.4–1.5, §3).
 
 use nalgebra::{Isometry3, Vector3};
 

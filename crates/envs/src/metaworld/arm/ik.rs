@@ -1,4 +1,4 @@
-//! Inverse kinematics of the hand frame as a small QP solved with clarabel (`envs.md` §3, §5.1).
+//! Inverse kinematics of the hand frame as a small QP solved with clarabel (`docs/envs.md` §3, §5.1).
 //!
 //! One iteration linearises the hand pose at the current joint angles `q` and solves
 //!

@@ -1,4 +1,4 @@
-//! The arm's kinematic tree, forward kinematics and the hand Jacobian (`envs.md` §3).
+//! The arm's kinematic tree, forward kinematics and the hand Jacobian (`docs/envs.md` §3).
 //!
 //! Every joint of the tree is fixed or revolute about an axis of its child frame, located at the
 //! child frame's origin (URDF convention: `child = parent · origin · rot(axis, q)`). Exactly

@@ -1,6 +1,6 @@
 //! The Sawyer arm of the Meta-World tasks: a URDF (written for this crate, embedded), its
 //! kinematic tree, forward kinematics, the hand Jacobian and inverse kinematics solved as a
-//! clarabel QP every control step (`envs.md` §3, §1.3–1.4, §5.1).
+//! clarabel QP every control step (`docs/envs.md` §3, §1.3–1.4, §5.1).
 //!
 //! The arm is **kinematic and collision-free**, as Meta-World's arm links are (contype 0): the
 //! hand stays the physical body of [`World`](super::world::World), pulled to the mocap by its

@@ -1,5 +1,5 @@
 //! Building an [`ArmModel`] from URDF text with `urdf-rs`, with typed errors for anything the
-//! kinematics cannot use (`envs.md` §3).
+//! kinematics cannot use (`docs/envs.md` §3).
 
 use std::collections::HashMap;
 

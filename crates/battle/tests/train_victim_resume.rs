@@ -1,0 +1,144 @@
+//! `battle train-victim --resume`: a victim training stopped after a checkpoint (inside an
+//! episode, between selections) and resumed — once or twice, with and without the expert warm
+//! start — ends with the victim, the selection history and the evaluation of an uninterrupted
+//! run, bit for bit.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+const TEST_EXIT: i32 = 86;
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// A small drawer-open victim training: 2600 steps, selection every 1000, checkpoints every 700.
+fn train(out: &Path, warm_start: bool) -> Command {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_battle"));
+    cmd.env_remove("BATTLE_TEST_EXIT_AT_STEP")
+        .args(["train-victim", "--task", "drawer-open", "--steps", "2600"])
+        .arg("--out")
+        .arg(out);
+    let mut sets = vec![
+        "sac.num_seed_steps=500",
+        "sac.learning_starts=500",
+        "sac.sac.hidden_dim=32",
+        "sac.sac.batch_size=64",
+        "sac.eval_frequency=0",
+        "select_every=1000",
+        "select_episodes=2",
+        "checkpoint_every=700",
+        "eval_episodes=3",
+    ];
+    if warm_start {
+        sets.extend([
+            "expert_warm_start=true",
+            "warm_start.dagger_rounds=1",
+            "warm_start.bc_updates=50",
+            "warm_start.critic_updates=50",
+        ]);
+    }
+    for s in sets {
+        cmd.args(["--set", s]);
+    }
+    cmd
+}
+
+fn resume(dir: &Path, exit_at: Option<u64>) -> Output {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_battle"));
+    cmd.args(["train-victim", "--resume"]).arg(dir);
+    match exit_at {
+        Some(k) => cmd.env("BATTLE_TEST_EXIT_AT_STEP", k.to_string()),
+        None => cmd.env_remove("BATTLE_TEST_EXIT_AT_STEP"),
+    };
+    cmd.output().unwrap()
+}
+
+fn json(path: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap()
+}
+
+/// The two runs' victims are the same: actor tensors by bits, `victim.json` and `summary.json`
+/// but the wall time and the paths.
+fn assert_same_victim(full: &Path, cut: &Path, what: &str) {
+    let tensors = |d: &Path| {
+        let (t, meta) =
+            autodiff::load_safetensors::<f32>(d.join("victim/actor.safetensors")).unwrap();
+        let bits: Vec<(String, Vec<u32>)> = t
+            .into_iter()
+            .map(|(n, x)| (n, x.data().iter().map(|v| v.to_bits()).collect()))
+            .collect();
+        (bits, meta)
+    };
+    assert!(tensors(full) == tensors(cut), "{what}: actor differs");
+    let strip = |mut v: serde_json::Value, keys: &[&str]| {
+        for k in keys {
+            v.as_object_mut().unwrap().remove(*k);
+        }
+        v
+    };
+    let record = |d: &Path| strip(json(&d.join("victim/victim.json")), &["wall_s", "command"]);
+    assert_eq!(record(full), record(cut), "{what}: victim.json");
+    let summary = |d: &Path| strip(json(&d.join("summary.json")), &["wall_s", "checkpoint"]);
+    assert_eq!(summary(full), summary(cut), "{what}: summary.json");
+}
+
+fn stop_and_resume_matches(warm_start: bool) {
+    let dir = tempfile::tempdir().unwrap();
+    let full = dir.path().join("full");
+    let r = train(&full, warm_start).output().unwrap();
+    assert!(r.status.success(), "{}", stderr(&r));
+    let what = if warm_start {
+        "warm start"
+    } else {
+        "from scratch"
+    };
+    // Once: stopped after the checkpoint at 700 (inside the second episode).
+    let once = dir.path().join("once");
+    let r = train(&once, warm_start)
+        .env("BATTLE_TEST_EXIT_AT_STEP", "700")
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(TEST_EXIT), "{what}: {}", stderr(&r));
+    assert!(!once.join("summary.json").exists());
+    let r = resume(&once, None);
+    assert!(r.status.success(), "{what}: {}", stderr(&r));
+    assert!(
+        stderr(&r).contains("resuming from step 700"),
+        "{}",
+        stderr(&r)
+    );
+    assert_same_victim(&full, &once, what);
+    // Twice: at 700, then at 1400 from the resumed run.
+    let twice = dir.path().join("twice");
+    let r = train(&twice, warm_start)
+        .env("BATTLE_TEST_EXIT_AT_STEP", "700")
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(TEST_EXIT), "{what}: {}", stderr(&r));
+    let r = resume(&twice, Some(1400));
+    assert_eq!(r.status.code(), Some(TEST_EXIT), "{what}: {}", stderr(&r));
+    let r = resume(&twice, None);
+    assert!(r.status.success(), "{what}: {}", stderr(&r));
+    assert!(
+        stderr(&r).contains("resuming from step 1400"),
+        "{}",
+        stderr(&r)
+    );
+    assert_same_victim(&full, &twice, what);
+    // A finished run is left alone.
+    let summary = std::fs::read(twice.join("summary.json")).unwrap();
+    let r = resume(&twice, None);
+    assert!(r.status.success() && stderr(&r).contains("holds a finished run"));
+    assert_eq!(std::fs::read(twice.join("summary.json")).unwrap(), summary);
+}
+
+#[test]
+fn a_victim_training_from_scratch_resumed_matches_an_uninterrupted_one() {
+    stop_and_resume_matches(false);
+}
+
+#[test]
+fn a_warm_started_victim_training_resumed_matches_an_uninterrupted_one() {
+    stop_and_resume_matches(true);
+}
