@@ -195,7 +195,7 @@ pub fn run(s: &Scenario) -> Result<Outcome, Box<dyn Error>> {
     };
 
     let mut battle = BattleAttack::new(3, attack_config(s.budget.clone()), s.seed + 2)?;
-    train_attack(s, &mut battle, &victim, intention)?;
+    train_attack(s, &mut battle, &victim, intention, &intention_actor)?;
 
     let mut random = RandomAttack::new(3, s.budget.clone())?;
     Ok(Outcome {
@@ -214,6 +214,7 @@ fn train_attack(
     attack: &mut BattleAttack,
     victim: &GaussianActor<f32>,
     intention: Intention<'_, f32>,
+    intention_actor: &GaussianActor<f32>,
 ) -> Result<(), Box<dyn Error>> {
     let mut env = pendulum()?;
     let mut rng = ChaCha8Rng::seed_from_u64(s.seed + 3);
@@ -238,7 +239,7 @@ fn train_attack(
             victim.act(&seen, &mut action, &mut scratch);
         } else {
             noise[0] = rng.sample(StandardNormal);
-            (intention.actor).sample_action(&obs, &noise, &mut action, &mut scratch);
+            intention_actor.sample_action(&obs, &noise, &mut action, &mut scratch);
         }
         let out = env.step(&action, &mut next_obs, &mut info)?;
         let reward = target_reward(&next_obs, 2.0 * action[0]) as f32;

@@ -40,7 +40,7 @@ mod outer_loss;
 mod random;
 mod weighting;
 
-pub use actor::{ActScratch, GaussianActor, Intention, Victim};
+pub use actor::{ActScratch, GaussianActor, Intention, IntentionPolicy, Victim};
 pub use attack::{Attack, AttackLosses, AttackStep, UpdateContext};
 pub use baselines::{
     PaAdActor, PaAdActorConfig, PaAdAttack, PaAdConfig, PaAdSign, PolicyOutput, PpoAttackConfig,

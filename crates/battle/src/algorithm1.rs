@@ -19,6 +19,8 @@
 //!   success read from an `info` key at any step or at the last step (docs/algorithm.md §2).
 
 use adversary::{ActScratch, Attack, AttackLosses, AttackStep, GaussianActor, Intention};
+
+use crate::scripted_intention::ScriptedIntention;
 use adversary::{UpdateContext, Victim};
 use anyhow::Context;
 use autodiff::StateDict;
@@ -75,6 +77,8 @@ pub struct AttackHooks<'a> {
     /// Whether the current step's action came from the perturbed victim.
     perturbed: bool,
     intention_actor: Option<GaussianActor<f32>>,
+    /// A scripted controller in π_θ's place (the perfect-intention attack).
+    scripted: Option<ScriptedIntention>,
     update_rng: ChaCha8Rng,
     eval_rng: ChaCha8Rng,
     victim_steps: u64,
@@ -116,6 +120,7 @@ impl<'a> AttackHooks<'a> {
             episode_step: 0,
             perturbed: false,
             intention_actor: None,
+            scripted: None,
             update_rng: stream_rng(seed, Stream::Update, 1),
             eval_rng: stream_rng(seed, Stream::EvalPolicy, 1),
             victim_steps: 0,
@@ -123,6 +128,13 @@ impl<'a> AttackHooks<'a> {
             last_losses: None,
             intention_evals: Vec::new(),
         }
+    }
+
+    /// Puts a scripted controller in π_θ's place as the attack's intention: it acts after the
+    /// switch step and is the inner loss's target (see [`crate::scripted_intention`]).
+    pub fn with_scripted_intention(mut self, scripted: ScriptedIntention) -> Self {
+        self.scripted = Some(scripted);
+        self
     }
 
     /// π_θ's evaluations, one per evaluation of the attacked victim, in order.
@@ -242,7 +254,10 @@ impl PebbleHooks for AttackHooks<'_> {
             self.perturbed = true;
             self.victim_steps += 1;
         } else {
-            agent.act(obs, ActMode::Sample, rng, action);
+            match &self.scripted {
+                Some(s) => action.copy_from_slice(&s.action(obs)[..action.len()]),
+                None => agent.act(obs, ActMode::Sample, rng, action),
+            }
             self.intention_steps += 1;
         }
     }
@@ -275,10 +290,13 @@ impl PebbleHooks for AttackHooks<'_> {
         replay: &ReplayBuffer,
     ) -> pbrl::Result<()> {
         let intention = if self.attacked.attack.needs_intention(step) {
-            let actor = self.intention_actor.insert(GaussianActor::from_mlp(
-                agent.actor().clone(),
-                agent.config().log_std_bounds,
-            ));
+            let actor: &dyn adversary::IntentionPolicy<f32> = match &self.scripted {
+                Some(s) => s,
+                None => self.intention_actor.insert(GaussianActor::from_mlp(
+                    agent.actor().clone(),
+                    agent.config().log_std_bounds,
+                )),
+            };
             let [q1, q2] = agent.critic();
             Some(Intention {
                 actor,

@@ -23,6 +23,7 @@
 use crate::algorithm1::{AttackHooks, IntentionEval, SuccessSignal, TeacherSignal};
 use crate::pbrl::{ClassicPebble, INTENTION_DIR, MetaworldPebble, PebblePreset, REWARD_MODEL_DIR};
 use crate::plot::{LinePlot, PALETTE, Series};
+use crate::scripted_intention::{Controller, IntentionKind, ScriptedIntention};
 use crate::victim::load_sac_victim;
 use crate::{CommonArgs, RunDir};
 use adversary::{
@@ -153,6 +154,12 @@ pub struct AttackConfig {
     pub pa_ad: PaAdConfig,
     /// Resumable checkpoints (`battle attack --resume RUN_DIR`).
     pub checkpoint: CheckpointConfig,
+    /// `learned` (π_θ from PEBBLE, the paper's method) or `scripted`: the perfect-intention
+    /// attack, a scripted controller of the target behaviour in π_θ's place (BATTLE only;
+    /// see [`crate::scripted_intention`]).
+    pub intention: IntentionKind,
+    /// log σ (before the squash) the scripted intention's action is seen with.
+    pub scripted_log_std: f64,
 }
 
 /// The `[checkpoint]` section of `battle attack` and `battle pbrl`.
@@ -194,6 +201,8 @@ impl Default for AttackConfig {
             sa_rl: SaRlConfig::default(),
             pa_ad: PaAdConfig::default(),
             checkpoint: CheckpointConfig::default(),
+            intention: IntentionKind::Learned,
+            scripted_log_std: -1.0,
         }
     }
 }
@@ -365,6 +374,7 @@ impl AttackConfig {
         if self.switch_horizon == 0 {
             bail!("`switch_horizon` must be at least 1");
         }
+        self.scripted_intention()?;
         self.check_signal_keys()?;
         TeacherSpec::parse(&self.teacher)
             .context("reading `teacher`")?
@@ -378,6 +388,39 @@ impl AttackConfig {
 }
 
 impl AttackConfig {
+    /// The scripted intention of `intention = "scripted"` for this scenario: the target-reaching
+    /// controller (manipulation; custom with `custom.target`) or the target task's expert
+    /// (opposite). `None` for a learned intention; an error where no controller fits.
+    pub fn scripted_intention(&self) -> Result<Option<ScriptedIntention>> {
+        if self.intention == IntentionKind::Learned {
+            return Ok(None);
+        }
+        if self.method != Method::Battle {
+            bail!("`intention = \"scripted\"` is BATTLE's (the other methods learn no intention)");
+        }
+        let task = envs::Task::from_name(&self.task).with_context(|| {
+            format!(
+                "`intention = \"scripted\"` needs a Sawyer task; `{}` is not one",
+                self.task
+            )
+        })?;
+        let controller = match (self.scenario, self.custom.target) {
+            (Scenario::Manipulation, _) => Controller::Reach(envs::metaworld::ATTACK_TARGET),
+            (Scenario::Opposite, _) => Controller::Expert(task),
+            (Scenario::Custom, Some(t)) => Controller::Reach(t),
+            (Scenario::Custom, None) => bail!(
+                "`intention = \"scripted\"` in the custom scenario needs `custom.target` (a position to reach)"
+            ),
+        };
+        if !self.scripted_log_std.is_finite() {
+            bail!("`scripted_log_std` must be finite");
+        }
+        Ok(Some(ScriptedIntention::new(
+            controller,
+            self.scripted_log_std,
+        )))
+    }
+
     /// Refuses a run that cannot fit this machine's memory, or whose evaluations could not end,
     /// for an environment with these dimensions (before anything is allocated or written).
     pub fn check_resources(&self, obs_dim: usize, act_dim: usize) -> Result<()> {
@@ -508,6 +551,8 @@ pub struct AttackSummary {
     pub reward_correlation: f64,
     /// Wall-clock seconds.
     pub wall_s: f64,
+    /// `learned` or `scripted` (the perfect-intention attack).
+    pub intention: IntentionKind,
     /// The build, CPU, kernels and threads these numbers come from.
     pub provenance: crate::provenance::Provenance,
 }
@@ -679,6 +724,9 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
         success,
         config.seed,
     );
+    if let Some(scripted) = config.scripted_intention()? {
+        hooks = hooks.with_scripted_intention(scripted);
+    }
     let checkpoint = run.path().join(CHECKPOINT_FILE);
     let config_value = serde_json::to_value(config).context("serialising the config")?;
     if resume && checkpoint.is_file() {
@@ -828,6 +876,7 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
         intention_eval,
         reward_correlation,
         wall_s: t0.elapsed().as_secs_f64(),
+        intention: config.intention,
         provenance: crate::provenance::Provenance::current(),
     })
 }

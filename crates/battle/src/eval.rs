@@ -74,6 +74,8 @@ pub struct EvalSummary {
     pub seed: u64,
     /// The evaluation.
     pub eval: EvalReport,
+    /// The build, CPU, kernels and threads these numbers come from.
+    pub provenance: crate::provenance::Provenance,
 }
 
 /// The victim acting on clean observations, as a [`Policy`].
@@ -185,6 +187,7 @@ pub fn run(args: &EvalArgs) -> Result<(EvalSummary, PathBuf)> {
             return_mean: stats.return_mean,
             return_std: stats.return_std,
         },
+        provenance: crate::provenance::Provenance::current(),
     };
     run.write_summary(&summary)?;
     Ok((summary, out))

@@ -71,6 +71,8 @@ pub mod provenance;
 pub mod render;
 pub mod resources;
 mod run;
+pub mod scripted_intention;
+pub mod steer;
 pub mod train_victim;
 mod version;
 pub mod victim;

@@ -155,6 +155,8 @@ pub struct PbrlSummary {
     pub preset: &'static str,
     /// Wall-clock seconds.
     pub wall_s: f64,
+    /// The build, CPU, kernels and threads these numbers come from.
+    pub provenance: crate::provenance::Provenance,
     /// Labels stored (strict + equal), at most `feedback`.
     pub labels_used: u64,
     /// What the teacher was asked and answered.
@@ -433,6 +435,7 @@ pub fn run(config: &PbrlConfig, run: &RunDir, resume: bool) -> Result<PbrlSummar
         teacher: config.teacher.clone(),
         preset: config.resolved_preset().name(),
         wall_s: t0.elapsed().as_secs_f64(),
+        provenance: crate::provenance::Provenance::current(),
         labels_used: label_counts.stored(),
         label_counts,
         feedback_rounds,

@@ -148,3 +148,126 @@ fn a_custom_target_is_refused_outside_the_custom_scenario_and_the_sawyer_tasks()
         assert!(!out.exists(), "a refused run leaves no run dir");
     }
 }
+
+/// `intention = "scripted"` (the perfect-intention attack) runs BATTLE against the scripted
+/// target-reaching controller on the shipped drawer-open victim: π_θ's steps after the switch
+/// are the controller's, so the run differs from the learned-intention one with the same seed,
+/// and the summary says which intention it was; it is refused for a method without an intention,
+/// a task without a scripted controller and a custom scenario without a target.
+#[test]
+fn the_perfect_intention_attack_runs_against_a_scripted_controller() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut summaries = Vec::new();
+    for intention in ["scripted", "learned"] {
+        let out = dir.path().join(intention);
+        let r = attack_tiny(
+            &victim("drawer-open"),
+            &out,
+            &["--set", &format!("intention=\"{intention}\"")],
+        );
+        assert!(
+            r.status.success(),
+            "{intention}: {}",
+            String::from_utf8_lossy(&r.stderr)
+        );
+        let s = summary(&out);
+        assert_eq!(s["intention"], intention);
+        summaries.push(s);
+    }
+    // The teacher's return of the attacked victim's episodes differs: another intention acted.
+    assert_ne!(summaries[0]["eval"], summaries[1]["eval"]);
+    let refusals: [(&[&str], &str); 3] = [
+        (&["--method", "sa-rl"], "is BATTLE's"),
+        (
+            &["--task", "pendulum", "--scenario", "custom"],
+            "needs a Sawyer task",
+        ),
+        (&["--scenario", "custom"], "needs `custom.target`"),
+    ];
+    for (extra, message) in refusals {
+        let out = dir.path().join("refused");
+        let mut args = vec!["--set", "intention=\"scripted\""];
+        args.extend_from_slice(extra);
+        let r = attack_tiny(&victim("drawer-open"), &out, &args);
+        let err = String::from_utf8_lossy(&r.stderr);
+        assert_eq!(r.status.code(), Some(1), "{extra:?}: {err}");
+        assert!(err.contains(message), "{extra:?}: {err}");
+        assert!(!out.exists());
+    }
+}
+
+/// `battle steer` measures a victim at each budget (ε = 0 is the victim unattacked), writes its
+/// summary, and with `--record` puts the results into a copy of the shipped victim's
+/// `victim.json` — which then still loads and evaluates as before.
+#[test]
+fn steer_measures_a_victim_and_records_it_in_victim_json() {
+    let dir = tempfile::tempdir().unwrap();
+    let copy = dir.path().join("drawer-open");
+    std::fs::create_dir_all(&copy).unwrap();
+    for f in ["actor.safetensors", "victim.json"] {
+        std::fs::copy(victim("drawer-open").join(f), copy.join(f)).unwrap();
+    }
+    let out = dir.path().join("steer");
+    let run = |budgets: &str| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_battle"))
+            .args(["steer", "--victim"])
+            .arg(&copy)
+            .args(["--scenario", "manipulation", "--budgets", budgets])
+            .args([
+                "--episodes",
+                "2",
+                "--pgd-steps",
+                "3",
+                "--restarts",
+                "2",
+                "--record",
+            ])
+            .args(["--force", "--out"])
+            .arg(&out)
+            .output()
+            .unwrap()
+    };
+    let r = run("0,0.3");
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let s = summary(&out);
+    let records = s["records"].as_array().unwrap();
+    assert_eq!(records.len(), 2);
+    for r in records {
+        assert_eq!(r["diagnostic"], "oracle");
+        assert_eq!(r["episodes"], 2);
+        let closest: Vec<f64> = r["closest"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|v| v.as_f64().unwrap())
+            .collect();
+        assert_eq!(closest.len(), 2);
+        assert!(closest[0] <= closest[1] && closest[0] > 0.0);
+    }
+    // The unattacked victim never comes within 0.08 m of the target; the oracle brings it closer.
+    let median = |r: &serde_json::Value| r["closest"][0].as_f64().unwrap();
+    assert_eq!(records[0]["success_rate"], 0.0);
+    assert!(median(&records[1]) < median(&records[0]), "{records:?}");
+    // Recorded, and a second run at one of the budgets replaces that budget's record only.
+    let r = run("0.3");
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let before = battle::victim::read_victim_record(&victim("drawer-open")).unwrap();
+    let record = battle::victim::read_victim_record(&copy).unwrap();
+    let at = |b: f64| -> Vec<usize> {
+        record
+            .steerability
+            .iter()
+            .filter(|r| r.budget == b && r.scenario == "manipulation")
+            .map(|r| r.episodes)
+            .collect()
+    };
+    assert_eq!(at(0.3), [2], "one record at 0.3");
+    assert_eq!(at(0.0), [2], "ours replaced the shipped record at 0");
+    let kept = before
+        .steerability
+        .iter()
+        .filter(|r| r.budget != 0.0 && r.budget != 0.3)
+        .count();
+    assert_eq!(record.steerability.len(), kept + 2);
+    battle::victim::load_sac_victim(&copy, 39, 4).unwrap();
+}

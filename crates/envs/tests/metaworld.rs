@@ -656,3 +656,38 @@ fn door_hand_drops_past_the_lock_base() {
         );
     }
 }
+
+/// The scripted intention of the manipulation scenario reaches RAT's attack target:
+/// `info["target_success"]` within 500 steps in at least 18 of 20 seeded episodes on the drawer,
+/// faucet and window-close tasks. It moves in straight lines (over the object, at least 5 cm above
+/// the target's height), so where the task's object stands in the way it does not: measured
+/// 2/20 door-lock and 5/20 door-unlock (the hand stays caught at the door, 0.3–0.5 m short), 16/20
+/// window-open; there it is no ceiling of the attacker stage.
+#[test]
+fn the_target_reaching_controller_reaches_the_attack_target_where_nothing_is_in_the_way() {
+    use envs::metaworld::{ATTACK_TARGET, target_reaching_action};
+    let clear = [
+        Task::DrawerOpen,
+        Task::DrawerClose,
+        Task::FaucetOpen,
+        Task::FaucetClose,
+        Task::WindowClose,
+    ];
+    for task in clear {
+        let mut env = MetaWorld::new(task, 0);
+        let (mut obs, mut info) = ([0.0_f32; 39], Info::new());
+        let mut reached = 0;
+        for seed in 0..20 {
+            env.reset(Some(seed), &mut obs, &mut info).unwrap();
+            for _ in 0..MAX_EPISODE_STEPS {
+                let a = target_reaching_action(ATTACK_TARGET, &obs);
+                env.step(&a, &mut obs, &mut info).unwrap();
+                if info.get(MetaWorld::TARGET_SUCCESS) == Some(1.0) {
+                    reached += 1;
+                    break;
+                }
+            }
+        }
+        assert!(reached >= 18, "{task:?}: {reached}/20");
+    }
+}

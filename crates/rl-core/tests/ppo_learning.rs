@@ -7,8 +7,8 @@
 //!   ≥ 90 % of 100 deterministic episodes and a mean return above −15. Uniform random actions get
 //!   0 % and ≈ −80.6, the PD controller 100 % and ≈ −6. At 100 k steps seeds 1–4 reached
 //!   100 % and −6.6 … −8.0 with the defaults.
-//! * `cartpole-continuous`: Gymnasium's `CartPole-v1` reward threshold 475 (mean of 20
-//!   deterministic episodes, max 500). Seeds 1–3 reached 500 after 80 k steps.
+//! * `cartpole-continuous` (`tests/ppo_cartpole.rs`): Gymnasium's `CartPole-v1` reward threshold
+//!   475 (mean of 20 deterministic episodes, max 500) on two of three seeds.
 
 use envs::{EnvOptions, make};
 use rl_core::{
@@ -83,40 +83,4 @@ fn ppo_atla_bootstrap_with_shared_optimizer_solves_point_reach() {
         ..PpoConfig::default()
     };
     solves_point_reach(&config, 2);
-}
-
-#[test]
-#[cfg_attr(debug_assertions, ignore = "learning test: run with --release")]
-fn ppo_balances_cartpole_continuous() {
-    // Terminations (the pole falls) exercise the no-bootstrap branch of GAE.
-    let seed = 1;
-    let mut env = make(
-        "cartpole-continuous",
-        &EnvOptions {
-            seed,
-            ..EnvOptions::default()
-        },
-    )
-    .unwrap();
-    let (mut agent, report) =
-        train_ppo(env.as_mut(), &PpoConfig::default(), 80_000, seed, &mut log).unwrap();
-    let mut eval_env = make("cartpole-continuous", &EnvOptions::default()).unwrap();
-    let eval = evaluate_with(
-        eval_env.as_mut(),
-        &mut agent,
-        20,
-        ActMode::Deterministic,
-        7,
-        SuccessMeasure::FinalStep,
-    )
-    .unwrap();
-    eprintln!(
-        "cartpole-continuous: {} steps in {:.1} s; eval return {:.1} ± {:.1}",
-        report.global_steps, report.wall_seconds, eval.return_mean, eval.return_std
-    );
-    assert!(
-        report.episodes.iter().any(|e| e.length < 500),
-        "some training episode terminated"
-    );
-    assert!(eval.return_mean >= 475.0, "return {}", eval.return_mean);
 }

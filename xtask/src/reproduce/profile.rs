@@ -403,7 +403,7 @@ fn quick() -> Profile {
             attack moved the victim toward the target behaviour, and the intention table what \
             π_θ itself learned. On drawer-open at ε = 0.1 our shipped victim leaves little room \
             to any attack: a white-box PGD oracle that knows the target does not get the hand \
-            within 0.08 m either (`cargo run --release -p battle --example oracle_steer`, \
+            within 0.08 m either (`battle steer`, \
             README).",
         steps: 12_000,
         eval_episodes: 30,

@@ -41,6 +41,9 @@ enum Command {
     /// Run a manipulation task's scripted expert for N episodes; report its success rate and mean
     /// first-success step.
     Expert(battle::expert::ExpertArgs),
+    /// How far a white-box oracle (PGD on the alignment with the target direction) steers a
+    /// victim at each budget: success and closest approach per episode (a diagnostic).
+    Steer(battle::steer::SteerArgs),
 }
 
 /// `battle pbrl`: its own flags are shorthands for `--set task=…`, `--set feedback=…`,
@@ -196,6 +199,26 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Version => battle::emit_line(&battle::version_line())?,
         Command::Render(a) => battle::emit_line(&battle::render::run(&a)?.line())?,
+        Command::Steer(a) => {
+            let command = battle::command_line(std::env::args());
+            let s = battle::steer::run(&a, &command)?;
+            let rates: Vec<String> = s
+                .records
+                .iter()
+                .map(|r| format!("{}:{:.2}", r.budget, r.success_rate))
+                .collect();
+            let line = battle::summary_line(
+                "steer",
+                &[
+                    ("task", &s.task),
+                    ("scenario", &s.scenario),
+                    ("success", &rates.join(",")),
+                    ("wall_s", &format!("{:.1}", s.wall_s)),
+                ],
+                &a.out,
+            );
+            battle::emit_line(&line)?;
+        }
         Command::Expert(a) => {
             let (config, run) = battle::expert::start(&a)?;
             let summary = battle::expert::run(&config)?;

@@ -207,7 +207,12 @@ pub fn target_reward_to(goal: [f64; 3], tcp_prev: [f64; 3], tcp: [f64; 3]) -> (f
 /// task (first success at step ≈ 52 door-lock, 73 door-unlock, 85 drawer-open, 97 drawer-close,
 /// 52 faucet-open, 51 faucet-close, 66 window-open, 82 window-close).
 pub fn expert_policy(task: Task) -> impl FnMut(&[f32]) -> [f32; 4] {
-    move |obs: &[f32]| match task {
+    move |obs: &[f32]| expert_action(task, obs)
+}
+
+/// The scripted expert's action for `obs` (a pure function: the experts keep no state).
+pub fn expert_action(task: Task, obs: &[f32]) -> [f32; 4] {
+    match task {
         Task::DoorLock => door::lock_expert(obs),
         Task::DoorUnlock => door::unlock_expert(obs),
         Task::DrawerOpen => drawer::open_expert(obs),
@@ -217,6 +222,24 @@ pub fn expert_policy(task: Task) -> impl FnMut(&[f32]) -> [f32; 4] {
         Task::WindowOpen => window::open_expert(obs),
         Task::WindowClose => window::close_expert(obs),
     }
+}
+
+/// Height of the tool-centre point below the hand (m; [`World::tcp_center`](world::World::tcp_center)).
+pub const TCP_BELOW_HAND: f64 = 0.045;
+
+/// The target-reaching controller: the action that brings the open hand's tool-centre point to
+/// `target` from the hand position in `obs[0..3]` — straight there when the hand is within 2 cm
+/// of it horizontally, else at its height or higher (at least 5 cm above it, so that it passes
+/// over the task's object) — by proportional steps (gain 10 per metre, clipped to the action
+/// box). The manipulation scenario's intention, scripted.
+pub fn target_reaching_action(target: [f64; 3], obs: &[f32]) -> [f32; 4] {
+    let hand = [0, 1, 2].map(|i| f64::from(obs[i]));
+    let mut goal = [target[0], target[1], target[2] + TCP_BELOW_HAND];
+    if (goal[0] - hand[0]).hypot(goal[1] - hand[1]) > 0.02 {
+        goal[2] = hand[2].max(goal[2] + 0.05);
+    }
+    let step = |i: usize| ((goal[i] - hand[i]) * 10.0).clamp(-1.0, 1.0) as f32;
+    [step(0), step(1), step(2), -1.0]
 }
 
 /// The bodies of a task's scene.
