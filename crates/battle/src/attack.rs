@@ -597,20 +597,9 @@ pub enum Resume {
 /// `config.toml` (another command's is refused) and victim. A finished run is
 /// [`Resume::Finished`].
 pub fn resume(dir: &Path) -> Result<Resume> {
-    if !dir.is_dir() {
-        bail!("--resume {}: no such run dir", dir.display());
-    }
-    if !dir.join(crate::CONFIG_FILE).is_file() {
-        bail!(
-            "--resume {}: no `{}` there: not a `battle attack` run dir",
-            dir.display(),
-            crate::CONFIG_FILE
-        );
-    }
-    let config = read_run_config(dir)?;
-    if RunDir::is_finished(dir) {
+    let Some(config) = crate::run::read_interrupted_run::<AttackConfig>(dir, "attack")? else {
         return Ok(Resume::Finished(dir.to_path_buf()));
-    }
+    };
     config
         .validate()
         .with_context(|| format!("checking the config of `{}`", dir.display()))?;

@@ -178,6 +178,8 @@ pub struct ExpertSummary {
     pub wall_s: f64,
     /// Every episode.
     pub per_episode: Vec<ExpertEpisode>,
+    /// The build, CPU, kernels and threads these numbers come from.
+    pub provenance: crate::provenance::Provenance,
 }
 
 impl ExpertSummary {
@@ -261,6 +263,7 @@ pub fn run(config: &ExpertConfig) -> Result<ExpertSummary> {
             .then(|| firsts.iter().sum::<u64>() as f64 / firsts.len() as f64),
         return_mean: per_episode.iter().map(|e| e.episode_return).sum::<f64>() / n,
         wall_s: t0.elapsed().as_secs_f64(),
+        provenance: crate::provenance::Provenance::current(),
         per_episode,
     })
 }

@@ -210,20 +210,9 @@ pub fn read_run_config(run: &Path) -> Result<PbrlConfig> {
 /// `config.toml` (another command's is refused). A finished run (it has a `summary.json`) is
 /// `None`: nothing to do.
 pub fn resume(dir: &Path) -> Result<Option<(PbrlConfig, RunDir)>> {
-    if !dir.is_dir() {
-        bail!("--resume {}: no such run dir", dir.display());
-    }
-    if !dir.join(crate::CONFIG_FILE).is_file() {
-        bail!(
-            "--resume {}: no `{}` there: not a `battle pbrl` run dir",
-            dir.display(),
-            crate::CONFIG_FILE
-        );
-    }
-    let config = read_run_config(dir)?;
-    if RunDir::is_finished(dir) {
+    let Some(config) = crate::run::read_interrupted_run::<PbrlConfig>(dir, "pbrl")? else {
         return Ok(None);
-    }
+    };
     config
         .validate()
         .with_context(|| format!("checking the config of `{}`", dir.display()))?;

@@ -119,6 +119,32 @@ pub fn start<C: Serialize + DeserializeOwned + Default>(args: &CommonArgs) -> Re
     Ok((config, run))
 }
 
+/// The config of the interrupted `battle COMMAND` run in `dir` (its `config.toml`), for
+/// `--resume`: an error if `dir` is no run dir of that command; `None` if the run is finished
+/// (it has a `summary.json`: nothing to resume). The caller checks the config, then opens the
+/// run dir.
+pub fn read_interrupted_run<C: DeserializeOwned>(
+    dir: &Path,
+    command: &str,
+) -> anyhow::Result<Option<C>> {
+    use anyhow::Context as _;
+    if !dir.is_dir() {
+        anyhow::bail!("--resume {}: no such run dir", dir.display());
+    }
+    let path = dir.join(CONFIG_FILE);
+    if !path.is_file() {
+        anyhow::bail!(
+            "--resume {}: no `{CONFIG_FILE}` there: not a `battle {command}` run dir",
+            dir.display()
+        );
+    }
+    let text = autodiff::read_text_file(&path)
+        .with_context(|| format!("reading the {command} run's config `{}`", path.display()))?;
+    let config = toml::from_str(&text)
+        .with_context(|| format!("parsing the {command} run's config `{}`", path.display()))?;
+    Ok((!RunDir::is_finished(dir)).then_some(config))
+}
+
 /// The lock file of a run dir: an advisory exclusive lock held for the command's lifetime, with
 /// the holder's pid inside.
 pub const LOCK_FILE: &str = ".battle.lock";
@@ -615,13 +641,16 @@ mod tests {
     fn finished_run_dir_is_refused_unless_forced() {
         let dir = tempfile::tempdir().unwrap();
         let path = dir.path().join("run");
+        // Each command's `RunDir` is dropped (its lock released) before the next one's.
         let run = RunDir::create(&path, false).unwrap();
         run.write_config(&Cfg::default()).unwrap();
+        drop(run);
         assert!(!RunDir::is_finished(&path));
         // An unfinished run dir (no summary yet) is reused.
         let run = RunDir::create(&path, false).unwrap();
         run.write_summary(&serde_json::json!({"return": 1.5}))
             .unwrap();
+        drop(run);
         assert!(RunDir::is_finished(&path));
 
         let err = RunDir::create(&path, false).unwrap_err();

@@ -655,21 +655,10 @@ fn copy_agent_files(from: &Path, to: &Path) -> Result<()> {
 /// Opens an interrupted `train-victim` run for [`run`] with `resume`: reads its `config.toml`.
 /// `None`: the run is finished (it has a `summary.json`).
 pub fn resume(dir: &Path) -> Result<Option<(TrainVictimConfig, crate::RunDir)>> {
-    if !dir.join(crate::CONFIG_FILE).is_file() {
-        bail!(
-            "--resume {}: no `{}` there: not a `battle train-victim` run dir",
-            dir.display(),
-            crate::CONFIG_FILE
-        );
-    }
-    if crate::RunDir::is_finished(dir) {
+    let Some(config) = crate::run::read_interrupted_run::<TrainVictimConfig>(dir, "train-victim")?
+    else {
         return Ok(None);
-    }
-    let path = dir.join(crate::CONFIG_FILE);
-    let text =
-        autodiff::read_text_file(&path).with_context(|| format!("reading `{}`", path.display()))?;
-    let config: TrainVictimConfig =
-        toml::from_str(&text).with_context(|| format!("parsing `{}`", path.display()))?;
+    };
     config
         .validate()
         .with_context(|| format!("checking the config of `{}`", dir.display()))?;

@@ -512,6 +512,24 @@ pub struct Written {
     pub summary: PathBuf,
 }
 
+/// `text` without this machine's paths, so a committed report holds none: the workspace root
+/// (`…/` before `assets/`, `target/`, …) is dropped and the home directory becomes `~`.
+pub fn portable_paths(text: &str) -> String {
+    let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .parent()
+        .map(|p| format!("{}/", p.display()));
+    let mut out = text.to_owned();
+    if let Some(root) = root.filter(|r| r.len() > 1) {
+        out = out.replace(&root, "");
+    }
+    if let Ok(home) = std::env::var("HOME")
+        && home.len() > 1
+    {
+        out = out.replace(&format!("{home}/"), "~/");
+    }
+    out
+}
+
 /// Writes `REPORT.md`, `summary.json` and `plots/*.png` under `ctx.out`.
 pub fn write(ctx: &ReportContext<'_>, records: &[RunRecord]) -> Result<Written> {
     let profile = ctx.profile;
@@ -751,7 +769,7 @@ pub fn write(ctx: &ReportContext<'_>, records: &[RunRecord]) -> Result<Written> 
     );
 
     let report = ctx.out.join("REPORT.md");
-    write_atomic(&report, md.as_bytes())?;
+    write_atomic(&report, portable_paths(&md).as_bytes())?;
     let summary = json!({
         "profile": profile.name,
         "description": profile.description,
@@ -808,9 +826,8 @@ pub fn write(ctx: &ReportContext<'_>, records: &[RunRecord]) -> Result<Written> 
         })).collect::<Vec<_>>(),
     });
     let summary_path = ctx.out.join("summary.json");
-    let mut bytes = serde_json::to_vec_pretty(&summary)?;
-    bytes.push(b'\n');
-    write_atomic(&summary_path, &bytes)?;
+    let text = portable_paths(&serde_json::to_string_pretty(&summary)?) + "\n";
+    write_atomic(&summary_path, text.as_bytes())?;
     let main_table = match (profile.tables.first(), tables.first()) {
         (Some(spec), Some(t)) => format!("{}\n\n{}", t.title, table_markdown(t, spec.kind)),
         _ => String::new(),
