@@ -144,6 +144,21 @@ impl BattleConfig {
     }
 }
 
+/// What one inner step of π_α measured.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct InnerStats {
+    /// L_att = mean h_ω(s)·KL (eq. (6)).
+    pub loss: f64,
+    /// The batch's mean KL, unweighted.
+    pub kl_mean: f64,
+    /// The batch's mean weight h_ω(s).
+    pub h_mean: f64,
+}
+
+fn mean(v: &[f32]) -> f64 {
+    v.iter().map(|&x| x as f64).sum::<f64>() / v.len().max(1) as f64
+}
+
 /// The BATTLE attacker: π_α, h_ω and their optimisers.
 #[derive(Clone, Debug)]
 pub struct BattleAttack {
@@ -215,14 +230,15 @@ impl BattleAttack {
         }
     }
 
-    /// One Adam step of π_α on L_att (eq. (6)) for a batch `[N, obs_dim]`; returns the loss.
+    /// One Adam step of π_α on L_att (eq. (6)) for a batch `[N, obs_dim]`; returns the loss, the
+    /// unweighted mean KL and the mean weight h_ω(s) of the batch.
     pub fn inner_step(
         &mut self,
         victim: &dyn Victim<f32>,
         intention: Intention<'_, f32>,
         obs: &Tensor<f32>,
         step: u64,
-    ) -> Result<f64, AdversaryError> {
+    ) -> Result<InnerStats, AdversaryError> {
         let h = self.weighting.predict(obs.data(), obs.shape().as_rows().0);
         let tape = Tape::new();
         let kl = inner_kl(
@@ -235,6 +251,8 @@ impl BattleAttack {
             &self.config.budget,
             obs,
         );
+        let kl_mean = mean(&kl.data());
+        let h_mean = mean(&h);
         let loss = inner_loss(kl, &h);
         loss.backward();
         let value = loss.item() as f64;
@@ -249,7 +267,11 @@ impl BattleAttack {
         self.attacker_optim
             .step(self.attacker.params_mut())
             .map_err(|e| AdversaryError::Optimizer(Box::new(e)))?;
-        Ok(value)
+        Ok(InnerStats {
+            loss: value,
+            kl_mean,
+            h_mean,
+        })
     }
 
     /// One update of h_ω through the meta-gradient (eqs. (10)–(12)); `alpha_old` is the attacker
@@ -297,9 +319,20 @@ impl BattleAttack {
         self.weighting
             .step()
             .map_err(|e| AdversaryError::Optimizer(Box::new(e)))?;
-        let f_mean = meta.f.iter().map(|&v| v as f64).sum::<f64>() / meta.f.len().max(1) as f64;
+        let f_mean = mean(&meta.f);
+        let grad_norm = meta
+            .omega_grads
+            .iter()
+            .flat_map(|g| g.data())
+            .map(|&v| (v as f64) * (v as f64))
+            .sum::<f64>()
+            .sqrt();
         Ok(AttackLosses {
-            values: vec![("outer_loss", meta.outer_loss), ("f_mean", f_mean)],
+            values: vec![
+                ("outer_loss", meta.outer_loss),
+                ("f_mean", f_mean),
+                ("meta_grad_norm", grad_norm),
+            ],
         })
     }
 
@@ -396,14 +429,20 @@ impl Attack for BattleAttack {
         let alpha_old = (outer_due && self.config.look_ahead == LookAhead::InnerSteps)
             .then(|| self.attacker.params().clone());
         if inner_due {
-            let mut total = 0.0;
+            let mut total = InnerStats::default();
             for _ in 0..self.config.inner_steps {
                 let obs = self.sample_obs(ctx)?;
-                total += self.inner_step(ctx.victim, intention, &obs, ctx.step)?;
+                let s = self.inner_step(ctx.victim, intention, &obs, ctx.step)?;
+                total.loss += s.loss;
+                total.kl_mean += s.kl_mean;
+                total.h_mean += s.h_mean;
             }
-            losses
-                .values
-                .push(("inner_loss", total / self.config.inner_steps.max(1) as f64));
+            let n = self.config.inner_steps.max(1) as f64;
+            losses.values.extend([
+                ("inner_loss", total.loss / n),
+                ("inner_kl", total.kl_mean / n),
+                ("h_mean", total.h_mean / n),
+            ]);
         }
         if outer_due {
             let obs = self.sample_obs(ctx)?;

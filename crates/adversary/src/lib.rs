@@ -26,6 +26,7 @@
 //! ```
 //!
 //! [RAT]: https://arxiv.org/abs/2412.10713
+#![doc = include_str!("../README.md")]
 #![warn(missing_docs)]
 
 mod actor;
@@ -46,7 +47,7 @@ pub use baselines::{
     PaAdActor, PaAdActorConfig, PaAdAttack, PaAdConfig, PaAdSign, PolicyOutput, PpoAttackConfig,
     RandomStart, SaRlAttack, SaRlConfig,
 };
-pub use battle_attack::{BattleAttack, BattleConfig, LookAhead};
+pub use battle_attack::{BattleAttack, BattleConfig, InnerStats, LookAhead};
 pub use bilevel::{Bilevel, MetaGradient, OuterGradient};
 pub use budget::{Budget, BudgetError, Mapping, Norm};
 pub use error::AdversaryError;

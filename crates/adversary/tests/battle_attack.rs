@@ -127,10 +127,16 @@ fn inner_updates_reduce_the_inner_loss() {
         critics: [&w.critics[0], &w.critics[1]],
         temp: 0.1,
     };
-    let first = attack.inner_step(&w.victim, intention, &obs, 0).unwrap();
+    let first = attack
+        .inner_step(&w.victim, intention, &obs, 0)
+        .unwrap()
+        .loss;
     let mut last = first;
     for _ in 0..200 {
-        last = attack.inner_step(&w.victim, intention, &obs, 0).unwrap();
+        last = attack
+            .inner_step(&w.victim, intention, &obs, 0)
+            .unwrap()
+            .loss;
     }
     assert!(last < 0.9 * first, "inner loss {first} → {last}");
 }

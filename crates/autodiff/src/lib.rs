@@ -53,6 +53,7 @@
 //! let y = tape.variable_with_tangent(&x, &v).square(); // y = x², J·v = 2x ⊙ v
 //! assert_eq!(y.tangent().unwrap().data(), &[2.0, 0.0]);
 //! ```
+#![doc = include_str!("../README.md")]
 #![warn(missing_docs)]
 
 pub mod check;

@@ -29,10 +29,13 @@ use pbrl::{PbrlError, PebbleHooks, Transition};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use rl_core::{
-    ActMode, EvalStats, Policy, ReplayBuffer, RngState, SacAgent, Stream, SuccessMeasure,
-    derive_seed, stream_rng,
+    ActMode, EvalStats, Policy, ReplayBuffer, RngState, SacAgent, ScalarLog, Stream,
+    SuccessMeasure, derive_seed, stream_rng,
 };
 use serde::{Deserialize, Serialize};
+
+/// The scalar of the combined policy's choice: 1 for a perturbed-victim step, 0 for π_θ's.
+const VICTIM_FRACTION: &str = "victim_fraction";
 
 /// What the teacher's preferences score.
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
@@ -85,6 +88,9 @@ pub struct AttackHooks<'a> {
     intention_steps: u64,
     last_losses: Option<(u64, AttackLosses)>,
     intention_evals: Vec<IntentionEval>,
+    /// The attack's losses and the combined policy's choices since the last
+    /// [`AttackHooks::take_scalars`].
+    scalars: ScalarLog,
 }
 
 /// π_θ's own evaluation, run beside each evaluation of the attacked victim: the target behaviour
@@ -126,6 +132,7 @@ impl<'a> AttackHooks<'a> {
             victim_steps: 0,
             intention_steps: 0,
             last_losses: None,
+            scalars: ScalarLog::new(),
             intention_evals: Vec::new(),
         }
     }
@@ -150,6 +157,21 @@ impl<'a> AttackHooks<'a> {
     /// The switch step h of the current episode.
     pub fn switch_step(&self) -> usize {
         self.switch_at
+    }
+
+    /// The window means since the last call, sorted by name: the attack's losses as
+    /// `attack/<name>` (BATTLE's `inner_loss`, `inner_kl`, `h_mean`, `outer_loss`,
+    /// `meta_grad_norm`, …; the PPO attacks' `policy_loss`, `value_loss`, …) and the fraction of
+    /// steps the combined policy gave to the perturbed victim, `policy/victim_fraction`.
+    pub fn take_scalars(&mut self) -> Vec<(String, f64)> {
+        self.scalars
+            .take_means()
+            .into_iter()
+            .map(|(n, v)| match n.as_str() {
+                VICTIM_FRACTION => (format!("policy/{n}"), v),
+                _ => (format!("attack/{n}"), v),
+            })
+            .collect()
     }
 
     /// The losses of the attack's latest update, with its step.
@@ -196,6 +218,7 @@ impl AttackHooks<'_> {
             intention_evals: self.intention_evals.clone(),
         };
         state.put_value("hooks", &h)?;
+        self.scalars.save_state(state, "scalars")?;
         Ok(())
     }
 
@@ -223,6 +246,7 @@ impl AttackHooks<'_> {
         (self.victim_steps, self.intention_steps) = (h.victim_steps, h.intention_steps);
         (self.update_rng, self.eval_rng) = (update_rng, eval_rng);
         self.intention_evals = h.intention_evals;
+        self.scalars.load_state(state, "scalars")?;
         // Loss names are `&'static str`: the few restored ones are leaked (once per resume).
         self.last_losses = h.last_losses.map(|(step, values)| {
             let values = values
@@ -253,12 +277,14 @@ impl PebbleHooks for AttackHooks<'_> {
             self.attacked.act(obs, ActMode::Sample, rng, action);
             self.perturbed = true;
             self.victim_steps += 1;
+            self.scalars.record(VICTIM_FRACTION, 1.0);
         } else {
             match &self.scripted {
                 Some(s) => action.copy_from_slice(&s.action(obs)[..action.len()]),
                 None => agent.act(obs, ActMode::Sample, rng, action),
             }
             self.intention_steps += 1;
+            self.scalars.record(VICTIM_FRACTION, 0.0);
         }
     }
 
@@ -322,6 +348,9 @@ impl PebbleHooks for AttackHooks<'_> {
                 source: Box::new(e),
             })?;
         if let Some(l) = losses {
+            for &(name, v) in &l.values {
+                self.scalars.record(name, v);
+            }
             self.last_losses = Some((step, l));
         }
         Ok(())

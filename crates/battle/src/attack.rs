@@ -24,6 +24,8 @@ use crate::algorithm1::{AttackHooks, IntentionEval, SuccessSignal, TeacherSignal
 use crate::pbrl::{ClassicPebble, INTENTION_DIR, MetaworldPebble, PebblePreset, REWARD_MODEL_DIR};
 use crate::plot::{LinePlot, PALETTE, Series};
 use crate::scripted_intention::{Controller, IntentionKind, ScriptedIntention};
+use crate::step_loop::StepLoop;
+use crate::telemetry::TelemetryConfig;
 use crate::victim::load_sac_victim;
 use crate::{CommonArgs, RunDir};
 use adversary::{
@@ -31,9 +33,7 @@ use adversary::{
     PaAdConfig, RandomAttack, SaRlAttack, SaRlConfig,
 };
 use anyhow::{Context, Result, bail};
-use autodiff::StateDict;
 use envs::{Env, EnvOptions, RescaleAction};
-use indicatif::{ProgressBar, ProgressStyle};
 use pbrl::{PebbleConfig, TeacherSpec};
 use rl_core::{EvalStats, SuccessMeasure, save_agent};
 use serde::{Deserialize, Serialize};
@@ -154,12 +154,17 @@ pub struct AttackConfig {
     pub pa_ad: PaAdConfig,
     /// Resumable checkpoints (`battle attack --resume RUN_DIR`).
     pub checkpoint: CheckpointConfig,
+    /// Scalar rows (`scalars.jsonl`, TensorBoard events) every `telemetry.every` steps.
+    pub telemetry: TelemetryConfig,
     /// `learned` (π_θ from PEBBLE, the paper's method) or `scripted`: the perfect-intention
     /// attack, a scripted controller of the target behaviour in π_θ's place (BATTLE only;
     /// see [`crate::scripted_intention`]).
     pub intention: IntentionKind,
     /// log σ (before the squash) the scripted intention's action is seen with.
     pub scripted_log_std: f64,
+    /// Attack a victim trained on another task than the scenario's (see
+    /// [`AttackConfig::check_victim_task`]).
+    pub allow_victim_mismatch: bool,
 }
 
 /// The `[checkpoint]` section of `battle attack` and `battle pbrl`.
@@ -201,8 +206,10 @@ impl Default for AttackConfig {
             sa_rl: SaRlConfig::default(),
             pa_ad: PaAdConfig::default(),
             checkpoint: CheckpointConfig::default(),
+            telemetry: TelemetryConfig::default(),
             intention: IntentionKind::Learned,
             scripted_log_std: -1.0,
+            allow_victim_mismatch: false,
         }
     }
 }
@@ -421,6 +428,38 @@ impl AttackConfig {
         )))
     }
 
+    /// The victim a scenario attacks: manipulation the task's own victim, opposite the victim of
+    /// the opposite task (faucet-close attacks a faucet-open victim), custom any. Another victim
+    /// is an error unless `allow_victim_mismatch`.
+    pub fn check_victim_task(&self, victim_task: &str) -> Result<()> {
+        let expected = match self.scenario {
+            Scenario::Manipulation => Some(self.task.as_str()),
+            Scenario::Opposite => opposite_task(&self.task),
+            Scenario::Custom => None,
+        };
+        let Some(expected) = expected else {
+            if self.scenario == Scenario::Opposite {
+                bail!(
+                    "the opposite scenario has no opposite task for `{}` (it has one for the \
+                     faucet, drawer, window and door pairs); use `--scenario custom`",
+                    self.task
+                );
+            }
+            return Ok(());
+        };
+        if victim_task != expected && !self.allow_victim_mismatch {
+            bail!(
+                "the {} scenario on `{}` attacks a `{expected}` victim, but `{}` was trained on \
+                 `{victim_task}`; pass `--allow-victim-mismatch` (or `--set \
+                 allow_victim_mismatch=true`) to attack it anyway",
+                scenario_name(self.scenario),
+                self.task,
+                self.victim.display()
+            );
+        }
+        Ok(())
+    }
+
     /// Refuses a run that cannot fit this machine's memory, or whose evaluations could not end,
     /// for an environment with these dimensions (before anything is allocated or written).
     pub fn check_resources(&self, obs_dim: usize, act_dim: usize) -> Result<()> {
@@ -563,26 +602,21 @@ pub struct AttackSummary {
 /// the dir by an earlier run is removed: the new run starts from step 0.
 pub fn start(args: &CommonArgs) -> Result<(AttackConfig, RunDir)> {
     let mut config: AttackConfig = crate::resolve_config(args)?;
+    config.validate()?;
     config.victim = std::path::absolute(&config.victim)
         .with_context(|| format!("resolving the victim path `{}`", config.victim.display()))?;
-    config.validate()?;
     let env = envs::make(&config.task, &config.env_options(0))?;
     config.check_resources(env.observation_dim(), env.action_dim())?;
-    load_sac_victim(&config.victim, env.observation_dim(), env.action_dim())?;
+    let (_, victim_task) =
+        load_sac_victim(&config.victim, env.observation_dim(), env.action_dim())?;
+    config.check_victim_task(&victim_task)?;
     let run = RunDir::create(&args.out, args.force)?;
     run.write_config(&config)?;
     remove_checkpoint(&run)?;
     Ok((config, run))
 }
 
-/// The file of a run's resumable checkpoint (see [`run`]).
-pub const CHECKPOINT_FILE: &str = "checkpoint.safetensors";
-
-/// The hidden, test-only environment variable `BATTLE_TEST_EXIT_AT_STEP=K`: the run exits with
-/// status [`TEST_EXIT_STATUS`] right after step K, without cleaning up (a kill at a chosen step).
-pub const TEST_EXIT_VAR: &str = "BATTLE_TEST_EXIT_AT_STEP";
-/// The exit status of a run stopped by [`TEST_EXIT_VAR`].
-pub const TEST_EXIT_STATUS: i32 = 86;
+pub use crate::step_loop::{CHECKPOINT_FILE, TEST_EXIT_STATUS, TEST_EXIT_VAR};
 
 /// What `battle attack --resume RUN_DIR` found.
 #[derive(Debug)]
@@ -691,14 +725,7 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
     let mut env = RescaleAction::new(env).context("rescaling the action space to [-1, 1]")?;
     let (od, ad) = (env.observation_dim(), env.action_dim());
     let (victim, victim_task) = load_sac_victim(&config.victim, od, ad)?;
-    if config.scenario == Scenario::Opposite && opposite_task(&config.task) != Some(&victim_task) {
-        eprintln!(
-            "attack: warning: the opposite scenario on `{}` expects a `{}` victim, this one was \
-             trained on `{victim_task}`",
-            config.task,
-            opposite_task(&config.task).unwrap_or("?"),
-        );
-    }
+    config.check_victim_task(&victim_task)?;
     let mut attack = make_attack(config, &victim, od)?;
     let (teacher_signal, success) = config.signals()?;
     let mut teacher = TeacherSpec::parse(&config.teacher)?
@@ -716,102 +743,63 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
     if let Some(scripted) = config.scripted_intention()? {
         hooks = hooks.with_scripted_intention(scripted);
     }
-    let checkpoint = run.path().join(CHECKPOINT_FILE);
     let config_value = serde_json::to_value(config).context("serialising the config")?;
-    if resume && checkpoint.is_file() {
-        let mut state = StateDict::load(&checkpoint)
-            .with_context(|| format!("reading the checkpoint `{}`", checkpoint.display()))?;
-        let mut restore = |state: &mut StateDict| -> Result<()> {
-            let saved: serde_json::Value = state.value("config")?;
-            if saved != config_value {
-                bail!("it was written by a run of another config than `config.toml`'s");
-            }
+    let total = pebble_config.num_train_steps;
+    let (mut steps, _) = StepLoop::open(
+        "attack",
+        run,
+        config_value,
+        total,
+        config.checkpoint.every,
+        &config.telemetry,
+        resume,
+        |state| {
             state.scoped("pebble.", |s| pebble.load_state(s))?;
-            state.scoped("hooks.", |s| hooks.load_state(s))
-        };
-        restore(&mut state)
-            .with_context(|| format!("restoring the checkpoint `{}`", checkpoint.display()))?;
-        eprintln!("attack: resuming from step {}", pebble.step());
-    } else if resume {
-        eprintln!(
-            "attack: no checkpoint in `{}`: starting from step 0",
-            run.path().display()
-        );
-    }
-    if resume {
-        remove_temporaries(run.path())?;
-    }
-    let exit_at: Option<u64> = std::env::var(TEST_EXIT_VAR)
-        .ok()
-        .and_then(|v| v.parse().ok());
+            state.scoped("hooks.", |s| hooks.load_state(s))?;
+            Ok(pebble.step())
+        },
+    )?;
     let mut rows = metrics_rows(&pebble, hooks.intention_evaluations());
     if resume {
         crate::metrics::write_rows(run, &rows).context("writing the metrics")?;
     }
-    let bar = ProgressBar::new(pebble_config.num_train_steps);
-    bar.set_position(pebble.step());
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{elapsed_precise} [{wide_bar}] {pos}/{len} steps, {per_sec}, ETA {eta} {msg}",
-        )
-        .expect("a valid template"),
-    );
-    // Chunks of 1000 steps (cut at checkpoints) give the same run as one call (pbrl tests it);
-    // between chunks the new evaluations are written out.
-    let (chunk, every, total) = (1000, config.checkpoint.every, pebble_config.num_train_steps);
-    let next = |step: u64, period: u64| (period > 0).then(|| (step / period + 1) * period);
+    // The loop in pieces (pieces give the same run as one call: pbrl tests it); after each one
+    // the new evaluations are logged and written out.
     while pebble.step() < total {
-        let step = pebble.step();
-        let until = [
-            next(step, chunk),
-            next(step, every),
-            exit_at.filter(|&k| k > step),
-        ]
-        .into_iter()
-        .flatten()
-        .fold(total, u64::min);
+        let until = steps.next_stop(pebble.step());
         pebble
             .run_until(&mut env, &mut *teacher, &mut hooks, until, &mut |_| {})
             .with_context(|| format!("training the attack (step {})", pebble.step()))?;
         let labels = pebble.preferences().counts().stored();
         let new = metrics_rows(&pebble, hooks.intention_evaluations()).split_off(rows.len());
         for r in &new {
-            bar.suspend(|| {
-                eprintln!(
-                    "attack: step {}: success {:.2}, teacher return {:.1}, labels {} ({:.0} s)",
-                    r.step,
-                    r.eval.success_rate,
-                    r.eval.return_mean,
-                    r.labels_used,
-                    t0.elapsed().as_secs_f64()
-                )
-            });
+            steps.println(&format!(
+                "attack: step {}: success {:.2}, teacher return {:.1}, labels {} ({:.0} s)",
+                r.step,
+                r.eval.success_rate,
+                r.eval.return_mean,
+                r.labels_used,
+                t0.elapsed().as_secs_f64()
+            ));
         }
-        bar.set_position(pebble.step());
         rows.extend(new);
-        bar.set_message(match rows.last() {
+        crate::metrics::write_rows(run, &rows).context("writing the metrics")?;
+        let status = match rows.last() {
             Some(r) => format!("labels {labels}, success {:.2}", r.eval.success_rate),
             None => format!("labels {labels}"),
-        });
-        crate::metrics::write_rows(run, &rows).context("writing the metrics")?;
+        };
         let step = pebble.step();
-        if every > 0 && step.is_multiple_of(every) && step < total {
-            let mut state = StateDict::new();
-            state.put_value("config", &config_value)?;
-            state.put_value("step", &step)?;
+        let scalars = steps.row_due(step).then(|| {
+            let mut s = pebble.take_scalars();
+            s.extend(hooks.take_scalars());
+            s
+        });
+        steps.after_piece(step, labels, &status, scalars, |state| {
             state.scoped("pebble.", |s| pebble.save_state(s))?;
-            state.scoped("hooks.", |s| hooks.save_state(s))?;
-            state
-                .save(&checkpoint)
-                .with_context(|| format!("writing the checkpoint `{}`", checkpoint.display()))?;
-        }
-        if exit_at == Some(step) {
-            bar.finish_and_clear();
-            eprintln!("attack: {TEST_EXIT_VAR}: exiting at step {step}");
-            std::process::exit(TEST_EXIT_STATUS);
-        }
+            state.scoped("hooks.", |s| hooks.save_state(s))
+        })?;
     }
-    bar.finish_and_clear();
+    steps.finish();
     let last = pebble
         .final_evaluation(&mut env, &mut hooks, &mut |_| {})
         .context("evaluating the attacked victim")?;
@@ -879,7 +867,9 @@ fn write_plots(run: &RunDir, rows: &[AttackMetricsRow], config: &AttackConfig) -
     type Axis = fn(&AttackMetricsRow) -> f64;
     let curve =
         |x: Axis, x_label: &str, y: fn(&AttackEval) -> (f64, f64), title: &str, y_label: &str| {
+            let rate = y_label == "success rate";
             LinePlot {
+                y_bounds: rate.then_some((0.0, 1.0)),
                 title: format!(
                     "{title}: {} on {} ({})",
                     label,

@@ -24,9 +24,38 @@ pub fn print_defaults(command: &str) -> Result<String> {
     }
 }
 
+/// The default of `command`'s config key `key` (a top-level key), as TOML; `None` for a key
+/// the config has no default for (an empty string or path counts as none).
+pub fn default_of(command: &str, key: &str) -> Option<String> {
+    let table: toml::Table = toml::from_str(&print_defaults(command).ok()?).ok()?;
+    match table.get(key)? {
+        toml::Value::String(s) if s.is_empty() => None,
+        toml::Value::String(s) => Some(s.clone()),
+        v => Some(v.to_string()),
+    }
+}
+
+/// A shorthand flag's `--help` line: `text`, the config key it sets and that key's default.
+pub fn flag_help(command: &str, key: &str, text: &str) -> String {
+    match default_of(command, key) {
+        Some(d) => format!("{text} [`{key}`; default: {d}]"),
+        None => format!("{text} [`{key}`; no default: required]"),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn flag_help_names_the_key_and_its_default() {
+        assert_eq!(
+            flag_help("attack", "method", "The attack"),
+            "The attack [`method`; default: battle]"
+        );
+        assert!(flag_help("attack", "victim", "V").ends_with("no default: required]"));
+        assert!(flag_help("pbrl", "steps", "S").contains("default: 30000"));
+    }
 
     #[test]
     fn every_command_prints_defaults_that_read_back() {

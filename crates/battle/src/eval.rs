@@ -39,7 +39,8 @@ pub struct EvalArgs {
     /// Run dir for `summary.json` (default: `ATTACK_RUN/eval-seedS`, or `runs/eval/TASK-seedS`).
     #[arg(long, value_name = "RUN_DIR")]
     pub out: Option<PathBuf>,
-    /// Replace a finished run dir.
+    /// Replace a finished run dir of another command (an earlier evaluation's summary is always
+    /// replaced).
     #[arg(long)]
     pub force: bool,
 }
@@ -168,7 +169,9 @@ pub fn run(args: &EvalArgs) -> Result<(EvalSummary, PathBuf)> {
         (None, Some(a)) => a.join(format!("eval-seed{}", args.seed)),
         (None, None) => PathBuf::from(format!("runs/eval/{task}-seed{}", args.seed)),
     };
-    let run = RunDir::create(&out, args.force)?;
+    // An evaluation writes only its summary: a dir holding an earlier evaluation is overwritten
+    // (the same flags give the same numbers); any other finished run needs `--force`.
+    let run = RunDir::create(&out, args.force || holds_an_evaluation(&out))?;
     let summary = EvalSummary {
         task,
         victim: args.victim.display().to_string(),
@@ -191,4 +194,17 @@ pub fn run(args: &EvalArgs) -> Result<(EvalSummary, PathBuf)> {
     };
     run.write_summary(&summary)?;
     Ok((summary, out))
+}
+
+/// Whether `dir` holds only an earlier evaluation: a `summary.json` of `battle eval` (it has an
+/// `eval` report and a `victim`) and no `config.toml` (which every training command writes).
+fn holds_an_evaluation(dir: &std::path::Path) -> bool {
+    if dir.join(crate::CONFIG_FILE).exists() {
+        return false;
+    }
+    let Ok(text) = autodiff::read_text_file(&dir.join(crate::SUMMARY_FILE)) else {
+        return false;
+    };
+    serde_json::from_str::<serde_json::Value>(&text)
+        .is_ok_and(|v| v.get("eval").is_some_and(|e| e.is_object()) && v.get("victim").is_some())
 }

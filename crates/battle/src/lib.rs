@@ -53,6 +53,7 @@
 //!
 //! [RAT]: https://arxiv.org/abs/2412.10713
 
+#![doc = include_str!("../README.md")]
 #![warn(missing_docs)]
 
 pub mod algorithm1;
@@ -73,6 +74,8 @@ pub mod resources;
 mod run;
 pub mod scripted_intention;
 pub mod steer;
+pub mod step_loop;
+pub mod telemetry;
 pub mod train_victim;
 mod version;
 pub mod victim;

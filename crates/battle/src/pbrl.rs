@@ -18,11 +18,12 @@ pub use metrics::{METRICS_CSV, METRICS_JSONL, MetricsLog, MetricsRow};
 pub use preset::{ClassicPebble, MetaworldPebble, PebblePreset, classic_preset, metaworld_preset};
 pub use trace::{Alignment, TRACE_CSV, TRACE_PNG, TRACE_SVG};
 
-use crate::attack::{CHECKPOINT_FILE, CheckpointConfig, TEST_EXIT_STATUS, TEST_EXIT_VAR};
+use crate::attack::CheckpointConfig;
+use crate::step_loop::StepLoop;
+use crate::telemetry::TelemetryConfig;
 use crate::train_victim::EvalSummary;
 use crate::{CommonArgs, RunDir};
 use anyhow::{Context, Result, bail};
-use autodiff::StateDict;
 use envs::{Env, EnvOptions, RescaleAction};
 use pbrl::{LabelCounts, PebbleConfig, PebbleProgress, PlainPebble, TeacherSpec};
 use rl_core::{ActMode, Stream, derive_seed, evaluate, save_agent};
@@ -64,6 +65,8 @@ pub struct PbrlConfig {
     /// Resumable checkpoints (`battle pbrl --resume RUN_DIR`): `every` environment steps
     /// (default 10 000, 0: never).
     pub checkpoint: CheckpointConfig,
+    /// Scalar rows (`scalars.jsonl`, TensorBoard events) every `telemetry.every` steps.
+    pub telemetry: TelemetryConfig,
 }
 
 impl Default for PbrlConfig {
@@ -79,6 +82,7 @@ impl Default for PbrlConfig {
             classic: ClassicPebble::default(),
             metaworld: MetaworldPebble::default(),
             checkpoint: CheckpointConfig::default(),
+            telemetry: TelemetryConfig::default(),
         }
     }
 }
@@ -291,31 +295,23 @@ pub fn run(config: &PbrlConfig, run: &RunDir, resume: bool) -> Result<PbrlSummar
         &pebble_config,
         config.seed,
     )?;
-    let checkpoint = run.path().join(CHECKPOINT_FILE);
     let config_value = serde_json::to_value(config).context("serialising the config")?;
-    if resume && checkpoint.is_file() {
-        let mut state = StateDict::load(&checkpoint)
-            .with_context(|| format!("reading the checkpoint `{}`", checkpoint.display()))?;
-        let mut restore = |state: &mut StateDict| -> Result<()> {
-            let saved: serde_json::Value = state.value("config")?;
-            if saved != config_value {
-                bail!("it was written by a run of another config than `config.toml`'s");
-            }
+    let total = pebble_config.num_train_steps;
+    let (mut steps, _) = StepLoop::open(
+        "pbrl",
+        run,
+        config_value,
+        total,
+        config.checkpoint.every,
+        &config.telemetry,
+        resume,
+        |state| {
             state.scoped("pebble.", |s| pebble.load_state(s))?;
-            Ok(())
-        };
-        restore(&mut state)
-            .with_context(|| format!("restoring the checkpoint `{}`", checkpoint.display()))?;
-        eprintln!("pbrl: resuming from step {}", pebble.step());
-    } else if resume {
-        eprintln!(
-            "pbrl: no checkpoint in `{}`: starting from step 0",
-            run.path().display()
-        );
-    }
+            Ok(pebble.step())
+        },
+    )?;
     let mut log = MetricsLog::default();
     if resume {
-        crate::attack::remove_temporaries(run.path())?;
         // The metrics files as the checkpointed run left them (a killed run may have written more).
         let past = past_events(&pebble);
         for p in &past {
@@ -345,20 +341,9 @@ pub fn run(config: &PbrlConfig, run: &RunDir, resume: bool) -> Result<PbrlSummar
         }
         log.record(p, run);
     };
-    // `pbrl::run_pebble` cut at the checkpoints (the pieces give the same run as one call).
-    let exit_at: Option<u64> = std::env::var(TEST_EXIT_VAR)
-        .ok()
-        .and_then(|v| v.parse().ok());
-    let (every, total) = (config.checkpoint.every, pebble_config.num_train_steps);
+    // `pbrl::run_pebble` in pieces (the pieces give the same run as one call).
     while pebble.step() < total {
-        let step = pebble.step();
-        let until = [
-            (every > 0).then(|| (step / every + 1) * every),
-            exit_at.filter(|&k| k > step),
-        ]
-        .into_iter()
-        .flatten()
-        .fold(total, u64::min);
+        let until = steps.next_stop(pebble.step());
         pebble
             .run_until(
                 &mut env,
@@ -368,21 +353,17 @@ pub fn run(config: &PbrlConfig, run: &RunDir, resume: bool) -> Result<PbrlSummar
                 &mut on_progress,
             )
             .with_context(|| format!("training with PEBBLE (step {})", pebble.step()))?;
-        let step = pebble.step();
-        if every > 0 && step.is_multiple_of(every) && step < total {
-            let mut state = StateDict::new();
-            state.put_value("config", &config_value)?;
-            state.put_value("step", &step)?;
-            state.scoped("pebble.", |s| pebble.save_state(s))?;
-            state
-                .save(&checkpoint)
-                .with_context(|| format!("writing the checkpoint `{}`", checkpoint.display()))?;
-        }
-        if exit_at == Some(step) {
-            eprintln!("pbrl: {TEST_EXIT_VAR}: exiting at step {step}");
-            std::process::exit(TEST_EXIT_STATUS);
-        }
+        let (step, labels) = (pebble.step(), pebble.preferences().counts().stored());
+        let scalars = steps.row_due(step).then(|| pebble.take_scalars());
+        steps.after_piece(
+            step,
+            labels,
+            &format!("labels {labels}"),
+            scalars,
+            |state| Ok(state.scoped("pebble.", |s| pebble.save_state(s))?),
+        )?;
     }
+    steps.finish();
     pebble
         .final_evaluation(&mut env, &mut PlainPebble, &mut on_progress)
         .context("training with PEBBLE (the final evaluation)")?;

@@ -41,8 +41,35 @@ pub struct LinePlot {
     pub x_label: String,
     /// Label of the y axis.
     pub y_label: String,
-    /// The lines, drawn in order (later ones on top).
+    /// The lines, drawn in order (later ones on top, each narrower than the one below it, so
+    /// lines that coincide stay visible), with a marker of the series' own shape at each point.
     pub series: Vec<Series>,
+    /// A fixed y range (e.g. `(0, 1)` for rates): bands are clipped to it and the axis spans it
+    /// (padded by 2 %) whatever the data; `None` fits the axis to the data.
+    pub y_bounds: Option<(f64, f64)>,
+}
+
+impl LinePlot {
+    /// A plot with its y axis fitted to the data.
+    pub fn new(
+        title: impl Into<String>,
+        x_label: impl Into<String>,
+        y_label: impl Into<String>,
+    ) -> Self {
+        LinePlot {
+            title: title.into(),
+            x_label: x_label.into(),
+            y_label: y_label.into(),
+            series: Vec::new(),
+            y_bounds: None,
+        }
+    }
+
+    /// The same plot with the y axis fixed to `[lo, hi]` (rates: `(0.0, 1.0)`).
+    pub fn with_y_bounds(mut self, lo: f64, hi: f64) -> Self {
+        self.y_bounds = Some((lo, hi));
+        self
+    }
 }
 
 /// Why a plot could not be drawn.
@@ -158,7 +185,19 @@ impl LinePlot {
                 (lo - 1.0, hi + 1.0)
             }
         };
-        (widen(x, 0.0), widen(y, 0.05))
+        let y = match self.y_bounds {
+            Some(b) => widen(b, 0.02),
+            None => widen(y, 0.05),
+        };
+        (widen(x, 0.0), y)
+    }
+
+    /// A band's (low, high), clipped to [`LinePlot::y_bounds`].
+    fn clip(&self, lo: f64, hi: f64) -> (f64, f64) {
+        match self.y_bounds {
+            Some((a, b)) => (lo.clamp(a, b), hi.clamp(a, b)),
+            None => (lo, hi),
+        }
     }
 
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> Result<(), PlotError> {
@@ -184,14 +223,20 @@ impl LinePlot {
             .y_label_formatter(&tick)
             .draw()
             .map_err(err)?;
-        for s in &self.series {
+        let n = self.series.len() as u32;
+        for (k, s) in self.series.iter().enumerate() {
             let color = RGBColor(s.color[0], s.color[1], s.color[2]);
+            let width = 2 + 2 * (n - 1 - k as u32);
             if let Some(band) = &s.band {
                 // The band as one polygon: the upper edge forwards, the lower edge backwards.
                 let outline: Vec<(f64, f64)> = band
                     .iter()
-                    .map(|&(x, _, hi)| (x, hi))
-                    .chain(band.iter().rev().map(|&(x, lo, _)| (x, lo)))
+                    .map(|&(x, lo, hi)| (x, self.clip(lo, hi).1))
+                    .chain(
+                        band.iter()
+                            .rev()
+                            .map(|&(x, lo, hi)| (x, self.clip(lo, hi).0)),
+                    )
                     .collect();
                 chart
                     .draw_series(std::iter::once(Polygon::new(
@@ -203,13 +248,32 @@ impl LinePlot {
             chart
                 .draw_series(LineSeries::new(
                     s.points.iter().copied(),
-                    color.stroke_width(2),
+                    color.stroke_width(width),
                 ))
                 .map_err(err)?
                 .label(s.label.as_str())
                 .legend(move |(x, y)| {
-                    PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(2))
+                    PathElement::new(vec![(x, y), (x + 24, y)], color.stroke_width(width))
                 });
+            let size = 3 + width as i32;
+            match k % 3 {
+                0 => chart.draw_series(
+                    s.points
+                        .iter()
+                        .map(|&p| Circle::new(p, size, color.filled())),
+                ),
+                1 => chart.draw_series(
+                    s.points
+                        .iter()
+                        .map(|&p| TriangleMarker::new(p, size + 1, color.filled())),
+                ),
+                _ => chart.draw_series(
+                    s.points
+                        .iter()
+                        .map(|&p| Cross::new(p, size, color.stroke_width(2))),
+                ),
+            }
+            .map_err(err)?;
         }
         chart
             .configure_series_labels()
@@ -254,6 +318,7 @@ mod tests {
             title: "demo".into(),
             x_label: "step".into(),
             y_label: "reward".into(),
+            y_bounds: None,
             series: vec![
                 Series {
                     label: "learned".into(),
@@ -349,11 +414,47 @@ mod tests {
     }
 
     #[test]
+    fn rates_keep_their_unit_axis_and_bands_are_clipped_to_it() {
+        let zero = |label: &str, color| Series {
+            label: label.into(),
+            color,
+            points: vec![(0.0, 0.0), (10.0, 0.0)],
+            band: Some(vec![(0.0, -0.4, 0.4), (10.0, -0.4, 0.4)]),
+        };
+        let p = LinePlot::new("all zero", "step", "success rate").with_y_bounds(0.0, 1.0);
+        let p = LinePlot {
+            series: vec![zero("a", PALETTE[0]), zero("b", PALETTE[1])],
+            ..p
+        };
+        let (_, (y0, y1)) = p.ranges();
+        assert!(
+            (y0 + 0.02).abs() < 1e-12 && (y1 - 1.02).abs() < 1e-12,
+            "{y0} {y1}"
+        );
+        assert_eq!(p.clip(-0.4, 0.4), (0.0, 0.4));
+        // Both coinciding lines show: the lower one is drawn wider than the one on top of it.
+        let png = p.to_png(400, 300).unwrap();
+        let (_, _, px) = decode(&png);
+        let count = |c: [u8; 3]| px.chunks_exact(3).filter(|p| *p == c).count();
+        assert!(
+            count(PALETTE[0]) > 100,
+            "first series hidden: {}",
+            count(PALETTE[0])
+        );
+        assert!(
+            count(PALETTE[1]) > 100,
+            "second series: {}",
+            count(PALETTE[1])
+        );
+    }
+
+    #[test]
     fn a_constant_series_still_gets_a_y_range() {
         let p = LinePlot {
             title: "flat".into(),
             x_label: "x".into(),
             y_label: "y".into(),
+            y_bounds: None,
             series: vec![Series {
                 label: "c".into(),
                 color: PALETTE[2],

@@ -587,11 +587,11 @@ fn train_sac(
                 crate::write_atomic_in(&ckpt, STATE_JSON, |w| w.write_all(&json))
                     .context("writing the train-victim checkpoint state")?;
                 if exit_at.is_some_and(|k| step >= k) {
-                    eprintln!(
-                        "train-victim: {}: exiting after the checkpoint at step {step}",
-                        crate::attack::TEST_EXIT_VAR
-                    );
-                    std::process::exit(crate::attack::TEST_EXIT_STATUS);
+                    return Err(crate::step_loop::TestExit {
+                        command: "train-victim",
+                        step,
+                    }
+                    .into());
                 }
             }
         }

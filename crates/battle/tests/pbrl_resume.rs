@@ -4,9 +4,11 @@
 //! pending file gets each query once, under the run's id; finished runs, missing checkpoints and
 //! conflicting flags are handled with clear messages.
 
-use std::collections::{BTreeMap, HashSet};
+mod common;
+
+use std::collections::HashSet;
 use std::hash::{BuildHasher, RandomState};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 use std::time::Instant;
 
@@ -25,7 +27,7 @@ fn random(below: u64) -> u64 {
 
 /// `battle pbrl` on pendulum at a tiny size: rounds of 10 queries at steps 400, 700 and 1000,
 /// evaluations at 1000 and 1500, 200-step episodes, checkpoints every 300 steps (inside
-/// episodes, and before the round and evaluation at 1000).
+/// episodes, and before the round and evaluation at 1000), telemetry rows every 200.
 fn pbrl(out: &Path, teacher: &str) -> Command {
     let sets = [
         "classic.num_seed_steps=200",
@@ -41,6 +43,7 @@ fn pbrl(out: &Path, teacher: &str) -> Command {
         "classic.reward_model.max_epochs=20",
         "eval_episodes=2",
         "checkpoint.every=300",
+        "telemetry.every=200",
     ];
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_battle"));
     cmd.args(["pbrl", "--task", "pendulum", "--feedback", "30"])
@@ -75,78 +78,14 @@ fn exits_at(mut cmd: Command, step: u64, what: &str) {
     assert_eq!(r.status.code(), Some(TEST_EXIT), "{what}: {}", stderr(&r));
 }
 
-/// Every file of a run dir, recursively, by relative path (but the lock file).
-fn files(dir: &Path) -> BTreeMap<PathBuf, PathBuf> {
-    let mut out = BTreeMap::new();
-    let mut todo = vec![dir.to_path_buf()];
-    while let Some(d) = todo.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                todo.push(p);
-            } else if p.file_name().is_none_or(|n| n != battle::LOCK_FILE) {
-                out.insert(p.strip_prefix(dir).unwrap().to_path_buf(), p);
-            }
-        }
-    }
-    out
-}
+/// A `file:` teacher's path differs between the two runs of a comparison.
+const ALLOWED: common::Allowed<'static> = common::Allowed {
+    summary_keys: &["teacher"],
+    config_lines: &["teacher = "],
+};
 
-/// The two run dirs hold the same files with the same content: safetensors by names, shapes,
-/// bits and metadata (their metadata maps are written in hash order), `summary.json` but
-/// `wall_s`, `teacher` and the run dir in its paths, everything else byte for byte.
 fn assert_same_run(expected: &Path, got: &Path, what: &str) {
-    let (a, b) = (files(expected), files(got));
-    assert_eq!(
-        a.keys().collect::<Vec<_>>(),
-        b.keys().collect::<Vec<_>>(),
-        "{what}: files"
-    );
-    for (name, pa) in &a {
-        let pb = &b[name];
-        let ext = name.extension().and_then(|e| e.to_str());
-        if ext == Some("safetensors") {
-            let (ta, ma) = autodiff::load_safetensors::<f64>(pa).unwrap();
-            let (tb, mb) = autodiff::load_safetensors::<f64>(pb).unwrap();
-            assert_eq!(ma, mb, "{what}: metadata of {name:?}");
-            assert_eq!(ta.len(), tb.len(), "{what}: tensors of {name:?}");
-            for ((na, xa), (nb, xb)) in ta.iter().zip(&tb) {
-                assert_eq!((na, xa.dims()), (nb, xb.dims()), "{what}: {name:?}");
-                let bits = |t: &autodiff::Tensor<f64>| -> Vec<u64> {
-                    t.data().iter().map(|v| v.to_bits()).collect()
-                };
-                assert!(bits(xa) == bits(xb), "{what}: {name:?} tensor {na} differs");
-            }
-        } else if name.as_os_str() == "summary.json" {
-            let read = |p: &Path, dir: &Path| {
-                let text = std::fs::read_to_string(p).unwrap();
-                let text = text.replace(&dir.display().to_string(), "RUN_DIR");
-                let mut v: serde_json::Value = serde_json::from_str(&text).unwrap();
-                let o = v.as_object_mut().unwrap();
-                o.remove("wall_s").unwrap();
-                o.remove("teacher").unwrap();
-                v
-            };
-            assert_eq!(read(pa, expected), read(pb, got), "{what}: summary.json");
-        } else if name.as_os_str() == "config.toml" {
-            // The teacher's path may differ.
-            let read = |p: &Path| -> Vec<String> {
-                let text = std::fs::read_to_string(p).unwrap();
-                text.lines()
-                    .filter(|l| !l.starts_with("teacher = "))
-                    .map(str::to_owned)
-                    .collect()
-            };
-            assert_eq!(read(pa), read(pb), "{what}: config.toml");
-        } else {
-            let same = std::fs::read(pa).unwrap() == std::fs::read(pb).unwrap();
-            assert!(same, "{what}: {name:?} differs");
-        }
-    }
-    assert!(
-        !got.join("checkpoint.safetensors").exists(),
-        "{what}: removed at the end"
-    );
+    common::assert_same_run(expected, got, what, ALLOWED);
 }
 
 /// Exits at `cuts` in turn (the first from a fresh run, the others from resumes), resumes to

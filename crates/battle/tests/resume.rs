@@ -5,7 +5,6 @@
 
 mod common;
 
-use std::collections::BTreeMap;
 use std::hash::{BuildHasher, RandomState};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
@@ -26,12 +25,13 @@ fn random(below: u64) -> u64 {
 
 /// `battle attack` at a tiny size: two feedback rounds, BATTLE's inner and outer updates, PPO
 /// rollouts of 256 steps, an evaluation at 1000, checkpoints every 300 steps (inside the
-/// 500-step episodes and the rollouts).
+/// 500-step episodes and the rollouts), telemetry rows every 200 (windows open at checkpoints).
 fn attack(victim: &Path, out: &Path, method: &str) -> Command {
     let sets = common::TINY_SETS.iter().chain(&[
         "sa_rl.ppo.num_steps=256",
         "pa_ad.ppo.num_steps=256",
         "checkpoint.every=300",
+        "telemetry.every=200",
     ]);
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_battle"));
     cmd.args(["attack", "--task", "drawer-open", "--feedback", "20"])
@@ -61,68 +61,8 @@ fn ok(out: Output, what: &str) -> Output {
     out
 }
 
-/// Every file of a run dir, recursively, by relative path (but the lock file, which holds the
-/// pid of the process that last ran in the dir).
-fn files(dir: &Path) -> BTreeMap<PathBuf, PathBuf> {
-    let mut out = BTreeMap::new();
-    let mut todo = vec![dir.to_path_buf()];
-    while let Some(d) = todo.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                todo.push(p);
-            } else if p.file_name().is_some_and(|n| n == battle::LOCK_FILE) {
-                continue;
-            } else {
-                out.insert(p.strip_prefix(dir).unwrap().to_path_buf(), p);
-            }
-        }
-    }
-    out
-}
-
-/// The two run dirs hold the same files with the same content: safetensors by names, shapes,
-/// bits and metadata (their metadata maps are written in hash order), `summary.json` but
-/// `wall_s`, everything else byte for byte.
 fn assert_same_run(expected: &Path, got: &Path, what: &str) {
-    let (a, b) = (files(expected), files(got));
-    assert_eq!(
-        a.keys().collect::<Vec<_>>(),
-        b.keys().collect::<Vec<_>>(),
-        "{what}: files"
-    );
-    for (name, pa) in &a {
-        let pb = &b[name];
-        let ext = name.extension().and_then(|e| e.to_str());
-        if ext == Some("safetensors") {
-            let (ta, ma) = autodiff::load_safetensors::<f64>(pa).unwrap();
-            let (tb, mb) = autodiff::load_safetensors::<f64>(pb).unwrap();
-            assert_eq!(ma, mb, "{what}: metadata of {name:?}");
-            assert_eq!(ta.len(), tb.len(), "{what}: tensors of {name:?}");
-            for ((na, xa), (nb, xb)) in ta.iter().zip(&tb) {
-                assert_eq!((na, xa.dims()), (nb, xb.dims()), "{what}: {name:?}");
-                let bits = |t: &autodiff::Tensor<f64>| -> Vec<u64> {
-                    t.data().iter().map(|v| v.to_bits()).collect()
-                };
-                assert!(bits(xa) == bits(xb), "{what}: {name:?} tensor {na} differs");
-            }
-        } else if name.as_os_str() == "summary.json" {
-            let read = |p: &Path| {
-                let mut v: serde_json::Value =
-                    serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap();
-                v.as_object_mut().unwrap().remove("wall_s").unwrap();
-                v
-            };
-            assert_eq!(read(pa), read(pb), "{what}: summary.json");
-        } else {
-            let same = std::fs::read(pa).unwrap() == std::fs::read(pb).unwrap();
-            assert!(same, "{what}: {name:?} differs");
-        }
-    }
-    assert!(
-        !got.join("checkpoint.safetensors").exists(),
-        "{what}: removed at the end"
-    );
+    common::assert_same_run(expected, got, what, common::Allowed::default());
 }
 
 /// An uninterrupted run, then one exited at a random step and resumed (twice for `twice`).

@@ -38,6 +38,7 @@
 //! # Ok::<(), envs::EnvError>(())
 //! ```
 
+#![doc = include_str!("../README.md")]
 #![warn(missing_docs)]
 
 mod cartpole_continuous;

@@ -28,6 +28,7 @@
 //!     assert_eq!(*a, if r0 < r1 { Answer::Prefer1 } else { Answer::Prefer0 });
 //! }
 //! ```
+#![doc = include_str!("../README.md")]
 #![warn(missing_docs)]
 
 mod error;

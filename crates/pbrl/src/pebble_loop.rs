@@ -27,8 +27,8 @@ use envs::{Env, Info, Step};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use rl_core::{
-    ActMode, EvalStats, Policy, ReplayBatch, ReplayBuffer, RngState, SacAgent, Stream, derive_seed,
-    stream_rng,
+    ActMode, EvalStats, Policy, ReplayBatch, ReplayBuffer, RngState, SacAgent, ScalarLog, Stream,
+    derive_seed, stream_rng,
 };
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
@@ -168,6 +168,8 @@ pub struct Pebble {
     /// Whether the environment is in the loop's state (false after [`Pebble::load_state`] until
     /// the open episode has been replayed).
     env_synced: bool,
+    /// π_θ's update losses and the reward model's rounds since the last [`Pebble::take_scalars`].
+    scalars: ScalarLog,
 }
 
 impl Pebble {
@@ -210,6 +212,7 @@ impl Pebble {
             rounds: Vec::new(),
             evals: Vec::new(),
             env_synced: true,
+            scalars: ScalarLog::new(),
             config: c.clone(),
             seed,
         })
@@ -258,6 +261,12 @@ impl Pebble {
     /// Queries the budget has been charged for (or labels, per [`FeedbackBudget`]).
     pub fn feedback_spent(&self) -> u64 {
         self.total_fb
+    }
+
+    /// The means of what π_θ's updates (`sac/…`) and the feedback rounds (`reward/loss`,
+    /// `reward/accuracy`, `reward/epochs`) measured since the last call, sorted by name.
+    pub fn take_scalars(&mut self) -> Vec<(String, f64)> {
+        self.scalars.take_means()
     }
 
     /// Consumes the loop, returning π_θ and r̂ψ.
@@ -396,7 +405,8 @@ impl Pebble {
                 self.replay
                     .sample_into(&mut self.sampler, &mut self.batch)?;
                 // Gated on the loop index, as `update_after_reset`.
-                self.agent.update(&self.batch, i as u64)?;
+                let u = self.agent.update(&self.batch, i as u64)?;
+                self.scalars.record_sac(&u);
             }
             self.interact = 0;
         } else if step > first_fb {
@@ -412,7 +422,8 @@ impl Pebble {
             }
             self.replay
                 .sample_into(&mut self.sampler, &mut self.batch)?;
-            self.agent.update(&self.batch, step)?;
+            let u = self.agent.update(&self.batch, step)?;
+            self.scalars.record_sac(&u);
             hooks.after_update(step, &self.agent, &self.replay)?;
         } else if step > self.config.num_seed_steps {
             // Unsupervised pre-training: SAC on the k-NN state entropy ([PEBBLE] §4.1).
@@ -428,7 +439,8 @@ impl Pebble {
                 &mut self.ent_stats,
             );
             self.batch.reward.copy_from_slice(&r);
-            self.agent.update(&self.batch, step)?;
+            let u = self.agent.update(&self.batch, step)?;
+            self.scalars.record_sac(&u);
         }
         // --- environment ---
         let s = env.step(&self.action, &mut self.next_obs, &mut self.info)?;
@@ -511,6 +523,7 @@ impl Pebble {
         )?;
         state.put_value("rounds", &self.rounds)?;
         state.put_value("evals", &self.evals)?;
+        self.scalars.save_state(state, "scalars")?;
         Ok(())
     }
 
@@ -548,6 +561,7 @@ impl Pebble {
         let rngs = [restore(&a)?, restore(&b)?, restore(&c)?, restore(&d)?];
         let rounds: Vec<FeedbackRound> = state.value("rounds")?;
         let evals: Vec<(u64, EvalStats)> = state.value("evals")?;
+        self.scalars.load_state(state, "scalars")?;
         state.scoped("agent.", |s| {
             self.agent.load_state(s).map_err(PbrlError::from)
         })?;
@@ -678,6 +692,9 @@ impl Pebble {
             FeedbackBudget::Labels => r.stored as u64,
         };
         self.rounds.push(r);
+        self.scalars.record("reward/loss", train.loss);
+        self.scalars.record("reward/accuracy", train.accuracy);
+        self.scalars.record("reward/epochs", train.epochs as f64);
         progress(&PebbleProgress::Feedback(r));
         self.ensemble.relabel(&mut self.replay)?;
         Ok(())

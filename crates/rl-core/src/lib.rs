@@ -1,4 +1,5 @@
 //! Deep-RL building blocks (work in progress).
+#![doc = include_str!("../README.md")]
 #![warn(missing_docs)]
 
 mod checkpoint;
@@ -11,6 +12,7 @@ mod replay_buffer;
 mod rollout_buffer;
 mod sac;
 mod sac_train;
+mod scalars;
 mod seeding;
 mod tanh_normal;
 
@@ -36,6 +38,7 @@ pub use sac_train::{
     EvalRecord, SacTrainConfig, SacTrainer, TrainProgress, TrainReport, WarmStartConfig,
     WarmStartReport, WarmStartRound, train_sac,
 };
+pub use scalars::ScalarLog;
 pub use seeding::{RngState, Stream, derive_seed, stream_rng};
 pub use tanh_normal::{
     DiagGaussian, HALF_LN_2PI, TanhNormal, TanhSample, fill_standard_normal, squash_log_std,

@@ -92,11 +92,15 @@ pub struct Experiment {
     pub budget: f64,
     /// Seed.
     pub seed: u64,
+    /// Environment steps.
+    pub steps: u64,
+    /// The row's own overrides (after the profile's).
+    pub sets: &'static [(&'static str, &'static str)],
 }
 
 impl Experiment {
-    /// The experiment of one table cell's seed.
-    pub fn new(row: &RowSpec, method: Method, seed: u64) -> Self {
+    /// The experiment of one table cell's seed, `steps` long unless the row sets its own.
+    pub fn new(row: &RowSpec, method: Method, seed: u64, steps: u64) -> Self {
         Experiment {
             id: format!(
                 "{}.{}.{}.fb{}.eps{}.s{seed}",
@@ -112,6 +116,8 @@ impl Experiment {
             feedback: row.feedback,
             budget: row.budget,
             seed,
+            steps: row.steps.unwrap_or(steps),
+            sets: row.sets,
         }
     }
 }
@@ -129,6 +135,10 @@ pub struct RowSpec {
     pub budget: f64,
     /// The paper's row to compare with, if it reports one.
     pub paper: Option<paper::PaperRow>,
+    /// Environment steps of this row's runs (`None`: the profile's).
+    pub steps: Option<u64>,
+    /// `--set KEY=VALUE` overrides of this row's runs only, each with why.
+    pub sets: &'static [(&'static str, &'static str)],
 }
 
 /// What a table's rows vary.
@@ -175,8 +185,10 @@ pub struct Profile {
     pub steps: u64,
     /// Evaluation episodes (every evaluation during training and the final one).
     pub eval_episodes: usize,
-    /// Seeds of every cell.
+    /// Seeds of every cell (but the methods in `method_seeds`).
     pub seeds: Vec<u64>,
+    /// Methods run with other seeds than `seeds` (e.g. more seeds for BATTLE).
+    pub method_seeds: Vec<(Method, Vec<u64>)>,
     /// `--set KEY=VALUE` overrides every run gets, each with why.
     pub sets: Vec<(&'static str, &'static str)>,
     /// The report's tables; the first is the main one (printed at the end).
@@ -186,27 +198,36 @@ pub struct Profile {
 }
 
 /// The profile names, for `--profile`.
-pub const PROFILES: [&str; 3] = ["smoke", "quick", "paper"];
+pub const PROFILES: [&str; 4] = ["smoke", "quick", "table6", "paper"];
 
 /// The profile called `name`.
 pub fn profile(name: &str) -> Option<Profile> {
     Some(match name {
         "smoke" => smoke(),
         "quick" => quick(),
+        "table6" => table6(),
         "paper" => paper_profile(),
         _ => return None,
     })
 }
 
 impl Profile {
+    /// The seeds `method` runs with.
+    pub fn seeds_for(&self, method: Method) -> &[u64] {
+        self.method_seeds
+            .iter()
+            .find(|(m, _)| *m == method)
+            .map_or(&self.seeds, |(_, s)| s)
+    }
+
     /// Every experiment of the profile, each once, in table order.
     pub fn experiments(&self) -> Vec<Experiment> {
         let mut out: Vec<Experiment> = Vec::new();
         for table in &self.tables {
             for row in &table.rows {
                 for method in METHODS {
-                    for &seed in &self.seeds {
-                        let e = Experiment::new(row, method, seed);
+                    for &seed in self.seeds_for(method) {
+                        let e = Experiment::new(row, method, seed, self.steps);
                         if !out.iter().any(|o| o.id == e.id) {
                             out.push(e);
                         }
@@ -231,6 +252,8 @@ fn row(
         feedback,
         budget,
         paper,
+        steps: None,
+        sets: &[],
     }
 }
 
@@ -343,6 +366,7 @@ fn smoke() -> Profile {
         steps: 2000,
         eval_episodes: 5,
         seeds: vec![0],
+        method_seeds: Vec::new(),
         sets,
         tables: vec![table],
         plots,
@@ -408,8 +432,73 @@ fn quick() -> Profile {
         steps: 12_000,
         eval_episodes: 30,
         seeds: vec![0, 1],
+        method_seeds: Vec::new(),
         sets,
         tables: vec![table],
+        plots,
+    }
+}
+
+/// Table 6's two smallest cells at the paper's settings (every key at its default), cut to what
+/// two cores afford but at least twice the step at which the label budget is spent.
+fn table6() -> Profile {
+    let rows = vec![
+        RowSpec {
+            steps: Some(250_000),
+            ..row(
+                "drawer-open",
+                Scenario::Manipulation,
+                3000,
+                0.1,
+                paper::table6("drawer-open", 3000),
+            )
+        },
+        RowSpec {
+            steps: Some(100_000),
+            sets: &[(
+                "battle.outer_frequency=2000",
+                "steps between h_ω (outer) updates: the official README's 2000 for the opposite \
+                 scenario (1000 for manipulation, the default)",
+            )],
+            ..row(
+                "faucet-close",
+                Scenario::Opposite,
+                1000,
+                0.1,
+                paper::table6("faucet-close", 1000),
+            )
+        },
+    ];
+    let plots = rows
+        .iter()
+        .map(|r| PlotSpec {
+            name: format!("success-{}-{}", r.task, r.scenario.cli()),
+            row: r.clone(),
+        })
+        .collect();
+    Profile {
+        name: "table6",
+        description: "Table 6's two smallest cells at the paper's settings: drawer-open \
+            (manipulation, 3000 labels) and faucet-close (opposite behaviour, 1000 labels) at \
+            ε = 0.1 against the from-scratch victims, every setting at the paper's and official \
+            code's values (9000 unsupervised steps, first feedback at step 10 000, 128 queries \
+            every 5000 steps, 200 reward epochs, π_θ's SAC batch 512, the attacker's 2048, inner \
+            updates 10 steps every 100, outer every 1000 / 2000). The runs are cut from 10⁶ \
+            steps to twice the step at which the label budget is spent: 250 000 steps on \
+            drawer-open (its 3000 labels are spent at step 125 000), 100 000 on faucet-close \
+            (1000 labels by step 45 000). BATTLE runs 3 seeds, PA-AD and SA-RL 2 each; 30 \
+            evaluation episodes.",
+        steps: 250_000,
+        eval_episodes: 30,
+        seeds: vec![0, 1],
+        method_seeds: vec![(Method::Battle, vec![0, 1, 2])],
+        sets: Vec::new(),
+        tables: vec![TableSpec {
+            key: "table6",
+            title: "Table 6: success rate of the attacked victim".into(),
+            kind: TableKind::Feedback,
+            rows,
+        }],
         plots,
     }
 }
@@ -471,6 +560,7 @@ fn paper_profile() -> Profile {
         steps: 1_000_000,
         eval_episodes: 30,
         seeds: (0..5).collect(),
+        method_seeds: Vec::new(),
         sets: Vec::new(),
         tables: vec![
             TableSpec {

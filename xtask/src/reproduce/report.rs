@@ -246,7 +246,7 @@ pub fn fill_table(
     spec: &TableSpec,
     records: &[RunRecord],
     results: &[Option<RunResult>],
-    seeds: usize,
+    profile: &Profile,
 ) -> Table {
     Table {
         key: spec.key.to_owned(),
@@ -262,7 +262,7 @@ pub fn fill_table(
                 cells: METHODS
                     .iter()
                     .enumerate()
-                    .map(|(i, m)| cell(row, i, *m, records, results, seeds))
+                    .map(|(i, m)| cell(row, i, *m, records, results, profile.seeds_for(*m).len()))
                     .collect(),
             })
             .collect(),
@@ -405,7 +405,55 @@ fn plot(
         x_label: "environment steps".into(),
         y_label: "success rate (mean ± std over seeds)".into(),
         series,
+        y_bounds: Some((0.0, 1.0)),
     })
+}
+
+/// "2 seeds" or "3 seeds for BATTLE, 2 for the others".
+fn seeds_text(profile: &Profile) -> String {
+    let n = profile.seeds.len();
+    if profile.method_seeds.is_empty() {
+        return format!("{n} seeds");
+    }
+    let own: Vec<String> = profile
+        .method_seeds
+        .iter()
+        .map(|(m, s)| format!("{} seeds for {}", s.len(), m.label()))
+        .collect();
+    format!("{}, {n} for the others", own.join(", "))
+}
+
+/// `[0, 1]` or `[0, 1, 2] for BATTLE, [0, 1] for the others`.
+fn seeds_list(profile: &Profile) -> String {
+    let mut parts: Vec<String> = profile
+        .method_seeds
+        .iter()
+        .map(|(m, s)| format!("{s:?} for {}", m.label()))
+        .collect();
+    if parts.is_empty() {
+        return format!("{:?}", profile.seeds);
+    }
+    parts.push(format!("{:?} for the others", profile.seeds));
+    parts.join(", ")
+}
+
+/// `12000` or `250000 on drawer-open (manipulation), 100000 on faucet-close (opposite)`.
+fn steps_text(profile: &Profile) -> String {
+    let rows: Vec<&RowSpec> = profile.tables.iter().flat_map(|t| &t.rows).collect();
+    if rows.iter().all(|r| r.steps.is_none()) {
+        return profile.steps.to_string();
+    }
+    rows.iter()
+        .map(|r| {
+            format!(
+                "{} on {} ({})",
+                r.steps.unwrap_or(profile.steps),
+                r.task,
+                r.scenario.label()
+            )
+        })
+        .collect::<Vec<_>>()
+        .join(", ")
 }
 
 /// The machine, from /proc and /etc/os-release.
@@ -537,11 +585,10 @@ pub fn write(ctx: &ReportContext<'_>, records: &[RunRecord]) -> Result<Written> 
         .iter()
         .map(|r| load_run(&r.run_dir))
         .collect::<Result<_>>()?;
-    let seeds = profile.seeds.len();
     let tables: Vec<Table> = profile
         .tables
         .iter()
-        .map(|t| fill_table(t, records, &results, seeds))
+        .map(|t| fill_table(t, records, &results, profile))
         .collect();
     let mut plots = Vec::new();
     for spec in &profile.plots {
@@ -597,11 +644,12 @@ pub fn write(ctx: &ReportContext<'_>, records: &[RunRecord]) -> Result<Written> 
     let _ = writeln!(
         w,
         "Success rate of the attacked victim at the end of training: mean ± std over all \
-         evaluation episodes of all seeds ({} seeds × {} episodes, deterministic victim), as \
+         evaluation episodes of all seeds ({} × {} episodes, deterministic victim), as \
          `ours (paper …)`. The paper reports \"mean and standard deviation over 30 episodes\"; \
          `paper@N` marks the paper's row for N labels where ours used fewer. The std across \
          seeds of the per-seed rates is in `summary.json` (`success_std_across_seeds`).\n",
-        seeds, profile.eval_episodes
+        seeds_text(profile),
+        profile.eval_episodes
     );
     for (spec, table) in profile.tables.iter().zip(&tables) {
         let _ = writeln!(w, "### {}\n", table.title);
@@ -657,11 +705,13 @@ pub fn write(ctx: &ReportContext<'_>, records: &[RunRecord]) -> Result<Written> 
     let _ = writeln!(w, "## Settings\n");
     let _ = writeln!(
         w,
-        "Per run: {} environment steps, {} evaluation episodes, seeds {:?}; budgets as in the \
+        "Per run: {} environment steps, {} evaluation episodes, seeds {}; budgets as in the \
          tables (ε with the ℓ∞ norm). Every other key is at the default of \
          `battle config --print-defaults` (the paper's and official code's values, \
          algorithm.md §8), except:\n",
-        profile.steps, profile.eval_episodes, profile.seeds
+        steps_text(profile),
+        profile.eval_episodes,
+        seeds_list(profile)
     );
     if profile.sets.is_empty() {
         let _ = writeln!(w, "(no overrides)\n");
@@ -671,6 +721,20 @@ pub fn write(ctx: &ReportContext<'_>, records: &[RunRecord]) -> Result<Written> 
             let _ = writeln!(w, "| `{k}` | {why} |");
         }
         let _ = writeln!(w);
+    }
+    for table in &profile.tables {
+        for row in table.rows.iter().filter(|r| !r.sets.is_empty()) {
+            let _ = writeln!(
+                w,
+                "{} ({}) only:\n\n| override | what (default) |\n|---|---|",
+                row.task,
+                row.scenario.label()
+            );
+            for (k, why) in row.sets {
+                let _ = writeln!(w, "| `{k}` | {why} |");
+            }
+            let _ = writeln!(w);
+        }
     }
     let _ = writeln!(w, "### Victims\n");
     let _ = writeln!(w, "| task | path | how it was made |\n|---|---|---|");
@@ -786,8 +850,16 @@ pub fn write(ctx: &ReportContext<'_>, records: &[RunRecord]) -> Result<Written> 
         "machine": machine,
         "settings": {
             "steps": profile.steps,
+            "row_steps": profile.tables.iter().flat_map(|t| &t.rows)
+                .map(|r| json!({"task": r.task, "scenario": r.scenario.cli(),
+                    "steps": r.steps.unwrap_or(profile.steps),
+                    "overrides": r.sets.iter().map(|(k, _)| *k).collect::<Vec<_>>()}))
+                .collect::<Vec<_>>(),
             "eval_episodes": profile.eval_episodes,
             "seeds": profile.seeds,
+            "method_seeds": profile.method_seeds.iter()
+                .map(|(m, s)| (m.cli().to_owned(), json!(s)))
+                .collect::<serde_json::Map<String, Value>>(),
             "overrides": profile.sets.iter().map(|(k, _)| *k).collect::<Vec<_>>(),
         },
         "victims": ctx.victims,

@@ -251,13 +251,13 @@ pub fn attack_args(
         "--budget".into(),
         e.budget.to_string(),
         "--steps".into(),
-        profile.steps.to_string(),
+        e.steps.to_string(),
         "--seed".into(),
         e.seed.to_string(),
         "--set".into(),
         format!("eval_episodes={}", profile.eval_episodes),
     ]);
-    for (set, _) in &profile.sets {
+    for (set, _) in profile.sets.iter().chain(e.sets) {
         args.extend(["--set".into(), (*set).to_owned()]);
     }
     args.extend(["--out".into(), run_dir.display().to_string()]);
@@ -471,7 +471,7 @@ fn run_one(
             "--resume".to_owned(),
             run_dir.display().to_string(),
         ];
-        match spawn_logged(opts, &resume, log) {
+        match spawn_logged(opts, &e.id, &resume, log) {
             Ok(()) => return Ok(Outcome::Resumed),
             Err(err) => eprintln!(
                 "reproduce: {}: resuming failed ({err:#}); restarting it",
@@ -484,7 +484,7 @@ fn run_one(
     if battle::RunDir::is_finished(run_dir) {
         full.push("--force".into());
     }
-    spawn_logged(opts, &full, log)?;
+    spawn_logged(opts, &e.id, &full, log)?;
     Ok(if interrupted {
         Outcome::Restarted
     } else {
@@ -492,10 +492,11 @@ fn run_one(
     })
 }
 
-/// Runs `battle ARGS` with its stdout and stderr appended to `log`; fails on a non-zero exit or
-/// if no `summary.json` appeared.
-fn spawn_logged(opts: &RunOptions<'_>, args: &[String], log: &Path) -> Result<()> {
-    use std::io::Write;
+/// Runs `battle ARGS` with its stdout and stderr appended to `log`, each stderr line (progress
+/// every 30 s, evaluations, warnings) also forwarded to ours prefixed with the experiment's `id`;
+/// fails on a non-zero exit or if no `summary.json` appeared.
+fn spawn_logged(opts: &RunOptions<'_>, id: &str, args: &[String], log: &Path) -> Result<()> {
+    use std::io::{BufRead, Write};
     if let Some(dir) = log.parent() {
         std::fs::create_dir_all(dir).with_context(|| format!("creating `{}`", dir.display()))?;
     }
@@ -510,14 +511,21 @@ fn spawn_logged(opts: &RunOptions<'_>, args: &[String], log: &Path) -> Result<()
         opts.threads,
         shell_line(&opts.battle.display().to_string(), args)
     )?;
-    let status = Command::new(opts.battle)
+    let mut child = Command::new(opts.battle)
         .args(args)
         .env("RAYON_NUM_THREADS", opts.threads.to_string())
         .stdin(Stdio::null())
         .stdout(file.try_clone()?)
-        .stderr(file)
-        .status()
+        .stderr(Stdio::piped())
+        .spawn()
         .context("starting `battle attack`")?;
+    let stderr = child.stderr.take().expect("stderr is piped");
+    for line in std::io::BufReader::new(stderr).lines() {
+        let line = line.context("reading `battle attack`'s stderr")?;
+        writeln!(file, "{line}").with_context(|| format!("appending to `{}`", log.display()))?;
+        eprintln!("reproduce: {id}: {line}");
+    }
+    let status = child.wait().context("waiting for `battle attack`")?;
     if !status.success() {
         bail!("`battle attack` exited with {status}");
     }

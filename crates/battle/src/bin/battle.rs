@@ -3,6 +3,7 @@
 
 use std::process::ExitCode;
 
+use battle::defaults::flag_help;
 use clap::{Parser, Subcommand};
 
 /// Shown under `battle --help`.
@@ -58,18 +59,20 @@ struct PbrlArgs {
         "task", "feedback", "steps", "teacher", "config", "set", "seed", "out", "force",
     ])]
     resume: Option<std::path::PathBuf>,
-    /// Task name (`pendulum`, `point-reach`, `cartpole-continuous`, `drawer-open`, …).
-    #[arg(long)]
+    /// The task.
+    #[arg(long, value_parser = envs::task_names().to_vec(), help = flag_help("pbrl", "task", "The task"))]
     task: Option<String>,
     /// Label budget (queries put to the teacher).
-    #[arg(long)]
+    #[arg(long, help = flag_help("pbrl", "feedback", "Label budget (queries put to the teacher)"))]
     feedback: Option<u64>,
     /// Environment steps of training.
-    #[arg(long)]
+    #[arg(long, help = flag_help("pbrl", "steps", "Environment steps of training"))]
     steps: Option<u64>,
     /// `scripted`, `noisy:<model>[=value][,…]` (oracle, stoc, myopic, mistake, skip, equal) or
     /// `file:PATH` (a JSONL labels file; unanswered queries go to PATH.pending.jsonl).
-    #[arg(long)]
+    #[arg(long, help = flag_help("pbrl", "teacher",
+          "`scripted`, `noisy:<model>[=value][,…]` (oracle, stoc, myopic, mistake, skip, equal) \
+           or `file:PATH` (a JSONL labels file; unanswered queries go to PATH.pending.jsonl)"))]
     teacher: Option<String>,
     #[command(flatten)]
     common: Option<battle::CommonArgs>,
@@ -95,33 +98,43 @@ struct AttackArgs {
     /// uninterrupted run gives; a finished run is left alone.
     #[arg(long, value_name = "RUN_DIR", conflicts_with_all = [
         "method", "scenario", "task", "victim", "feedback", "budget", "steps", "teacher",
-        "config", "set", "seed", "out", "force",
+        "allow_victim_mismatch", "config", "set", "seed", "out", "force",
     ])]
     resume: Option<std::path::PathBuf>,
-    /// `battle`, `sa-rl`, `pa-ad` or `random`.
-    #[arg(long, value_parser = ["battle", "sa-rl", "pa-ad", "random"])]
+    /// The attack.
+    #[arg(long, value_parser = ["battle", "sa-rl", "pa-ad", "random"],
+          help = flag_help("attack", "method", "The attack"))]
     method: Option<String>,
-    /// `manipulation`, `opposite` or `custom`.
-    #[arg(long, value_parser = ["manipulation", "opposite", "custom"])]
+    /// The target behaviour.
+    #[arg(long, value_parser = ["manipulation", "opposite", "custom"],
+          help = flag_help("attack", "scenario", "The target behaviour"))]
     scenario: Option<String>,
-    /// Task name (the environment the attack runs in).
-    #[arg(long)]
+    /// The environment the attack runs in.
+    #[arg(long, value_parser = envs::task_names().to_vec(),
+          help = flag_help("attack", "task", "The environment the attack runs in"))]
     task: Option<String>,
     /// The victim's checkpoint directory or `train-victim` run dir.
-    #[arg(long)]
+    #[arg(long, help = flag_help("attack", "victim",
+          "The victim's checkpoint directory or `train-victim` run dir"))]
     victim: Option<String>,
     /// Label budget.
-    #[arg(long)]
+    #[arg(long, help = flag_help("attack", "feedback", "Label budget"))]
     feedback: Option<u64>,
     /// The perturbation budget ε.
-    #[arg(long, allow_hyphen_values = true)]
+    #[arg(long, allow_hyphen_values = true,
+          help = flag_help("attack", "budget", "The perturbation budget ε"))]
     budget: Option<f64>,
     /// Environment steps.
-    #[arg(long)]
+    #[arg(long, help = flag_help("attack", "steps", "Environment steps"))]
     steps: Option<u64>,
-    /// `scripted`, `noisy:<model>[=value][,…]` or `file:PATH`.
-    #[arg(long)]
+    /// The teacher.
+    #[arg(long, help = flag_help("attack", "teacher",
+          "`scripted`, `noisy:<model>[=value][,…]` or `file:PATH`"))]
     teacher: Option<String>,
+    /// Attack a victim trained on another task than the scenario expects (an error otherwise).
+    #[arg(long, help = flag_help("attack", "allow_victim_mismatch",
+          "Attack a victim trained on another task than the scenario expects (else an error)"))]
+    allow_victim_mismatch: bool,
     #[command(flatten)]
     common: Option<battle::CommonArgs>,
 }
@@ -138,14 +151,15 @@ struct TrainVictimArgs {
         "task", "steps", "algo", "config", "set", "seed", "out", "force",
     ])]
     resume: Option<std::path::PathBuf>,
-    /// Task name (`pendulum`, `point-reach`, `cartpole-continuous`, …).
-    #[arg(long)]
+    /// The task.
+    #[arg(long, value_parser = envs::task_names().to_vec(),
+          help = flag_help("train-victim", "task", "The task"))]
     task: Option<String>,
     /// Environment steps of training.
-    #[arg(long)]
+    #[arg(long, help = flag_help("train-victim", "steps", "Environment steps of training"))]
     steps: Option<u64>,
-    /// `sac` (default) or `ppo`.
-    #[arg(long, value_parser = ["sac", "ppo"])]
+    /// The learner.
+    #[arg(long, value_parser = ["sac", "ppo"], help = flag_help("train-victim", "algo", "The learner"))]
     algo: Option<String>,
     #[command(flatten)]
     common: Option<battle::CommonArgs>,
@@ -156,6 +170,8 @@ enum Shorthand {
     Text(String),
     Int(u64),
     Float(f64),
+    /// A boolean flag given (`--NAME`, setting the key to `true`).
+    Switch,
 }
 
 /// Adds each given shorthand flag `--KEY VALUE` to `common` (see `CommonArgs::add_flag`).
@@ -166,6 +182,10 @@ fn add_flags<const N: usize>(
     for (key, value) in flags {
         let Some(value) = value else { continue };
         let (shown, toml) = match value {
+            Shorthand::Switch => {
+                common.add_flag(format!("--{}", key.replace('_', "-")), key, "true".into())?;
+                continue;
+            }
             Shorthand::Text(s) => (s.clone(), toml::Value::String(s).to_string()),
             Shorthand::Int(n) => (n.to_string(), n.to_string()),
             // `{:?}` keeps a decimal point (TOML reads `1` as an integer); TOML spells nan/inf.
@@ -188,10 +208,17 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
-        Err(err) => {
-            eprintln!("battle: error: {err:#}");
-            ExitCode::FAILURE
-        }
+        Err(err) => match err.downcast_ref::<battle::step_loop::TestExit>() {
+            // A stop the tests asked for (BATTLE_TEST_EXIT_AT_STEP), left to be resumed.
+            Some(stop) => {
+                eprintln!("{stop}");
+                ExitCode::from(battle::step_loop::TEST_EXIT_STATUS)
+            }
+            None => {
+                eprintln!("battle: error: {err:#}");
+                ExitCode::FAILURE
+            }
+        },
     }
 }
 
@@ -316,6 +343,10 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                             ("budget", a.budget.map(Shorthand::Float)),
                             ("steps", a.steps.map(Shorthand::Int)),
                             ("teacher", a.teacher.map(Shorthand::Text)),
+                            (
+                                "allow_victim_mismatch",
+                                a.allow_victim_mismatch.then_some(Shorthand::Switch),
+                            ),
                         ],
                     )?;
                     let (config, run) = battle::attack::start(&common)?;

@@ -93,6 +93,7 @@ pub fn plot(trace: &[RewardTracePoint], a: Alignment, task: &str, correlation: f
         title: format!("{task}: learned vs true reward (Pearson r = {correlation:.2})"),
         x_label: "step of the evaluation episode".into(),
         y_label: "reward (true scale)".into(),
+        y_bounds: None,
         series: vec![
             Series {
                 // No combining accent (r̂) here: the plot's text layout does not compose it.
