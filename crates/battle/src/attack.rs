@@ -337,12 +337,9 @@ impl AttackConfig {
     /// Checks what config resolution cannot: the task, the scenario's fit with it, the teacher,
     /// the budget and the schedules.
     pub fn validate(&self) -> Result<()> {
-        if !envs::task_names().contains(&self.task.as_str()) {
-            bail!(
-                "unknown task `{}` (tasks: {})",
-                self.task,
-                envs::task_names().join(", ")
-            );
+        let tasks = envs::all_task_names();
+        if !tasks.contains(&self.task) {
+            bail!("unknown task `{}` (tasks: {})", self.task, tasks.join(", "));
         }
         let manipulation = envs::Task::from_name(&self.task).is_some();
         if !manipulation && self.scenario != Scenario::Custom {

@@ -109,12 +109,9 @@ impl PbrlConfig {
     /// Checks what config resolution cannot: the task exists, the teacher spec parses and its
     /// labels file (if any) reads, the budget and the schedule are valid.
     pub fn validate(&self) -> Result<()> {
-        if !envs::task_names().contains(&self.task.as_str()) {
-            bail!(
-                "unknown task `{}` (tasks: {})",
-                self.task,
-                envs::task_names().join(", ")
-            );
+        let tasks = envs::all_task_names();
+        if !tasks.contains(&self.task) {
+            bail!("unknown task `{}` (tasks: {})", self.task, tasks.join(", "));
         }
         if self.feedback == 0 {
             bail!("`feedback` must be at least 1 (the label budget)");

@@ -13,8 +13,17 @@ pub enum EnvError {
     UnknownTask {
         /// The name that was asked for.
         name: String,
-        /// Every name the registry knows, in registry order.
-        known: &'static [&'static str],
+        /// Every name the registry knows: the built-in tasks in registry order, then the
+        /// registered ones by name.
+        known: Vec<String>,
+    },
+    /// [`register`](crate::register) was given a name that is taken or malformed.
+    #[error("cannot register task `{name}`: {reason}")]
+    TaskName {
+        /// The name.
+        name: String,
+        /// Why it was refused.
+        reason: String,
     },
 
     // === Step / reset input ===
@@ -96,7 +105,7 @@ mod tests {
     fn unknown_task_message_lists_known_names() {
         let err = EnvError::UnknownTask {
             name: "nope".into(),
-            known: &["a", "b-c"],
+            known: vec!["a".into(), "b-c".into()],
         };
         assert_eq!(err.to_string(), "unknown task `nope`; known tasks: a, b-c");
     }

@@ -65,7 +65,7 @@ pub use metaworld::{MetaWorld, Task};
 pub use normalize_observation::{NormalizeConfig, NormalizeObservation};
 pub use pendulum::Pendulum;
 pub use point_reach::PointReach;
-pub use registry::{EnvOptions, make, task_names};
+pub use registry::{Constructor, EnvOptions, all_task_names, make, register, task_names};
 pub use rescale_action::RescaleAction;
 pub use running_mean_std::{RunningMeanStd, RunningMeanStdState};
 pub use space::BoxSpace;

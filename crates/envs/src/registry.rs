@@ -1,6 +1,9 @@
-//! The task registry: `make(name, options)` is one `match` on the task name.
+//! The task registry: `make(name, options)` builds a built-in task (one `match` on the name) or
+//! one a user crate added with [`register`].
 
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+use std::sync::{Arc, RwLock};
 
 use crate::metaworld::{self, MetaWorld, Task};
 use crate::{CartPoleContinuous, Env, EnvError, Pendulum, PointReach, TimeLimit};
@@ -37,9 +40,55 @@ const TASK_NAMES: &[&str] = &[
     "window-close",
 ];
 
-/// The names accepted by [`make`].
+/// The built-in tasks' names, in registry order.
 pub fn task_names() -> &'static [&'static str] {
     TASK_NAMES
+}
+
+/// Builds a registered task for the given options (seed, episode length, attack target: what
+/// the constructor honours is up to it; the built-in tasks honour all three).
+pub type Constructor = Arc<dyn Fn(&EnvOptions) -> Result<Box<dyn Env>, EnvError> + Send + Sync>;
+
+static REGISTERED: RwLock<BTreeMap<String, Constructor>> = RwLock::new(BTreeMap::new());
+
+/// Adds the task `name` to the registry of this process, so that [`make`] — and everything built
+/// on it: `battle`'s commands run through its library API, the evaluation, the victim loaders —
+/// builds it with `constructor`. A name must be non-empty, of ASCII letters, digits, `-`, `_`
+/// and `.`, and neither a built-in task's nor already registered.
+pub fn register(
+    name: &str,
+    constructor: impl Fn(&EnvOptions) -> Result<Box<dyn Env>, EnvError> + Send + Sync + 'static,
+) -> Result<(), EnvError> {
+    let refuse = |reason: &str| {
+        Err(EnvError::TaskName {
+            name: name.to_owned(),
+            reason: reason.to_owned(),
+        })
+    };
+    let allowed = |c: char| c.is_ascii_alphanumeric() || "-_.".contains(c);
+    if name.is_empty() || !name.chars().all(allowed) {
+        return refuse("use ASCII letters, digits, `-`, `_` and `.`");
+    }
+    if TASK_NAMES.contains(&name) {
+        return refuse("a built-in task has this name");
+    }
+    let mut registered = REGISTERED.write().unwrap_or_else(|e| e.into_inner());
+    if registered.contains_key(name) {
+        return refuse("it is already registered");
+    }
+    registered.insert(name.to_owned(), Arc::new(constructor));
+    Ok(())
+}
+
+/// Every name [`make`] accepts: the built-in tasks in registry order, then the registered ones
+/// by name.
+pub fn all_task_names() -> Vec<String> {
+    let registered = REGISTERED.read().unwrap_or_else(|e| e.into_inner());
+    TASK_NAMES
+        .iter()
+        .map(|n| (*n).to_owned())
+        .chain(registered.keys().cloned())
+        .collect()
 }
 
 /// Builds the task `name` wrapped in its [`TimeLimit`], as `gym.make` does.
@@ -93,10 +142,18 @@ pub fn make(name: &str, options: &EnvOptions) -> Result<Box<dyn Env>, EnvError> 
             Box::new(TimeLimit::new(env, steps(metaworld::MAX_EPISODE_STEPS))?)
         }
         _ => {
-            return Err(EnvError::UnknownTask {
-                name: name.to_owned(),
-                known: TASK_NAMES,
-            });
+            let constructor = REGISTERED
+                .read()
+                .unwrap_or_else(|e| e.into_inner())
+                .get(name)
+                .cloned();
+            return match constructor {
+                Some(c) => c(options),
+                None => Err(EnvError::UnknownTask {
+                    name: name.to_owned(),
+                    known: all_task_names(),
+                }),
+            };
         }
     })
 }
@@ -124,13 +181,51 @@ mod tests {
             err,
             EnvError::UnknownTask {
                 name: "Pendulum-v1".into(),
-                known: TASK_NAMES
+                known: all_task_names()
             }
         );
         let msg = err.to_string();
         assert!(msg.contains("`Pendulum-v1`"), "{msg}");
         for name in task_names() {
             assert!(msg.contains(name), "{msg}");
+        }
+    }
+
+    #[test]
+    fn a_registered_task_is_built_by_make_and_names_are_checked() {
+        register("test-registry-pendulum", |o: &EnvOptions| {
+            let steps = o.max_episode_steps.unwrap_or(50);
+            Ok(Box::new(TimeLimit::new(Pendulum::new(o.seed), steps)?) as Box<dyn Env>)
+        })
+        .unwrap();
+        let options = EnvOptions {
+            max_episode_steps: Some(7),
+            ..EnvOptions::default()
+        };
+        let mut env = make("test-registry-pendulum", &options).unwrap();
+        let (mut obs, mut info) = (vec![0.0f32; env.observation_dim()], Info::new());
+        env.reset(Some(3), &mut obs, &mut info).unwrap();
+        let mut steps = 0;
+        loop {
+            steps += 1;
+            if env.step(&[0.0], &mut obs, &mut info).unwrap().done() {
+                break;
+            }
+        }
+        assert_eq!(steps, 7, "the options reach the constructor");
+        assert!(
+            all_task_names()
+                .iter()
+                .any(|n| n == "test-registry-pendulum")
+        );
+        for (name, why) in [
+            ("test-registry-pendulum", "already registered"),
+            ("pendulum", "built-in"),
+            ("", "ASCII"),
+            ("a/b", "ASCII"),
+        ] {
+            let e = register(name, |_: &EnvOptions| unreachable!()).unwrap_err();
+            assert!(e.to_string().contains(why), "{name}: {e}");
         }
     }
 

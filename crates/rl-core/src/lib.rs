@@ -1,4 +1,4 @@
-//! Deep-RL building blocks (work in progress).
+//! Deep-RL building blocks: SAC and PPO, their policies, buffers, evaluation and checkpoints.
 #![doc = include_str!("../README.md")]
 #![warn(missing_docs)]
 

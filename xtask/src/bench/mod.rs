@@ -20,7 +20,7 @@ use std::time::Instant;
 /// Options of `cargo xtask bench`.
 #[derive(Args, Debug)]
 pub struct BenchArgs {
-    /// Run only this suite (autodiff).
+    /// Run only this suite (autodiff, envs, rl, adversary, pbrl or battle).
     #[arg(long)]
     suite: Option<String>,
     /// Write the records as a JSON array to this file.

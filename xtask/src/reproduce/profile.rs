@@ -409,7 +409,7 @@ fn quick() -> Profile {
              mean actions with the victim's std set to 1 (the paper's exact Gaussian KL, the \
              default, also matches the victim's std and pre-tanh means: in 20 000-step trials \
              on drawer-open it moved the attacked hand away from the target, this form toward \
-             it; README, issue #8)",
+             it; docs/reproduce.md)",
         ),
     ]);
     sets.sort_by_key(|(k, _)| *k);
