@@ -48,6 +48,11 @@ pub struct Record {
     pub value: Option<f64>,
     #[serde(skip_serializing_if = "Option::is_none")]
     pub unit: Option<String>,
+    /// The CPU's model name, the dense kernels' instruction set and their mode (native or
+    /// portable): numbers compare only within one machine (filled in by [`run`]).
+    pub cpu: String,
+    pub simd: String,
+    pub kernels: String,
 }
 
 impl Record {
@@ -67,6 +72,9 @@ impl Record {
             gflop_per_s: flop.map(|f| f / (median_ms * 1e-3) / 1e9),
             value: None,
             unit: None,
+            cpu: String::new(),
+            simd: String::new(),
+            kernels: String::new(),
         }
     }
 
@@ -80,6 +88,9 @@ impl Record {
             gflop_per_s: None,
             value: Some(value),
             unit: Some(unit.into()),
+            cpu: String::new(),
+            simd: String::new(),
+            kernels: String::new(),
         }
     }
 }
@@ -188,6 +199,19 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     if wanted("battle") {
         records.extend(battle_suite::run(&args.threads)?);
     }
+    let machine = battle::provenance::Provenance::current();
+    for r in &mut records {
+        r.cpu.clone_from(&machine.cpu);
+        r.simd.clone_from(&machine.simd);
+        r.kernels.clone_from(&machine.kernels);
+    }
+    println!(
+        "machine: {} ({} kernels, {}), {} cores",
+        machine.cpu,
+        machine.simd,
+        machine.kernels,
+        std::thread::available_parallelism().map_or(0, |n| n.get())
+    );
     print_table(&records);
     if let Some(path) = &args.json {
         let text = serde_json::to_string_pretty(&records)?;
