@@ -48,20 +48,10 @@ fn attack(victim: &Path, out: &Path, extra: &[&str]) -> Command {
 
 /// Every file under `dir` with its bytes.
 fn snapshot(dir: &Path) -> BTreeMap<PathBuf, Vec<u8>> {
-    let mut out = BTreeMap::new();
-    let mut todo = vec![dir.to_path_buf()];
-    while let Some(d) = todo.pop() {
-        for e in std::fs::read_dir(&d).unwrap() {
-            let p = e.unwrap().path();
-            if p.is_dir() {
-                todo.push(p);
-            } else {
-                let bytes = std::fs::read(&p).unwrap();
-                out.insert(p.strip_prefix(dir).unwrap().to_path_buf(), bytes);
-            }
-        }
-    }
-    out
+    common::every_file(dir)
+        .into_iter()
+        .map(|(name, p)| (name, std::fs::read(p).unwrap()))
+        .collect()
 }
 
 /// Copies the files of a shipped victim dir.

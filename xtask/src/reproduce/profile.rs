@@ -276,13 +276,7 @@ fn reduced_table6(drawer_feedback: u64, faucet_feedback: u64) -> (TableSpec, Vec
             paper::table6("faucet-close", 1000),
         ),
     ];
-    let plots = rows
-        .iter()
-        .map(|r| PlotSpec {
-            name: format!("success-{}-{}", r.task, r.scenario.cli()),
-            row: r.clone(),
-        })
-        .collect();
+    let plots = success_plots(&rows);
     let table = TableSpec {
         key: "table6",
         title: "Table 6 (reduced): success rate of the attacked victim".into(),
@@ -290,6 +284,16 @@ fn reduced_table6(drawer_feedback: u64, faucet_feedback: u64) -> (TableSpec, Vec
         rows,
     };
     (table, plots)
+}
+
+/// One success-against-steps plot per row, named `success-TASK-SCENARIO`.
+fn success_plots(rows: &[RowSpec]) -> Vec<PlotSpec> {
+    rows.iter()
+        .map(|r| PlotSpec {
+            name: format!("success-{}-{}", r.task, r.scenario.cli()),
+            row: r.clone(),
+        })
+        .collect()
 }
 
 /// Overrides shared by the reduced profiles: the Meta-World PEBBLE section and the attackers'
@@ -469,13 +473,7 @@ fn table6() -> Profile {
             )
         },
     ];
-    let plots = rows
-        .iter()
-        .map(|r| PlotSpec {
-            name: format!("success-{}-{}", r.task, r.scenario.cli()),
-            row: r.clone(),
-        })
-        .collect();
+    let plots = success_plots(&rows);
     Profile {
         name: "table6",
         description: "Table 6's two smallest cells at the paper's settings: drawer-open \
@@ -589,6 +587,7 @@ fn paper_profile() -> Profile {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use std::path::Path;
 
     #[test]
     fn paper_profile_has_the_full_grid_once() {
@@ -607,6 +606,32 @@ mod tests {
         assert_eq!(profile("quick").unwrap().experiments().len(), 12);
         assert_eq!(profile("smoke").unwrap().experiments().len(), 6);
         assert!(profile("nope").is_none());
+    }
+
+    #[test]
+    fn table6_runs_three_battle_seeds_two_per_baseline_at_each_rows_length() {
+        let p = profile("table6").unwrap();
+        let e = p.experiments();
+        assert_eq!(e.len(), 14);
+        let count =
+            |task: &str, m: Method| e.iter().filter(|x| x.task == task && x.method == m).count();
+        for task in ["drawer-open", "faucet-close"] {
+            assert_eq!(count(task, Method::Battle), 3);
+            assert_eq!(count(task, Method::PaAd), 2);
+            assert_eq!(count(task, Method::SaRl), 2);
+        }
+        let args = |x: &Experiment| {
+            crate::reproduce::runner::attack_args(x, &p, Path::new("v"), Path::new("r")).join(" ")
+        };
+        for x in &e {
+            let a = args(x);
+            let (steps, outer) = match x.task {
+                "drawer-open" => (250_000, false),
+                _ => (100_000, true),
+            };
+            assert!(a.contains(&format!("--steps {steps} ")), "{a}");
+            assert_eq!(a.contains("battle.outer_frequency=2000"), outer, "{a}");
+        }
     }
 
     #[test]

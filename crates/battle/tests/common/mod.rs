@@ -80,9 +80,8 @@ pub fn attack_tiny(victim: &std::path::Path, out: &std::path::Path, extra: &[&st
     cmd.args(extra).output().unwrap()
 }
 
-/// Every file of a run dir, recursively, by relative path (but the lock file, which holds the
-/// pid of the process that last ran in the dir).
-pub fn run_files(dir: &std::path::Path) -> BTreeMap<PathBuf, PathBuf> {
+/// Every file under `dir`, recursively, by relative path.
+pub fn every_file(dir: &Path) -> BTreeMap<PathBuf, PathBuf> {
     let mut out = BTreeMap::new();
     let mut todo = vec![dir.to_path_buf()];
     while let Some(d) = todo.pop() {
@@ -90,12 +89,20 @@ pub fn run_files(dir: &std::path::Path) -> BTreeMap<PathBuf, PathBuf> {
             let p = e.unwrap().path();
             if p.is_dir() {
                 todo.push(p);
-            } else if p.file_name().is_none_or(|n| n != battle::LOCK_FILE) {
+            } else {
                 out.insert(p.strip_prefix(dir).unwrap().to_path_buf(), p);
             }
         }
     }
     out
+}
+
+/// Every file of a run dir but the lock file, which holds the pid of the process that last ran
+/// in the dir.
+pub fn run_files(dir: &Path) -> BTreeMap<PathBuf, PathBuf> {
+    let mut files = every_file(dir);
+    files.retain(|name, _| name.file_name().is_none_or(|n| n != battle::LOCK_FILE));
+    files
 }
 
 /// What may differ between two equal runs besides wall-clock time.
