@@ -92,6 +92,14 @@ fn scene_shapes_have_every_role_and_no_physics_helpers() {
         .find(|s| s.colour == ATTACK_TARGET_COLOUR)
         .unwrap();
     assert_eq!(target.pose.position, ATTACK_TARGET);
+    // The target marker stands out from every other shape's colour (the arm's red links too).
+    for s in all.iter().filter(|s| s.colour != ATTACK_TARGET_COLOUR) {
+        let d: f32 = (0..3)
+            .map(|k| (s.colour[k] - ATTACK_TARGET_COLOUR[k]).powi(2))
+            .sum::<f32>()
+            .sqrt();
+        assert!(d > 0.5, "{:?} is close to the target's colour", s.colour);
+    }
     let capsules = all
         .iter()
         .filter(|s| matches!(s.geometry, Geometry::Capsule { .. }))

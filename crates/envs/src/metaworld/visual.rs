@@ -33,8 +33,9 @@ pub const GRIPPER_COLOUR: [f32; 3] = [0.12, 0.12, 0.14];
 pub const OBJECT_FIXED_COLOUR: [f32; 3] = [0.30, 0.38, 0.50];
 /// Colour of the moving parts of the task object (orange).
 pub const OBJECT_MOVING_COLOUR: [f32; 3] = [0.85, 0.40, 0.08];
-/// Colour of the attack-target marker (red).
-pub const ATTACK_TARGET_COLOUR: [f32; 3] = [0.90, 0.05, 0.05];
+/// Colour of the attack-target marker (magenta: apart from the arm's red links, the orange
+/// object and the green goal).
+pub const ATTACK_TARGET_COLOUR: [f32; 3] = [0.85, 0.10, 0.85];
 /// Colour of the goal marker (green).
 pub const GOAL_COLOUR: [f32; 3] = [0.05, 0.75, 0.15];
 /// Radius of the attack-target marker (m).
