@@ -23,8 +23,9 @@ use std::time::{Instant, SystemTime, UNIX_EPOCH};
 /// Options of `cargo xtask reproduce`.
 #[derive(Args, Debug)]
 pub struct ReproduceArgs {
-    /// `smoke` (CI plumbing check, minutes), `quick` (reduced budget, ≤ 30 min on 2 cores) or
-    /// `paper` (the full grid at the paper's budgets).
+    /// `smoke` (CI plumbing check, minutes), `quick` (reduced budget, ≤ 30 min on 2 cores),
+    /// `table6` (Table 6's two smallest cells at the paper's settings, cut in length; ≈ 24
+    /// CPU-hours) or `paper` (the full grid at the paper's budgets).
     #[arg(long, default_value = "quick", value_parser = profile::PROFILES)]
     profile: String,
     /// Experiments run in parallel, as separate processes (default: one per core).
