@@ -3,11 +3,10 @@
 //! adversary") and PA-AD (Sun et al., ICLR 2022, actor–director). Both are PPO agents in a
 //! victim-in-the-loop MDP; this module holds the PPO core they share.
 //!
-//! The PPO core mirrors [`rl_core::PpoLearner::update`] step for step (same initialisation
-//! streams, the same losses [`clipped_surrogate_loss`] ([PPO] eq. (7)) and
-//! [`clipped_value_loss`], the same minibatch sampler), but owns its networks and optimisers so
-//! that an attack can be checkpointed and restored (`PpoLearner` exposes no mutable access to
-//! its parameters or optimiser state). A test checks that both give the same parameters.
+//! The PPO core is [`rl_core::PpoLearner`] (the networks, the optimisers, the update of
+//! [PPO] eq. (7)–(9)) fed by the attack's own loop: it records each sampled perturbation with its
+//! reward as it arrives, updates when the rollout is full with the minibatch shuffles drawn from
+//! the attack's generator, and checkpoints the learner with the rollout in progress.
 
 mod pa_ad;
 mod sa_rl;
@@ -19,12 +18,11 @@ pub use sa_rl::{SaRlAttack, SaRlConfig};
 
 use crate::attack::{AttackLosses, put_error, state_error};
 use crate::error::AdversaryError;
-use autodiff::{Adam, AdamConfig, Mlp, MlpScratch, StateDict, Tape, Tensor, clip_grad_norm_stores};
+use autodiff::{Mlp, StateDict, Tensor};
 use rand::Rng;
 use rl_core::{
-    ActMode, CRITIC_OUT_GAIN, CRITIC_PREFIX, GaeBootstrap, GaussianPolicy, Minibatches, PpoConfig,
-    PpoStats, RlError, RolloutBuffer, StepEnd, Stream, ValueOptimizer, clipped_surrogate_loss,
-    clipped_value_loss, layer_init_mlp, stream_rng,
+    ActMode, GaeBootstrap, GaussianPolicy, PpoConfig, PpoLearner, RlError, RolloutBuffer, StepEnd,
+    ValueOptimizer,
 };
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
@@ -163,29 +161,22 @@ struct Pending {
     value: f32,
 }
 
-/// PPO in a victim-in-the-loop MDP: the Gaussian policy, the critic, their optimisers and the
-/// rollout being collected (see the [module docs](self)).
+/// PPO in a victim-in-the-loop MDP: an [`rl_core::PpoLearner`] (policy, critic, their
+/// optimisers, the update), the rollout being collected and the sample awaiting its reward (see
+/// the [module docs](self)).
 #[derive(Clone, Debug)]
 pub(crate) struct PpoCore {
-    config: PpoAttackConfig,
-    policy: GaussianPolicy,
-    value: Mlp<f32>,
-    mean_opt: Adam<f32>,
-    log_std_opt: Adam<f32>,
-    value_opt: Adam<f32>,
+    learner: PpoLearner,
     buffer: RolloutBuffer,
-    minibatches: Minibatches,
-    scratch: MlpScratch<f32>,
-    mb_advantages: Vec<f32>,
     pending: Option<Pending>,
     spare: Option<Pending>,
     last_next_obs: Vec<f32>,
     dropped: u64,
-    updates: u64,
 }
 
 impl PpoCore {
-    /// Networks initialised exactly as [`rl_core::PpoLearner::new`] does for the same seed.
+    /// A fresh learner for `config` (networks from the run's [`rl_core::Stream::Init`]
+    /// generator, as [`PpoLearner::new`]).
     pub(crate) fn new(
         obs_dim: usize,
         act_dim: usize,
@@ -193,61 +184,28 @@ impl PpoCore {
         seed: u64,
     ) -> Result<Self, AdversaryError> {
         config.validate()?;
-        if obs_dim == 0 || act_dim == 0 {
-            return Err(AdversaryError::Config {
-                key: "dimensions".into(),
-                reason: format!("observation ({obs_dim}) and action ({act_dim}) must be ≥ 1"),
-            });
-        }
-        let mut init_rng = stream_rng(seed, Stream::Init, 0);
-        let (hidden, depth) = (config.hidden_dim, config.hidden_depth);
-        let policy = GaussianPolicy::new(
-            obs_dim,
-            act_dim,
-            hidden,
-            depth,
-            config.initial_std,
-            &mut init_rng,
-        );
-        let value = layer_init_mlp(
-            CRITIC_PREFIX,
-            obs_dim,
-            hidden,
-            depth,
-            1,
-            CRITIC_OUT_GAIN,
-            &mut init_rng,
-        );
-        let adam = |lr| AdamConfig {
-            lr,
-            eps: config.adam_eps,
-            ..AdamConfig::default()
-        };
+        let learner = PpoLearner::new(obs_dim, act_dim, &config.to_ppo_config(), seed).map_err(
+            |e| match e {
+                RlError::Config { key, reason } => AdversaryError::Config { key, reason },
+                other => AdversaryError::Rl(Box::new(other)),
+            },
+        )?;
         Ok(PpoCore {
-            mean_opt: Adam::new(policy.mean_net().params(), adam(config.learning_rate)),
-            log_std_opt: Adam::new(policy.log_std(), adam(config.learning_rate)),
-            value_opt: Adam::new(value.params(), adam(config.value_learning_rate)),
-            buffer: RolloutBuffer::new(config.num_steps, obs_dim, act_dim),
-            config: config.clone(),
-            policy,
-            value,
-            minibatches: Minibatches::new(),
-            scratch: MlpScratch::default(),
-            mb_advantages: Vec::new(),
+            buffer: learner.new_buffer(),
+            learner,
             pending: None,
             spare: None,
             last_next_obs: vec![0.0; obs_dim],
             dropped: 0,
-            updates: 0,
         })
     }
 
     pub(crate) fn policy(&self) -> &GaussianPolicy {
-        &self.policy
+        self.learner.policy()
     }
 
     pub(crate) fn value_net(&self) -> &Mlp<f32> {
-        &self.value
+        self.learner.value_net()
     }
 
     pub(crate) fn buffer(&self) -> &RolloutBuffer {
@@ -255,13 +213,7 @@ impl PpoCore {
     }
 
     pub(crate) fn num_updates(&self) -> u64 {
-        self.updates
-    }
-
-    fn value_of(&mut self, obs: &[f32]) -> f32 {
-        let mut v = [0.0_f32];
-        self.value.predict_into(obs, 1, &mut v, &mut self.scratch);
-        v[0]
+        self.learner.num_updates() as u64
     }
 
     /// The policy's action for `obs`: the mean μ(obs) (deterministic; nothing is recorded) or a
@@ -276,14 +228,13 @@ impl PpoCore {
     ) {
         match mode {
             ActMode::Deterministic => {
-                self.policy.mean_into(obs, action, &mut self.scratch);
+                self.learner.mean_action(obs, action);
                 if let Some(p) = self.pending.take() {
                     self.spare = Some(p);
                 }
             }
             ActMode::Sample => {
-                let log_prob = self.policy.sample_into(obs, rng, action, &mut self.scratch);
-                let value = self.value_of(obs);
+                let (log_prob, value) = self.learner.sample_action(obs, rng, action);
                 let mut p = self
                     .pending
                     .take()
@@ -326,7 +277,7 @@ impl PpoCore {
                 StepEnd::Terminated
             } else if truncated {
                 StepEnd::Truncated {
-                    final_value: self.value_of(next_obs),
+                    final_value: self.learner.value(next_obs),
                 }
             } else {
                 StepEnd::Continue
@@ -340,7 +291,8 @@ impl PpoCore {
     }
 
     /// A PPO update when the rollout is full ([PPO] Alg. 1): GAE with V(last next_obs) as the
-    /// end-of-rollout bootstrap, then the epochs; the rollout is cleared afterwards.
+    /// end-of-rollout bootstrap, then [`PpoLearner::update_with`] with the attack's generator;
+    /// the rollout is cleared afterwards.
     pub(crate) fn update_if_full(
         &mut self,
         rng: &mut (impl Rng + ?Sized),
@@ -350,15 +302,8 @@ impl PpoCore {
         if !self.buffer.is_full() {
             return Ok(None);
         }
-        let last_value = {
-            let obs = std::mem::take(&mut self.last_next_obs);
-            let v = self.value_of(&obs);
-            self.last_next_obs = obs;
-            v
-        };
-        let c = &self.config;
-        self.buffer
-            .compute_gae(last_value, c.gamma, c.gae_lambda, c.gae_bootstrap);
+        self.learner
+            .finish_rollout(&mut self.buffer, &self.last_next_obs);
         let reward_mean = self
             .buffer
             .rewards()
@@ -366,11 +311,9 @@ impl PpoCore {
             .map(|&r| f64::from(r))
             .sum::<f64>()
             / self.buffer.len() as f64;
-        let buffer = std::mem::replace(&mut self.buffer, RolloutBuffer::new(0, 1, 1));
-        let result = self.update_on(&buffer, rng);
-        self.buffer = buffer;
+        let result = self.learner.update_with(&self.buffer, rng);
         self.buffer.clear();
-        let stats = result.map_err(|e| match *e {
+        let stats = result.map_err(|e| match e {
             RlError::NonFinite { what, .. } => AdversaryError::NonFinite { attack, what, step },
             other => AdversaryError::Rl(Box::new(other)),
         })?;
@@ -390,162 +333,11 @@ impl PpoCore {
         }))
     }
 
-    /// One PPO update on a rollout with computed advantages, exactly as
-    /// [`rl_core::PpoLearner::update`] with [`ValueOptimizer::Separate`]; minibatch shuffles are
-    /// drawn from `rng`.
-    pub(crate) fn update_on(
-        &mut self,
-        buffer: &RolloutBuffer,
-        rng: &mut (impl Rng + ?Sized),
-    ) -> Result<PpoStats, Box<RlError>> {
-        let (od, ad) = (self.policy.obs_dim(), self.policy.act_dim());
-        let config = &self.config;
-        let n = buffer.len();
-        let mb_size = (n / config.num_minibatches).max(1);
-        let n_minibatches = n.div_ceil(mb_size);
-        let clip = config.clip_coef as f32;
-        let v_clip = config.clip_vloss.then_some(config.vf_clip_coef as f32);
-        let mut stats = PpoStats {
-            learning_rate: self.mean_opt.lr(),
-            explained_variance: explained_variance(buffer.values(), buffer.returns()),
-            ..PpoStats::default()
-        };
-        let update_index = self.updates + 1;
-        let (mut sum_pg, mut sum_v, mut sum_clip) = (0.0, 0.0, 0.0);
-        let mut tape = Tape::<f32>::new();
-        for epoch in 0..config.update_epochs {
-            self.minibatches.shuffle(n, rng);
-            for k in 0..n_minibatches {
-                let mb = self.minibatches.gather(buffer, k, mb_size);
-                let m = mb.len();
-                normalize_advantages(mb.advantages, config.norm_adv, &mut self.mb_advantages);
-                tape.reset();
-                let t = &tape;
-                let obs = t.constant_slice(mb.obs, &[m, od]);
-                let actions = t.constant_slice(mb.actions, &[m, ad]);
-                // [PPO] eq. (6): r_t(θ) = π_θ(a_t|s_t) / π_θ_old(a_t|s_t)
-                let (new_log_prob, entropy) = self.policy.log_prob_and_entropy(t, obs, actions);
-                let log_ratio = new_log_prob - t.constant_slice(mb.log_probs, &[m]);
-                let ratio = log_ratio.exp();
-                {
-                    let (lr, r) = (log_ratio.data(), ratio.data());
-                    let mean = |f: &dyn Fn(f64, f64) -> f64| {
-                        lr.iter()
-                            .zip(r.iter())
-                            .map(|(&l, &r)| f(f64::from(l), f64::from(r)))
-                            .sum::<f64>()
-                            / m as f64
-                    };
-                    stats.old_approx_kl = mean(&|l, _| -l);
-                    stats.approx_kl = mean(&|l, r| (r - 1.0) - l);
-                    let c = f64::from(clip);
-                    sum_clip += mean(&|_, r| f64::from(u8::from((r - 1.0).abs() > c)));
-                }
-                // [PPO] eq. (7), the clipped surrogate
-                let pg_loss = clipped_surrogate_loss(
-                    ratio,
-                    t.constant_slice(&self.mb_advantages, &[m]),
-                    clip,
-                );
-                let new_value = self.value.forward(t, obs).reshape(&[m]);
-                let v_loss = clipped_value_loss(
-                    new_value,
-                    t.constant_slice(mb.values, &[m]),
-                    t.constant_slice(mb.returns, &[m]),
-                    mb.value_mask,
-                    v_clip,
-                );
-                // [PPO] eq. (9): L^CLIP − c_ent·S[π] + L^VF (the critic has its own optimiser)
-                let loss = pg_loss - entropy * config.ent_coef as f32 + v_loss;
-                let loss_value = loss.item();
-                if !loss_value.is_finite() {
-                    let (pg, vl) = (pg_loss.item(), v_loss.item());
-                    let (what, value) = match (pg.is_finite(), vl.is_finite()) {
-                        (false, _) => ("PPO policy loss", pg),
-                        (_, false) => ("PPO value loss", vl),
-                        _ => ("PPO loss", loss_value),
-                    };
-                    return Err(Box::new(RlError::NonFinite {
-                        what,
-                        update: update_index,
-                        value: f64::from(value),
-                    }));
-                }
-                sum_pg += f64::from(pg_loss.item());
-                sum_v += f64::from(v_loss.item());
-                stats.entropy = f64::from(entropy.item());
-                loss.backward();
-                t.write_param_grads(self.policy.mean_net_mut().params_mut());
-                t.write_param_grads(self.policy.log_std_mut());
-                t.write_param_grads(self.value.params_mut());
-                if let Some(max_norm) = config.max_grad_norm {
-                    let (mean_net, log_std) = self.policy.nets_mut();
-                    clip_grad_norm_stores(&mut [mean_net, log_std], max_norm);
-                    clip_grad_norm_stores(&mut [self.value.params_mut()], max_norm);
-                }
-                let optimizer = |what| move |source| RlError::Optimizer { what, source };
-                self.mean_opt
-                    .step(self.policy.mean_net_mut().params_mut())
-                    .map_err(optimizer("policy mean"))?;
-                self.log_std_opt
-                    .step(self.policy.log_std_mut())
-                    .map_err(optimizer("policy log-std"))?;
-                self.value_opt
-                    .step(self.value.params_mut())
-                    .map_err(optimizer("critic"))?;
-                stats.minibatch_steps += 1;
-            }
-            stats.epochs = epoch + 1;
-            if let Some(target) = config.target_kl
-                && stats.approx_kl > target
-            {
-                stats.early_stopped = true;
-                break;
-            }
-        }
-        self.updates += 1;
-        if !(self.policy.all_finite() && self.value.params().all_finite()) {
-            return Err(Box::new(RlError::NonFinite {
-                what: "PPO parameters",
-                update: update_index,
-                value: f64::NAN,
-            }));
-        }
-        let steps = stats.minibatch_steps as f64;
-        stats.policy_loss = sum_pg / steps;
-        stats.value_loss = sum_v / steps;
-        stats.clip_fraction = sum_clip / steps;
-        let log_std = self.policy.log_std_values();
-        stats.mean_std =
-            log_std.iter().map(|l| f64::from(l.exp())).sum::<f64>() / log_std.len() as f64;
-        Ok(stats)
-    }
-
-    /// Every tensor of the state: the policy (`actor_mean.*`, `actor_logstd`), the critic
-    /// (`critic.*`) and the three Adam states (`mean_optim.*`, `log_std_optim.*`,
-    /// `value_optim.*`).
-    pub(crate) fn checkpoint_tensors(&self) -> Vec<(String, Tensor<f32>)> {
-        let mut out: Vec<(String, Tensor<f32>)> = Vec::new();
-        for p in self
-            .policy
-            .mean_net()
-            .params()
-            .iter()
-            .chain(self.policy.log_std().iter())
-            .chain(self.value.params().iter())
-        {
-            out.push((p.name().to_string(), p.value.clone()));
-        }
-        for (prefix, opt) in [
-            ("mean_optim.", &self.mean_opt),
-            ("log_std_optim.", &self.log_std_opt),
-            ("value_optim.", &self.value_opt),
-        ] {
-            for (n, t) in opt.state() {
-                out.push((format!("{prefix}{n}"), t));
-            }
-        }
-        out
+    /// The networks and optimiser moments as named tensors ([`PpoLearner::put_tensors`]).
+    pub(crate) fn checkpoint_tensors(&self) -> Result<Vec<(String, Tensor<f32>)>, AdversaryError> {
+        let mut state = StateDict::new();
+        self.learner.put_tensors(&mut state).map_err(put_error)?;
+        Ok(state.into_tensors())
     }
 
     /// Restores [`PpoCore::checkpoint_tensors`] (all or nothing); the rollout in progress is
@@ -553,80 +345,30 @@ impl PpoCore {
     pub(crate) fn restore(
         &mut self,
         path: &Path,
-        tensors: &[(String, Tensor<f32>)],
+        tensors: Vec<(String, Tensor<f32>)>,
         updates: u64,
     ) -> Result<(), AdversaryError> {
-        let mut fresh = self.clone();
-        let find = |name: &str| tensors.iter().find(|(n, _)| n == name).map(|(_, t)| t);
-        let err = |source| AdversaryError::Checkpoint {
-            path: path.to_path_buf(),
-            source: Box::new(source),
-        };
-        {
-            let (mean_net, log_std) = fresh.policy.nets_mut();
-            for p in mean_net
-                .iter_mut()
-                .chain(log_std.iter_mut())
-                .chain(fresh.value.params_mut().iter_mut())
-            {
-                let t = find(p.name()).ok_or_else(|| {
-                    err(autodiff::Error::MissingTensor {
-                        path: path.to_path_buf(),
-                        name: p.name().to_string(),
-                    })
-                })?;
-                if t.shape() != p.value.shape() {
-                    return Err(err(autodiff::Error::TensorShape {
-                        path: path.to_path_buf(),
-                        name: p.name().to_string(),
-                        found: t.dims().to_vec(),
-                        expected: p.value.dims().to_vec(),
-                    }));
-                }
-                p.value = t.clone();
-            }
-        }
-        if !(fresh.policy.all_finite() && fresh.value.params().all_finite()) {
-            return Err(AdversaryError::Metadata {
+        let mut state = StateDict::from_tensors(path, tensors).map_err(|source| {
+            AdversaryError::Checkpoint {
                 path: path.to_path_buf(),
-                reason: "non-finite parameter values".into(),
-            });
-        }
-        let strip = |prefix: &str| -> Vec<(String, Tensor<f32>)> {
-            tensors
-                .iter()
-                .filter_map(|(n, t)| n.strip_prefix(prefix).map(|s| (s.to_string(), t.clone())))
-                .collect()
-        };
-        fresh
-            .mean_opt
-            .load_state(&strip("mean_optim."))
-            .map_err(err)?;
-        fresh
-            .log_std_opt
-            .load_state(&strip("log_std_optim."))
-            .map_err(err)?;
-        fresh
-            .value_opt
-            .load_state(&strip("value_optim."))
-            .map_err(err)?;
-        fresh.buffer.clear();
-        fresh.pending = None;
-        fresh.dropped = 0;
-        fresh.updates = updates;
-        *self = fresh;
+                source: Box::new(source),
+            }
+        })?;
+        self.learner
+            .load_tensors(&mut state)
+            .map_err(|e| rl_checkpoint_error(path, e))?;
+        self.learner.set_num_updates(updates as usize);
+        self.buffer.clear();
+        self.pending = None;
+        self.dropped = 0;
         Ok(())
     }
-}
 
-impl PpoCore {
     /// Writes the full state into `state`: [`PpoCore::checkpoint_tensors`], the rollout being
     /// collected (`rollout.`), the sample awaiting its reward, the last next observation and the
     /// counters.
     pub(crate) fn save_state(&self, state: &mut StateDict) -> Result<(), AdversaryError> {
-        for (n, t) in self.checkpoint_tensors() {
-            state.put_tensor(&n, t).map_err(put_error)?;
-        }
+        self.learner.put_tensors(state).map_err(put_error)?;
         state
             .scoped("rollout.", |s| self.buffer.save_state(s))
             .map_err(put_error)?;
@@ -637,7 +379,7 @@ impl PpoCore {
             .put_value("last_next_obs", &self.last_next_obs)
             .map_err(put_error)?;
         state
-            .put_value("counters", &[self.dropped, self.updates])
+            .put_value("counters", &[self.dropped, self.num_updates()])
             .map_err(put_error)
     }
 
@@ -661,69 +403,34 @@ impl PpoCore {
                 reason: "PPO state of other dimensions".into(),
             });
         }
-        let mut fresh = self.clone();
-        let mut load = |state: &mut StateDict| -> autodiff::Result<()> {
-            let (mean_net, log_std) = fresh.policy.nets_mut();
-            state.load_params(mean_net)?;
-            state.load_params(log_std)?;
-            state.load_params(fresh.value.params_mut())?;
-            state.load_adam("mean_optim.", &mut fresh.mean_opt)?;
-            state.load_adam("log_std_optim.", &mut fresh.log_std_opt)?;
-            state.load_adam("value_optim.", &mut fresh.value_opt)?;
-            state.scoped("rollout.", |s| fresh.buffer.load_state(s))
-        };
-        load(state).map_err(state_error(state))?;
-        if !(fresh.policy.all_finite() && fresh.value.params().all_finite()) {
-            return Err(AdversaryError::Metadata {
-                path: state.origin().to_path_buf(),
-                reason: "non-finite parameter values".into(),
-            });
-        }
-        (fresh.pending, fresh.last_next_obs) = (pending, last_next_obs);
-        (fresh.dropped, fresh.updates) = (dropped, updates);
-        *self = fresh;
+        let mut buffer = self.buffer.clone();
+        state
+            .scoped("rollout.", |s| buffer.load_state(s))
+            .map_err(state_error(state))?;
+        let path = state.origin().to_path_buf();
+        self.learner
+            .load_tensors(state)
+            .map_err(|e| rl_checkpoint_error(&path, e))?;
+        self.learner.set_num_updates(updates as usize);
+        self.buffer = buffer;
+        (self.pending, self.last_next_obs) = (pending, last_next_obs);
+        self.dropped = dropped;
         Ok(())
     }
 }
 
-/// Per-minibatch advantage normalisation (A − mean)/(std + 1e-8) with the unbiased std (ATLA
-/// `steps.py`, as [`rl_core::PpoLearner`]).
-fn normalize_advantages(advantages: &[f32], normalize: bool, out: &mut Vec<f32>) {
-    out.clear();
-    out.extend_from_slice(advantages);
-    let n = advantages.len();
-    if !normalize || n == 0 {
-        return;
-    }
-    let mean = advantages.iter().map(|&a| f64::from(a)).sum::<f64>() / n as f64;
-    let var = if n > 1 {
-        advantages
-            .iter()
-            .map(|&a| (f64::from(a) - mean).powi(2))
-            .sum::<f64>()
-            / (n - 1) as f64
-    } else {
-        0.0
-    };
-    let denom = var.sqrt() + rl_core::ADV_NORM_EPS;
-    out.iter_mut()
-        .for_each(|a| *a = ((f64::from(*a) - mean) / denom) as f32);
-}
-
-/// 1 − Var(y − ŷ)/Var(y) (NaN if Var(y) = 0).
-fn explained_variance(pred: &[f32], target: &[f32]) -> f64 {
-    let n = target.len() as f64;
-    let y: Vec<f64> = target.iter().map(|&v| f64::from(v)).collect();
-    let var = |xs: &[f64]| {
-        let m = xs.iter().sum::<f64>() / n;
-        xs.iter().map(|x| (x - m).powi(2)).sum::<f64>() / n
-    };
-    let diff: Vec<f64> = y.iter().zip(pred).map(|(a, &b)| a - f64::from(b)).collect();
-    let var_y = var(&y);
-    if var_y == 0.0 {
-        f64::NAN
-    } else {
-        1.0 - var(&diff) / var_y
+/// An [`RlError`] from restoring the learner's tensors, as the attack's error naming `path`.
+fn rl_checkpoint_error(path: &Path, e: RlError) -> AdversaryError {
+    match e {
+        RlError::Checkpoint { source, .. } => AdversaryError::Checkpoint {
+            path: path.to_path_buf(),
+            source,
+        },
+        RlError::CheckpointFormat { reason, .. } => AdversaryError::Metadata {
+            path: path.to_path_buf(),
+            reason,
+        },
+        other => AdversaryError::Rl(Box::new(other)),
     }
 }
 
@@ -806,11 +513,24 @@ mod tests {
     use super::*;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
-    use rl_core::PpoLearner;
+
+    /// Every parameter value of the policy and the critic, as bits.
+    fn bits<'a>(policy: &'a GaussianPolicy, value: &'a Mlp<f32>) -> Vec<u32> {
+        policy
+            .mean_net()
+            .params()
+            .iter()
+            .chain(policy.log_std().iter())
+            .chain(value.params().iter())
+            .flat_map(|p| p.value.data().iter().map(|v| v.to_bits()))
+            .collect()
+    }
 
     #[test]
-    fn ppo_core_matches_rl_core_learner() {
-        // Same seed, config and rollout ⇒ the same parameters after one update as PpoLearner.
+    fn the_attack_loop_feeds_the_learner_as_a_hand_written_rollout_would() {
+        // act → record → update_if_full (with terminations, a truncation and deterministic steps
+        // in between, which record nothing) gives the parameters of PpoLearner driven by hand
+        // with the same generator, bit for bit.
         let config = PpoAttackConfig {
             num_steps: 64,
             num_minibatches: 4,
@@ -824,52 +544,45 @@ mod tests {
         let seed = 5;
         let mut core = PpoCore::new(3, 2, &config, seed).unwrap();
         let mut learner = PpoLearner::new(3, 2, &config.to_ppo_config(), seed).unwrap();
-        let mut rng = ChaCha8Rng::seed_from_u64(9);
+        let (mut rng_core, mut rng_hand) =
+            (ChaCha8Rng::seed_from_u64(9), ChaCha8Rng::seed_from_u64(9));
         let mut buffer = learner.new_buffer();
-        let mut action = [0.0f32; 2];
+        let (mut a_core, mut a_hand) = ([0.0f32; 2], [0.0f32; 2]);
+        let obs_at = |t: usize| [(t as f32 * 0.37).sin(), (t as f32 * 0.11).cos(), 0.5];
         for t in 0..64 {
-            let obs = [(t as f32 * 0.37).sin(), (t as f32 * 0.11).cos(), 0.5];
-            let (lp, v) = learner.sample_action(&obs, &mut rng, &mut action);
-            let end = if t % 16 == 15 {
+            let (obs, next) = (obs_at(t), obs_at(t + 1));
+            core.act(&obs, ActMode::Deterministic, &mut rng_core, &mut a_core);
+            core.record(1.0, &next, false, false);
+            core.act(&obs, ActMode::Sample, &mut rng_core, &mut a_core);
+            let (lp, v) = learner.sample_action(&obs, &mut rng_hand, &mut a_hand);
+            assert_eq!(a_core, a_hand);
+            let reward = a_hand[0] - a_hand[1].abs();
+            let (terminated, truncated) = (t % 16 == 15, t == 40);
+            core.record(reward, &next, terminated, truncated);
+            let end = if terminated {
                 StepEnd::Terminated
+            } else if truncated {
+                StepEnd::Truncated {
+                    final_value: learner.value(&next),
+                }
             } else {
                 StepEnd::Continue
             };
-            buffer.push(&obs, &action, lp, action[0] - action[1].abs(), v, end);
+            buffer.push(&obs, &a_hand, lp, reward, v, end);
         }
-        learner.finish_rollout(&mut buffer, &[0.0, 0.0, 0.0]);
-        let want = learner.update(&buffer).unwrap();
-        let got = core
-            .update_on(&buffer, &mut stream_rng(seed, Stream::Sampler, 0))
+        assert_eq!(core.buffer().len(), 64);
+        let losses = core
+            .update_if_full(&mut rng_core, "test", 64)
+            .unwrap()
             .unwrap();
-        assert_eq!(got.minibatch_steps, want.minibatch_steps);
-        assert!(
-            (got.policy_loss - want.policy_loss).abs() < 1e-6,
-            "{} vs {}",
-            got.policy_loss,
-            want.policy_loss
-        );
-        assert!((got.value_loss - want.value_loss).abs() < 1e-5);
-        let a = core
-            .policy()
-            .mean_net()
-            .params()
-            .iter()
-            .chain(core.value_net().params().iter());
-        let b = learner
-            .policy()
-            .mean_net()
-            .params()
-            .iter()
-            .chain(learner.value_net().params().iter());
-        for (p, q) in a.zip(b) {
-            assert_eq!(p.name(), q.name());
-            assert!(p.value.max_abs_diff(&q.value) < 1e-6, "{}", p.name());
-        }
+        learner.finish_rollout(&mut buffer, &obs_at(64));
+        let want = learner.update_with(&buffer, &mut rng_hand).unwrap();
+        assert_eq!(losses.values[0], ("policy_loss", want.policy_loss));
         assert_eq!(
-            core.policy().log_std_values(),
-            learner.policy().log_std_values()
+            bits(core.policy(), core.value_net()),
+            bits(learner.policy(), learner.value_net())
         );
+        assert_eq!((core.num_updates(), core.buffer().len()), (1, 0));
     }
 
     #[test]

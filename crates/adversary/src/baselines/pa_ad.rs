@@ -543,7 +543,7 @@ impl<V: Victim<f32>> Attack for PaAdAttack<V> {
             "pa-ad",
             &self.config,
             self.core.num_updates(),
-            &self.core.checkpoint_tensors(),
+            &self.core.checkpoint_tensors()?,
         )
     }
 
@@ -560,7 +560,7 @@ impl<V: Victim<f32>> Attack for PaAdAttack<V> {
     fn load(&mut self, dir: &Path) -> Result<(), AdversaryError> {
         let (path, tensors, updates) =
             load_checkpoint(dir, CHECKPOINT_FILE, "pa-ad", &self.config)?;
-        self.core.restore(&path, &tensors, updates)
+        self.core.restore(&path, tensors, updates)
     }
 }
 

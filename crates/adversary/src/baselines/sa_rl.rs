@@ -150,7 +150,7 @@ impl Attack for SaRlAttack {
             "sa-rl",
             &self.config,
             self.core.num_updates(),
-            &self.core.checkpoint_tensors(),
+            &self.core.checkpoint_tensors()?,
         )
     }
 
@@ -167,7 +167,7 @@ impl Attack for SaRlAttack {
     fn load(&mut self, dir: &Path) -> Result<(), AdversaryError> {
         let (path, tensors, updates) =
             load_checkpoint(dir, CHECKPOINT_FILE, "sa-rl", &self.config)?;
-        self.core.restore(&path, &tensors, updates)
+        self.core.restore(&path, tensors, updates)
     }
 }
 

@@ -201,6 +201,27 @@ impl StateDict {
         self.tensors.contains_key(&full) || self.values.contains_key(&full)
     }
 
+    /// A state holding `tensors` (no values), read from `origin` (for messages); a name that
+    /// occurs twice is an [`Error::TensorName`].
+    pub fn from_tensors(
+        origin: impl AsRef<Path>,
+        tensors: impl IntoIterator<Item = (String, Tensor<f32>)>,
+    ) -> Result<Self> {
+        let mut state = StateDict {
+            origin: Some(origin.as_ref().to_path_buf()),
+            ..StateDict::default()
+        };
+        for (name, t) in tensors {
+            state.put_tensor(&name, t)?;
+        }
+        Ok(state)
+    }
+
+    /// The tensors, by name in sorted order (the values are dropped).
+    pub fn into_tensors(self) -> Vec<(String, Tensor<f32>)> {
+        self.tensors.into_iter().collect()
+    }
+
     /// Tensors held.
     pub fn num_tensors(&self) -> usize {
         self.tensors.len()
