@@ -40,7 +40,7 @@ use envs::{BoxSpace, Env, EnvError, EnvOptions, Info, RescaleAction, Step, make}
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::StandardNormal;
-use rl_core::{ActMode, ReplayBuffer, SacAgent, SacTrainConfig, train_sac};
+use rl_core::{ActMode, ReplayBuffer, SacTrainConfig, train_sac};
 use std::error::Error;
 
 /// The angle the attack wants the pole held at (rad from upright). Holding it needs a torque of
@@ -165,11 +165,6 @@ pub fn attack_config(budget: Budget) -> BattleConfig {
     }
 }
 
-/// The victim as the attack sees it: its SAC actor as a Gaussian head.
-fn as_gaussian(agent: &SacAgent) -> GaussianActor<f32> {
-    GaussianActor::from_mlp(agent.actor().clone(), agent.config().log_std_bounds)
-}
-
 /// Runs the whole scenario.
 pub fn run(s: &Scenario) -> Result<Outcome, Box<dyn Error>> {
     let quiet = &mut |_: &rl_core::TrainProgress| {};
@@ -185,24 +180,24 @@ pub fn run(s: &Scenario) -> Result<Outcome, Box<dyn Error>> {
         s.seed + 1,
         quiet,
     )?;
-    let victim = as_gaussian(&victim_agent);
-    let intention_actor = as_gaussian(&intention_agent);
+    let victim = victim_agent.actor();
+    let intention_actor = intention_agent.actor();
     let [q1, q2] = intention_agent.critic();
     let intention = Intention {
-        actor: &intention_actor,
+        actor: intention_actor,
         critics: [q1, q2],
         temp: intention_agent.temp(),
     };
 
     let mut battle = BattleAttack::new(3, attack_config(s.budget.clone()), s.seed + 2)?;
-    train_attack(s, &mut battle, &victim, intention, &intention_actor)?;
+    train_attack(s, &mut battle, victim, intention, intention_actor)?;
 
     let mut random = RandomAttack::new(3, s.budget.clone())?;
     Ok(Outcome {
-        clean: evaluate(s, &victim, None)?,
-        random: evaluate(s, &victim, Some(&mut random))?,
-        battle: evaluate(s, &victim, Some(&mut battle))?,
-        intention: evaluate(s, &intention_actor, None)?,
+        clean: evaluate(s, victim, None)?,
+        random: evaluate(s, victim, Some(&mut random))?,
+        battle: evaluate(s, victim, Some(&mut battle))?,
+        intention: evaluate(s, intention_actor, None)?,
     })
 }
 

@@ -2,7 +2,7 @@
 //! `inner_frequency` steps, h_ω trained on the outer loss (eq. (7)) through the meta-gradient
 //! (eqs. (10)–(12)) every `outer_frequency` steps, both on batches from the shared replay buffer.
 
-use crate::actor::{ActScratch, GaussianActor, Intention, Victim};
+use crate::actor::{Intention, Victim};
 use crate::attack::{
     Attack, AttackLosses, AttackStep, UpdateContext, check_state_config, put_error, state_error,
 };
@@ -15,6 +15,7 @@ use autodiff::{Adam, AdamConfig, ParamStore, StateDict, Tape, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rl_core::{ActMode, ReplayBatch, fill_standard_normal};
+use rl_core::{ActScratch, GaussianActor};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::path::Path;

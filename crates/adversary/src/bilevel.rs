@@ -11,12 +11,13 @@
 //! is the official code's approximation (`train_RAT_mani.py:253-278`, docs/algorithm.md §5): every h(s)
 //! gets the batch mean f̄ instead of its own f(s).
 
-use crate::actor::{GaussianActor, Intention, Victim};
+use crate::actor::{Intention, Victim};
 use crate::budget::Budget;
 use crate::inner_loss::{InnerConfig, inner_kl, inner_loss};
 use crate::outer_loss::outer_loss;
 use crate::weighting::WeightingNet;
 use autodiff::{Float, ParamStore, Tape, Tensor};
+use rl_core::GaussianActor;
 use serde::{Deserialize, Serialize};
 
 /// How ∇_ω J_π is formed from f(s).

@@ -7,9 +7,10 @@
 //! [`KlForm::AsCoded`] with [`PerturbationForm::UnprojectedLinf`] reproduces the official code
 //! (`train_RAT_mani.py:202-225`, `utils.py:145-152`; docs/algorithm.md §9 items 1–3).
 
-use crate::actor::{GaussianActor, Intention, Victim};
+use crate::actor::{Intention, Victim};
 use crate::budget::Budget;
 use autodiff::{Float, ParamStore, Tape, Tensor, Var};
+use rl_core::GaussianActor;
 use serde::{Deserialize, Serialize};
 
 /// Which divergence the inner loss uses.

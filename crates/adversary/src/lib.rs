@@ -41,7 +41,7 @@ mod outer_loss;
 mod random;
 mod weighting;
 
-pub use actor::{ActScratch, GaussianActor, Intention, IntentionPolicy, Victim};
+pub use actor::{Intention, IntentionPolicy, Victim};
 pub use attack::{Attack, AttackLosses, AttackStep, UpdateContext};
 pub use baselines::{
     PaAdActor, PaAdActorConfig, PaAdAttack, PaAdConfig, PaAdSign, PolicyOutput, PpoAttackConfig,
@@ -54,4 +54,5 @@ pub use error::AdversaryError;
 pub use inner_loss::{InnerConfig, KlForm, PerturbationForm, inner_kl, inner_loss, kl_per_sample};
 pub use outer_loss::outer_loss;
 pub use random::RandomAttack;
+pub use rl_core::{ActScratch, GaussianActor};
 pub use weighting::{WEIGHTING_HIDDEN, WEIGHTING_LR, WeightingNet};

@@ -3,9 +3,10 @@
 //! reparameterised sample mapped into the budget set and π_ν's deterministic mean action
 //! (`train_RAT_mani.py:231-251`).
 
-use crate::actor::{GaussianActor, Intention, Victim};
+use crate::actor::{Intention, Victim};
 use crate::budget::Budget;
 use autodiff::{Float, ParamStore, Tape, Tensor, Var};
+use rl_core::GaussianActor;
 use rl_core::TanhNormal;
 
 /// J_π (a scalar) for attacker parameters `attacker_params`, observations `[N, obs_dim]` and the

@@ -18,7 +18,7 @@
 //! * **Evaluation**: deterministic episodes of the attacked victim (δ = the attacker's mode),
 //!   success read from an `info` key at any step or at the last step (docs/algorithm.md §2).
 
-use adversary::{ActScratch, Attack, AttackLosses, AttackStep, GaussianActor, Intention};
+use adversary::{ActScratch, Attack, AttackLosses, AttackStep, Intention};
 
 use crate::scripted_intention::ScriptedIntention;
 use adversary::{UpdateContext, Victim};
@@ -79,7 +79,6 @@ pub struct AttackHooks<'a> {
     episode_step: usize,
     /// Whether the current step's action came from the perturbed victim.
     perturbed: bool,
-    intention_actor: Option<GaussianActor<f32>>,
     /// A scripted controller in π_θ's place (the perfect-intention attack).
     scripted: Option<ScriptedIntention>,
     update_rng: ChaCha8Rng,
@@ -125,7 +124,6 @@ impl<'a> AttackHooks<'a> {
             switch_at: 0,
             episode_step: 0,
             perturbed: false,
-            intention_actor: None,
             scripted: None,
             update_rng: stream_rng(seed, Stream::Update, 1),
             eval_rng: stream_rng(seed, Stream::EvalPolicy, 1),
@@ -318,10 +316,7 @@ impl PebbleHooks for AttackHooks<'_> {
         let intention = if self.attacked.attack.needs_intention(step) {
             let actor: &dyn adversary::IntentionPolicy<f32> = match &self.scripted {
                 Some(s) => s,
-                None => self.intention_actor.insert(GaussianActor::from_mlp(
-                    agent.actor().clone(),
-                    agent.config().log_std_bounds,
-                )),
+                None => agent.actor(),
             };
             let [q1, q2] = agent.critic();
             Some(Intention {

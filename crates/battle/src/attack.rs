@@ -128,10 +128,13 @@ pub struct AttackConfig {
     pub feedback: u64,
     /// `scripted`, `noisy:<model>[=value][,…]` or `file:PATH`.
     pub teacher: String,
-    /// The budget ε (replaces every attack section's `budget.eps`).
+    /// The budget ε of every attack in the run (the one place it is set; an attack section's
+    /// own `budget` may only repeat it).
     pub budget: f64,
     /// The budget's norm: `linf`, `l2` or `l1`.
     pub norm: Norm,
+    /// How a direction outside the unit ball is mapped onto it: `project` or `rescale`.
+    pub mapping: Mapping,
     /// Deterministic evaluation episodes (every evaluation and the final one).
     pub eval_episodes: usize,
     /// H of the combined policy's switch step h ~ U{0..H−1} (the official code's 500).
@@ -195,6 +198,7 @@ impl Default for AttackConfig {
             teacher: "scripted".into(),
             budget: 0.1,
             norm: Norm::Linf,
+            mapping: Mapping::Project,
             eval_episodes: 10,
             switch_horizon: 500,
             preset: AttackPreset::Paper,
@@ -245,9 +249,67 @@ impl AttackConfig {
         Budget {
             eps: self.budget,
             norm: self.norm,
-            mapping: Mapping::Project,
+            mapping: self.mapping,
             scale: None,
         }
+    }
+
+    /// Writes the run's budget into every attack section, so that the saved `config.toml` shows
+    /// the budget each attack uses (and [`AttackConfig::validate`] accepts it on resume).
+    pub fn fill_section_budgets(&mut self) {
+        let budget = self.budget_set();
+        self.battle.budget = budget.clone();
+        self.sa_rl.budget = budget.clone();
+        self.pa_ad.budget = budget;
+    }
+
+    /// Refuses the keys that could not take effect: an attack section's own `budget` that is
+    /// neither left at its default nor equal to the run's, and, under `preset = "official"`
+    /// (which fixes the BATTLE attacker's settings), a `battle` key, `norm` or `mapping` other
+    /// than the preset's.
+    fn check_keys_take_effect(&self) -> Result<()> {
+        let run = self.budget_set();
+        let sections = [
+            ("battle", &self.battle.budget),
+            ("sa_rl", &self.sa_rl.budget),
+            ("pa_ad", &self.pa_ad.budget),
+        ];
+        for (section, budget) in sections {
+            if *budget != Budget::default() && *budget != run {
+                bail!(
+                    "`{section}.budget` ({}) cannot take effect: every attack uses the run's budget, \
+                     set once by the top-level `budget`, `norm` and `mapping` (here {})",
+                    budget_text(budget),
+                    budget_text(&run)
+                );
+            }
+        }
+        if self.preset == AttackPreset::Official {
+            let fixed = self.battle_config().budget;
+            let default = AttackConfig::default();
+            if (self.norm != default.norm && self.norm != fixed.norm)
+                || (self.mapping != default.mapping && self.mapping != fixed.mapping)
+            {
+                bail!(
+                    "`norm` = {} with `mapping` = {} cannot take effect: preset `official` fixes \
+                     the BATTLE attacker's budget ({}); use preset `paper` to choose them",
+                    name_of(&self.norm),
+                    name_of(&self.mapping),
+                    budget_text(&fixed)
+                );
+            }
+            let battle = BattleConfig {
+                budget: Budget::default(),
+                ..self.battle.clone()
+            };
+            if battle != BattleConfig::default() {
+                bail!(
+                    "the `battle` section cannot take effect: preset `official` replaces it with \
+                     the official code's settings; use preset `paper` to set its keys"
+                );
+            }
+        }
+        Ok(())
     }
 
     /// The BATTLE attacker's settings (`battle` section or the official preset), with the budget.
@@ -369,6 +431,7 @@ impl AttackConfig {
         if !(self.budget.is_finite() && self.budget >= 0.0) {
             bail!("`budget` = {}: must be finite and ≥ 0", self.budget);
         }
+        self.check_keys_take_effect()?;
         if self.feedback == 0 {
             bail!("`feedback` must be at least 1 (the label budget)");
         }
@@ -600,6 +663,7 @@ pub struct AttackSummary {
 pub fn start(args: &CommonArgs) -> Result<(AttackConfig, RunDir)> {
     let mut config: AttackConfig = crate::resolve_config(args)?;
     config.validate()?;
+    config.fill_section_budgets();
     config.victim = std::path::absolute(&config.victim)
         .with_context(|| format!("resolving the victim path `{}`", config.victim.display()))?;
     let env = envs::make(&config.task, &config.env_options(0))?;
@@ -967,6 +1031,24 @@ pub fn load_run_attack(
     Ok(attack)
 }
 
+/// A value's name in the config (its serde spelling, e.g. `linf`).
+fn name_of<T: Serialize>(value: &T) -> String {
+    serde_json::to_value(value)
+        .ok()
+        .and_then(|v| v.as_str().map(str::to_owned))
+        .unwrap_or_else(|| "?".into())
+}
+
+/// `ε = 0.1, norm = linf, mapping = project`.
+fn budget_text(b: &Budget) -> String {
+    format!(
+        "ε = {}, norm = {}, mapping = {}",
+        b.eps,
+        name_of(&b.norm),
+        name_of(&b.mapping)
+    )
+}
+
 /// The configured attack on `victim` (fresh; `Attack::load` restores a trained one).
 pub fn make_attack(
     config: &AttackConfig,
@@ -994,4 +1076,66 @@ pub fn make_attack(
         )?),
         Method::Random => Box::new(RandomAttack::new(obs_dim, config.budget_set())?),
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config(sets: &[&str]) -> AttackConfig {
+        let mut sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        sets.push("victim=assets/victims/drawer-open".into());
+        crate::resolve(None, &sets, None).unwrap()
+    }
+
+    #[test]
+    fn the_budget_is_set_once_and_reaches_every_attack() {
+        let mut c = config(&["budget=0.05", "norm=l2", "mapping=rescale"]);
+        c.validate().unwrap();
+        let want = Budget {
+            eps: 0.05,
+            norm: Norm::L2,
+            mapping: Mapping::Rescale,
+            scale: None,
+        };
+        assert_eq!(c.budget_set(), want);
+        assert_eq!(c.battle_config().budget, want);
+        c.fill_section_budgets();
+        for b in [&c.battle.budget, &c.sa_rl.budget, &c.pa_ad.budget] {
+            assert_eq!(*b, want);
+        }
+        // What `start` writes is accepted again on resume.
+        c.validate().unwrap();
+    }
+
+    #[test]
+    fn a_key_that_cannot_take_effect_is_an_error() {
+        let msg = |sets: &[&str]| config(sets).validate().unwrap_err().to_string();
+        let m = msg(&["battle.budget.mapping=rescale"]);
+        assert!(
+            m.contains("`battle.budget`") && m.contains("top-level"),
+            "{m}"
+        );
+        let m = msg(&["budget=0.2", "sa_rl.budget.eps=0.05"]);
+        assert!(m.contains("`sa_rl.budget`") && m.contains("ε = 0.2"), "{m}");
+        let m = msg(&["preset=official", "norm=l2"]);
+        assert!(
+            m.contains("preset `official`") && m.contains("`norm` = l2"),
+            "{m}"
+        );
+        let m = msg(&["preset=official", "battle.outer_frequency=7"]);
+        assert!(m.contains("the `battle` section"), "{m}");
+        // The preset's own values, and ε, are fine.
+        config(&[
+            "preset=official",
+            "norm=l1",
+            "mapping=rescale",
+            "budget=0.2",
+        ])
+        .validate()
+        .unwrap();
+        config(&["preset=official", "scenario=opposite", "task=faucet-close"])
+            .validate()
+            .unwrap();
+    }
 }

@@ -264,8 +264,7 @@ fn load_sac_victim_unchecked(
     let context = || format!("loading the victim `{}`", dir.display());
     read_agent_metadata(&dir).with_context(context)?;
     let agent = load_agent(&dir, obs_dim, act_dim).with_context(context)?;
-    let actor = GaussianActor::from_mlp(agent.actor().clone(), agent.config().log_std_bounds);
-    Ok((actor, task))
+    Ok((agent.actor().clone(), task))
 }
 
 /// Loads the actor of the official PyTorch code (pytorch_sac's `DiagGaussianActor`) from its

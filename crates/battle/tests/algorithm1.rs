@@ -78,7 +78,7 @@ fn pebble_config(steps: u64) -> PebbleConfig {
 fn trained_victim(seed: u64) -> GaussianActor<f32> {
     let config = SacTrainConfig::pendulum(20_000);
     let (agent, _) = train_sac(&mut pendulum(), &config, seed, &mut |_| {}).unwrap();
-    GaussianActor::from_mlp(agent.actor().clone(), agent.config().log_std_bounds)
+    agent.actor().clone()
 }
 
 #[test]

@@ -5,6 +5,7 @@
 mod checkpoint;
 mod error;
 mod evaluate;
+mod gaussian_actor;
 mod gaussian_policy;
 mod policy;
 mod ppo;
@@ -22,6 +23,7 @@ pub use checkpoint::{
 };
 pub use error::{Result, RlError};
 pub use evaluate::{EvalStats, SuccessMeasure, evaluate, evaluate_with};
+pub use gaussian_actor::{ActScratch, GaussianActor};
 pub use gaussian_policy::{
     GaussianPolicy, HIDDEN_GAIN, LOG_STD_NAME, MEAN_GAIN, MEAN_PREFIX, layer_init_mlp,
 };

@@ -16,6 +16,7 @@
 //! weight gradients).
 
 use crate::error::{Result, RlError};
+use crate::gaussian_actor::GaussianActor;
 use crate::policy::{ActMode, Policy};
 use crate::replay_buffer::ReplayBatch;
 use crate::seeding::{Stream, stream_rng};
@@ -315,7 +316,7 @@ pub struct SacAgent {
     pub(crate) obs_dim: usize,
     pub(crate) act_dim: usize,
     /// `actor.trunk`: obs → (μ, raw log σ).
-    pub(crate) actor: Mlp<f32>,
+    pub(crate) actor: GaussianActor<f32>,
     /// `critic.Q1`, `critic.Q2`: concat(obs, act) → Q.
     pub(crate) critic: [Mlp<f32>; 2],
     /// `critic_target.Q1`, `critic_target.Q2`: Polyak copies.
@@ -360,13 +361,16 @@ impl SacAgent {
         let mut init = stream_rng(seed, Stream::Init, 0);
         let critic = Self::new_critic(obs_dim, act_dim, &config, &mut init);
         let critic_target = Self::target_of(&critic);
-        let actor = Mlp::new(
-            "actor.trunk",
-            mlp_config(obs_dim, 2 * act_dim, &config),
-            &mut init,
+        let actor = GaussianActor::from_mlp(
+            Mlp::new(
+                "actor.trunk",
+                mlp_config(obs_dim, 2 * act_dim, &config),
+                &mut init,
+            ),
+            config.log_std_bounds,
         );
         let forward_macs =
-            actor.config().macs_per_sample() + 2 * critic[0].config().macs_per_sample();
+            actor.net().config().macs_per_sample() + 2 * critic[0].config().macs_per_sample();
         let mut log_temp = ParamStore::new();
         log_temp.push(
             "log_temp",
@@ -438,8 +442,9 @@ impl SacAgent {
         self.updates
     }
 
-    /// The actor network `actor.trunk` (obs → 2|A|: μ then raw log σ).
-    pub fn actor(&self) -> &Mlp<f32> {
+    /// The actor: the network `actor.trunk` (obs → 2|A|: μ then raw log σ) with the
+    /// configured log σ bounds.
+    pub fn actor(&self) -> &GaussianActor<f32> {
         &self.actor
     }
 
@@ -586,7 +591,7 @@ impl SacAgent {
         // ε' for a' ~ π(·|s'), one reparameterised sample per row.
         fill_standard_normal(rng, &mut ws.eps);
         // Per half: the target y and the backward pass of Σ_rows (Q_i − y)² / B for each Q_i.
-        let (actor, critic_ref, target, eps) = (&*actor, &*critic, &*critic_target, &ws.eps);
+        let (actor, critic_ref, target, eps) = (actor.net(), &*critic, &*critic_target, &ws.eps);
         let [h0, h1] = &mut ws.halves;
         let (l0, l1) = join(
             parallel,
@@ -663,7 +668,7 @@ impl SacAgent {
         fill_standard_normal(rng, &mut ws.eps);
         // Both halves of the rows: a ~ π(·|s), Q_i(s, a) with the critic frozen, and the
         // backward pass of Σ_rows [temp·log π − min(Q1, Q2)] / B, each on its own tapes.
-        let (actor_ref, critic, eps) = (&*actor, &*critic, &ws.eps);
+        let (actor_ref, critic, eps) = (actor.net(), &*critic, &ws.eps);
         let [h0, h1] = &mut ws.halves;
         let ((lp0, q0), (lp1, q1)) = join(
             parallel,
@@ -975,6 +980,7 @@ impl Policy for SacAgent {
             ws.act_eps = vec![0.0; ad];
         }
         self.actor
+            .net()
             .predict_into(obs, 1, &mut ws.act_out, &mut ws.act_scratch);
         clear_simd_upper();
         match mode {
@@ -1157,6 +1163,7 @@ mod tests {
         let out = tape.no_grad(|| {
             agent
                 .actor
+                .net()
                 .forward(&tape, tape.constant_slice(&batch.next_obs, &[32, od]))
         });
         let dist = TanhNormal::new(
@@ -1205,7 +1212,9 @@ mod tests {
         fill_standard_normal(&mut rng, &mut eps);
         let mut actor_ref = agent.actor.clone();
         let tape = Tape::<f32>::new();
-        let out = actor_ref.forward(&tape, tape.constant_slice(&batch.obs, &[32, od]));
+        let out = actor_ref
+            .net()
+            .forward(&tape, tape.constant_slice(&batch.obs, &[32, od]));
         let s = TanhNormal::new(
             out.slice_last(0, ad),
             squash_log_std(out.slice_last(ad, ad), -5.0, 2.0),
@@ -1333,6 +1342,7 @@ mod tests {
         assert_eq!(a, b);
         let out = agent
             .actor
+            .net()
             .predict(&Tensor::from_vec(obs.to_vec(), &[1, 3]).unwrap());
         assert!((a[0] - out.data()[0].tanh()).abs() < 1e-6);
         let mut spread = 0.0f32;

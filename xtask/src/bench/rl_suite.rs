@@ -60,7 +60,7 @@ fn macs(c: &MlpConfig, skip_first: bool) -> usize {
 /// actor forward, two frozen Q forwards with input gradients only (all layers, down to ∂Q/∂a),
 /// and the actor's dW and dX (none into the observation layer).
 fn update_flop(agent: &SacAgent, batch: usize) -> f64 {
-    let (a, q) = (agent.actor().config(), agent.critic()[0].config());
+    let (a, q) = (agent.actor().net().config(), agent.critic()[0].config());
     let (af, qf) = (macs(a, false), macs(q, false));
     let target = af + 2 * qf;
     let critic = 2 * (qf + qf + macs(q, true));
@@ -151,7 +151,7 @@ struct GemmFloor {
 
 impl GemmFloor {
     fn new(agent: &SacAgent, b: usize) -> GemmFloor {
-        let (a, q) = (agent.actor().config(), agent.critic()[0].config());
+        let (a, q) = (agent.actor().net().config(), agent.critic()[0].config());
         GemmFloor {
             b,
             actor: Net::new(a, b),

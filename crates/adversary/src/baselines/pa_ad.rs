@@ -567,10 +567,10 @@ impl<V: Victim<f32>> Attack for PaAdAttack<V> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::actor::{ActScratch, GaussianActor};
     use crate::budget::Mapping;
     use rand::SeedableRng;
     use rl_core::fill_standard_normal;
+    use rl_core::{ActScratch, GaussianActor};
 
     const ROWS: usize = 64;
 

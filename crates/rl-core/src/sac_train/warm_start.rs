@@ -428,6 +428,7 @@ impl BehaviourCloning {
         let tape = &self.tape;
         let out = agent
             .actor
+            .net()
             .forward(tape, tape.constant_slice(&self.obs, &[b, od]));
         let mean = out.slice_last(0, ad).tanh();
         let diff = mean - tape.constant_slice(&self.act, &[b, ad]);
