@@ -38,7 +38,7 @@ impl<T: Float> Victim<T> for GaussianActor<T> {
     }
 }
 
-/// The intention's action distribution, the inner loss's KL target ([RAT] eq. (6)): π_θ's
+/// The intention's action distribution, the inner loss's KL target (\[RAT\] eq. (6)): π_θ's
 /// Gaussian actor, or a scripted controller seen as a Gaussian around its action.
 pub trait IntentionPolicy<T: Float>: Sync {
     /// (μ, log σ) `[N, act_dim]` before the tanh squash for obs `[N, obs_dim]`; used without
@@ -53,7 +53,7 @@ impl<T: Float> IntentionPolicy<T> for GaussianActor<T> {
 }
 
 /// The intention policy π_θ as the attack sees it: its actor (the KL target), its double-Q
-/// critic on concat(obs, act) and its temperature (the outer loss, [RAT] eq. (7)).
+/// critic on concat(obs, act) and its temperature (the outer loss, \[RAT\] eq. (7)).
 #[derive(Clone, Copy)]
 pub struct Intention<'a, T: Float> {
     /// π_θ's actor (or a scripted intention's Gaussian).

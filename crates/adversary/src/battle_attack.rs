@@ -1,4 +1,4 @@
-//! The BATTLE attacker ([RAT] Alg. 1 lines 24–33): π_α trained on the inner loss (eq. (6)) every
+//! The BATTLE attacker (\[RAT\] Alg. 1 lines 24–33): π_α trained on the inner loss (eq. (6)) every
 //! `inner_frequency` steps, h_ω trained on the outer loss (eq. (7)) through the meta-gradient
 //! (eqs. (10)–(12)) every `outer_frequency` steps, both on batches from the shared replay buffer.
 
@@ -24,7 +24,7 @@ use std::path::Path;
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum LookAhead {
-    /// [RAT] App. B: α̂ = α − η·∇_α L_att(α; ω) at the current α, one SGD step.
+    /// \[RAT\] App. B: α̂ = α − η·∇_α L_att(α; ω) at the current α, one SGD step.
     #[default]
     OneStepSgd,
     /// As coded: α̂ = the attacker after this step's inner Adam steps, α = the one before them

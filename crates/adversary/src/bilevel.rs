@@ -1,4 +1,4 @@
-//! The bilevel problem of [RAT] eq. (5) and its meta-gradient, App. B eqs. (10)–(12).
+//! The bilevel problem of \[RAT\] eq. (5) and its meta-gradient, App. B eqs. (10)–(12).
 //!
 //! min_ω J_π(α̂(ω)) with the one-step look-ahead α̂(ω) = α − η·∇_α L_att(α; ω). With
 //! L_att = (1/N) Σ_s h(s; ω)·KL_s(α), the chain rule gives
@@ -24,7 +24,7 @@ use serde::{Deserialize, Serialize};
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
 pub enum OuterGradient {
-    /// [RAT] eq. (12): each ∇_ω h(s) weighted by its own f(s).
+    /// \[RAT\] eq. (12): each ∇_ω h(s) weighted by its own f(s).
     #[default]
     PerSample,
     /// As coded: −η·f̄·∇_ω mean_s h(s), f̄ = ⟨∇_α̂ J, ∇_α mean_s KL_s⟩.

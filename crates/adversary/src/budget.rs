@@ -2,7 +2,7 @@
 //! radius ε and an optional per-dimension scale s (e.g. the observation std).
 //!
 //! The attacker outputs a direction d (a tanh-squashed vector); [`Budget`] maps it into the set,
-//! the same way when acting, when collecting data and inside every loss ([RAT] §3: "within a
+//! the same way when acting, when collecting data and inside every loss (\[RAT\] §3: "within a
 //! budget ε"). Each mapping is exact — its result always lies in the set — and differentiable
 //! on the tape, in both autodiff modes.
 

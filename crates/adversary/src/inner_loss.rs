@@ -1,4 +1,4 @@
-//! The inner (attack) loss, [RAT] eq. (6): L_att(α; ω) = E_s[h(s; ω)·D_KL(π_{ν∘α}(s) ‖ π_θ(s))],
+//! The inner (attack) loss, \[RAT\] eq. (6): L_att(α; ω) = E_s[h(s; ω)·D_KL(π_{ν∘α}(s) ‖ π_θ(s))],
 //! the h-weighted divergence between the perturbed victim and the intention policy.
 //!
 //! Default ([`KlForm::Gaussian`]): the true KL of the two pre-squash diagonal Gaussians — which is
@@ -99,7 +99,7 @@ pub fn inner_kl<'t, T: Float>(
     kl_per_sample(config.kl, v, target)
 }
 
-/// L_att = mean_s h(s)·KL_s with the weights `h` `[N]` held fixed ([RAT] eq. (6)).
+/// L_att = mean_s h(s)·KL_s with the weights `h` `[N]` held fixed (\[RAT\] eq. (6)).
 #[track_caller]
 pub fn inner_loss<'t, T: Float>(kl: Var<'t, T>, h: &[T]) -> Var<'t, T> {
     let n = kl.shape().numel();

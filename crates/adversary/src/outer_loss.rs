@@ -1,4 +1,4 @@
-//! The outer loss, [RAT] eq. (7): the intention's SAC policy loss (eq. (4)) evaluated for the
+//! The outer loss, \[RAT\] eq. (7): the intention's SAC policy loss (eq. (4)) evaluated for the
 //! perturbed victim, J_π(α) = E_{s, δ∼π_α(s)}[temp_θ·log π_α(δ|s) − Q_θ(s, π_ν(s + δ))], with δ a
 //! reparameterised sample mapped into the budget set and π_ν's deterministic mean action
 //! (`train_RAT_mani.py:231-251`).

@@ -1,4 +1,4 @@
-//! The weighting function h(s; ω) of [RAT] §4 (the official code's `Controller`,
+//! The weighting function h(s; ω) of \[RAT\] §4 (the official code's `Controller`,
 //! `utils.py:320-331`): Linear(obs, 64) → ReLU → Linear(64, 64) → ReLU → Linear(64, 1) → Tanh,
 //! plus 1, so h ∈ (0, 2); PyTorch's default init; its own Adam (lr 1e-3).
 

@@ -13,7 +13,7 @@ use std::path::Path;
 /// PEBBLE relabels the buffer in chunks of this many rows (`replay_buffer.py:70-87`).
 pub const RELABEL_CHUNK: usize = 200;
 
-/// A ring buffer of transitions (see the [module docs](self)).
+/// A ring buffer of transitions (see the module docs).
 #[derive(Clone, Debug)]
 pub struct ReplayBuffer {
     obs_dim: usize,

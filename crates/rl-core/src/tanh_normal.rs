@@ -127,7 +127,7 @@ pub struct TanhSample<'t, T: Float> {
     pub log_prob: Var<'t, T>,
 }
 
-/// The tanh-squashed diagonal Gaussian a = tanh(u), u ~ N(μ, diag σ²) of [SAC] App. C
+/// The tanh-squashed diagonal Gaussian a = tanh(u), u ~ N(μ, diag σ²) of \[SAC\] App. C
 /// (pytorch_sac's `SquashedNormal`).
 #[derive(Clone, Copy)]
 pub struct TanhNormal<'t, T: Float> {
@@ -154,7 +154,7 @@ impl<'t, T: Float> TanhNormal<'t, T> {
     }
 
     /// The element-wise log|d tanh(u)/du| = 2(ln 2 − u − softplus(−2u)), the numerically stable
-    /// form of ln(1 − tanh²u) ("Enforcing Action Bound", [SAC] eq. (21)).
+    /// form of ln(1 − tanh²u) ("Enforcing Action Bound", \[SAC\] eq. (21)).
     pub fn log_det_jacobian(u: Var<'t, T>) -> Var<'t, T> {
         // 2(ln 2 − u − softplus(−2u)) = −2·(u + softplus(−2u)) + 2 ln 2
         (u + u.scale(T::from_f64(-2.0)).softplus())

@@ -1,10 +1,10 @@
-//! The learned baselines BATTLE compares against ([RAT] §5, Tables 4 and 6; spec:
+//! The learned baselines BATTLE compares against (\[RAT\] §5, Tables 4 and 6; spec:
 //! docs/baselines.md §1 and §3): SA-RL (Zhang et al., ICLR 2021, "optimal state
 //! adversary") and PA-AD (Sun et al., ICLR 2022, actor–director). Both are PPO agents in a
 //! victim-in-the-loop MDP; this module holds the PPO core they share.
 //!
 //! The PPO core is [`rl_core::PpoLearner`] (the networks, the optimisers, the update of
-//! [PPO] eq. (7)–(9)) fed by the attack's own loop: it records each sampled perturbation with its
+//! \[PPO\] eq. (7)–(9)) fed by the attack's own loop: it records each sampled perturbation with its
 //! reward as it arrives, updates when the rollout is full with the minibatch shuffles drawn from
 //! the attack's generator, and checkpoints the learner with the rollout in progress.
 
@@ -290,7 +290,7 @@ impl PpoCore {
         self.spare = Some(p);
     }
 
-    /// A PPO update when the rollout is full ([PPO] Alg. 1): GAE with V(last next_obs) as the
+    /// A PPO update when the rollout is full (\[PPO\] Alg. 1): GAE with V(last next_obs) as the
     /// end-of-rollout bootstrap, then [`PpoLearner::update_with`] with the attack's generator;
     /// the rollout is cleared afterwards.
     pub(crate) fn update_if_full(

@@ -139,7 +139,7 @@ impl PaAdActorConfig {
 const NORM_TINY: f32 = 1e-12;
 
 /// PA-AD's actor: realises action-space directions as observation perturbations inside a budget
-/// (see the [module docs](self)).
+/// (see the module docs).
 ///
 /// Each step works in the budget's unit coordinates u (δ = ε·s ⊙ u, ‖u‖_p ≤ 1): g = ∇_u J,
 /// u ← m(u ± η·N_p(g)) with η = `step_size`, m the budget's map onto the unit ball

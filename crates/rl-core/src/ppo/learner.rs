@@ -47,7 +47,7 @@ pub struct PpoStats {
 }
 
 /// The PPO learner: Gaussian policy π_θ, critic V_φ, their Adam optimisers and the reusable
-/// buffers of an update. Fed with rollouts by [`train_ppo`] or by any other loop:
+/// buffers of an update. Fed with rollouts by [`train_ppo`](super::train_ppo) or by any other loop:
 ///
 /// ```
 /// use rl_core::{PpoConfig, PpoLearner, RolloutBuffer, StepEnd};

@@ -23,7 +23,7 @@ pub fn clipped_surrogate_loss<'t>(
 /// The value loss of the ATLA code (`steps.py::value_loss_gae`): with clipping,
 /// mean_i m_i·max((V_i − R_i)², (V_old,i + clip(V_i − V_old,i, ±c) − R_i)²) / Σ m_i, else the
 /// masked mean of (V_i − R_i)²; R = A + V_old is the GAE target, m the value mask (1 = used).
-/// All inputs `[n]`, result scalar. (CleanRL multiplies by ½; see [`PpoConfig::vf_coef`].)
+/// All inputs `[n]`, result scalar. (CleanRL multiplies by ½; see [`PpoConfig::vf_coef`](super::PpoConfig::vf_coef).)
 pub fn clipped_value_loss<'t>(
     new_value: Var<'t, f32>,
     old_value: Var<'t, f32>,

@@ -153,7 +153,7 @@ pub struct PpoReport {
 ///
 /// Observations are normalised (if `norm_obs`) with statistics updated online; the returned
 /// agent keeps the final statistics frozen. Truncations are bootstrapped from V(s_final) under
-/// [`GaeBootstrap::Correct`].
+/// [`GaeBootstrap::Correct`](crate::GaeBootstrap::Correct).
 ///
 /// Fails on an invalid config or `total_steps = 0` ([`RlError::Config`]), an env error
 /// ([`RlError::Env`]) or a non-finite reward, loss or parameter ([`RlError::NonFinite`]).

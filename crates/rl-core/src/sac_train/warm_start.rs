@@ -219,7 +219,7 @@ pub(super) struct Labels {
 }
 
 impl SacTrainer {
-    /// Runs the warm start of the [module docs](self) on `env` with `expert` (a map from an
+    /// Runs the warm start of the module docs on `env` with `expert` (a map from an
     /// observation to an action in [-1, 1]^|A|), before any online step. The trainer's agent
     /// and replay buffer come out trained and filled; its step counter stays 0.
     pub fn warm_start(

@@ -1,220 +1,26 @@
-//! Soft Actor-Critic [SAC] (Haarnoja et al. 2018) exactly as pytorch_sac / B-Pref / RAT run it
-//! (`agent/sac.py`, `agent/sac_aua.py`): a tanh-Gaussian actor, a double-Q critic with a Polyak
-//! target, a learned temperature, and PEBBLE's `reset_critic`. The critic loss is [RAT] eq. (3),
-//! the actor and temperature losses [RAT] eq. (4) (docs/algorithm.md §1, §4).
-//!
-//! Conventions: the agent acts in [-1, 1]^|A| (wrap bounded environments in
-//! [`envs::RescaleAction`], as the official code wraps Meta-World in `NormalizedBoxEnv`).
-//!
-//! Parallelism (two cores; bit-identical results on any thread count): each update splits the
-//! batch rows into two fixed halves, each with its own tapes, run in `rayon::join`. Rows are
-//! independent, so a half runs the whole critic step (target included) and later the whole
-//! actor step on its rows, backward passes included, and the halves' gradients are summed
-//! before each Adam step (Q1 ‖ Q2). The actor step's Q(s, a(θ)) couples Q1 and Q2 only through
-//! a, so ∂min(Q1, Q2)/∂a is assembled exactly, row by row, from the two networks' input
-//! gradients (ties split evenly, as `torch.min`'s backward), with the critic frozen (no critic
-//! weight gradients).
+//! [`SacAgent`]: the actor, the double-Q critic with its Polyak target and the temperature, and
+//! one update: the critic step \[RAT\] eq. (3), then the actor and temperature step eq. (4).
 
+use super::config::{SacConfig, adam_config, mlp_config};
+use super::halves::{
+    PAR_MIN_MACS, Workspace, actor_half, clear_simd_upper, critic_half, finite, join,
+};
 use crate::error::{Result, RlError};
 use crate::gaussian_actor::GaussianActor;
 use crate::policy::{ActMode, Policy};
 use crate::replay_buffer::ReplayBatch;
 use crate::seeding::{Stream, stream_rng};
-use crate::tanh_normal::{TanhNormal, fill_standard_normal, squash_log_std, tanh_normal_sample};
-use autodiff::{
-    Activation, Adam, AdamConfig, Init, Mlp, MlpConfig, MlpScratch, ParamStore, Tape, Tensor,
-};
+use crate::tanh_normal::{fill_standard_normal, tanh_normal_sample};
+use autodiff::{Adam, Mlp, ParamStore, Tensor};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-
-/// SAC hyper-parameters (pytorch_sac / B-Pref YAML names; the temperature is `temp`, never α).
-/// [`Default`] is the victim's `config/victim/sac.yaml` (RAT Table 5, docs/algorithm.md §4).
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields, default)]
-pub struct SacConfig {
-    /// Units per hidden layer of the actor and of each Q network.
-    pub hidden_dim: usize,
-    /// Hidden ReLU layers (`utils.mlp`'s `hidden_depth`: 3 → 4 Linear layers).
-    pub hidden_depth: usize,
-    /// [lo, hi] of the actor's log σ (pytorch_sac's squash).
-    pub log_std_bounds: [f64; 2],
-    /// Discount γ.
-    pub discount: f64,
-    /// Initial temperature (`log_temp = ln init_temperature`).
-    pub init_temperature: f64,
-    /// Learn the temperature by minimising (temp·(−log π − H̄)).mean().
-    pub learnable_temperature: bool,
-    /// Target entropy H̄; `None` is −|A|.
-    pub target_entropy: Option<f64>,
-    /// Actor Adam learning rate.
-    pub actor_lr: f64,
-    /// Actor Adam (β₁, β₂).
-    pub actor_betas: [f64; 2],
-    /// Critic Adam learning rate.
-    pub critic_lr: f64,
-    /// Critic Adam (β₁, β₂).
-    pub critic_betas: [f64; 2],
-    /// Temperature Adam learning rate (pytorch_sac's `alpha_lr`).
-    pub temp_lr: f64,
-    /// Temperature Adam (β₁, β₂) (pytorch_sac's `alpha_betas`).
-    pub temp_betas: [f64; 2],
-    /// Polyak rate τ of the target critic.
-    pub critic_tau: f64,
-    /// Actor and temperature step when `step % actor_update_frequency == 0`.
-    pub actor_update_frequency: u64,
-    /// Target EMA when `step % critic_target_update_frequency == 0` (global step, as coded).
-    pub critic_target_update_frequency: u64,
-    /// Minibatch size.
-    pub batch_size: usize,
-}
-
-impl Default for SacConfig {
-    /// The victim (`config/victim/sac.yaml`; RAT Table 5: lr 1e-4, temp 0.1, target freq 2, τ 0.005,
-    /// γ 0.99, batch 1024; 256×3 networks, log σ ∈ [−5, 2]).
-    fn default() -> Self {
-        SacConfig {
-            hidden_dim: 256,
-            hidden_depth: 3,
-            log_std_bounds: [-5.0, 2.0],
-            discount: 0.99,
-            init_temperature: 0.1,
-            learnable_temperature: true,
-            target_entropy: None,
-            actor_lr: 1e-4,
-            actor_betas: [0.9, 0.999],
-            critic_lr: 1e-4,
-            critic_betas: [0.9, 0.999],
-            temp_lr: 1e-4,
-            temp_betas: [0.9, 0.999],
-            critic_tau: 0.005,
-            actor_update_frequency: 1,
-            critic_target_update_frequency: 2,
-            batch_size: 1024,
-        }
-    }
-}
-
-impl SacConfig {
-    /// The victim ν (`config/victim/sac.yaml`): the [`Default`].
-    pub fn victim() -> Self {
-        Self::default()
-    }
-
-    /// The intention policy θ (`config/agent/sac_aua.yaml`): actor/critic lr 3e-4, batch 512.
-    pub fn intention() -> Self {
-        SacConfig {
-            actor_lr: 3e-4,
-            critic_lr: 3e-4,
-            batch_size: 512,
-            ..Self::default()
-        }
-    }
-
-    /// The attacker α (`config/attacker/sac_attacker.yaml`): log σ ∈ [−5, −0.7], actor lr 3e-4,
-    /// critic lr 1e-4 (unused), batch 2048. Only its actor is trained (by the bi-level loop).
-    pub fn attacker() -> Self {
-        SacConfig {
-            log_std_bounds: [-5.0, -0.7],
-            actor_lr: 3e-4,
-            critic_lr: 1e-4,
-            batch_size: 2048,
-            ..Self::default()
-        }
-    }
-
-    /// H̄, defaulting to −|A|.
-    pub fn target_entropy_for(&self, act_dim: usize) -> f64 {
-        self.target_entropy.unwrap_or(-(act_dim as f64))
-    }
-
-    /// Bytes an update's batch and its workspaces take, roughly: every layer's activations and
-    /// gradients of the actor, both critics and their targets at `batch_size` rows (a bound
-    /// for refusing sizes that cannot fit, not an exact count).
-    pub fn update_bytes(&self, obs_dim: usize, act_dim: usize) -> u128 {
-        let width = (self.hidden_dim * self.hidden_depth + 2 * (obs_dim + act_dim)) as u128;
-        self.batch_size as u128 * width * 4 * 48
-    }
-
-    /// Checks every value's domain.
-    pub fn validate(&self) -> Result<()> {
-        let bad = |key: &str, reason: String| Err(RlError::config(key, reason));
-        let [lo, hi] = self.log_std_bounds;
-        if !(lo.is_finite() && hi.is_finite() && lo < hi) {
-            return bad(
-                "log_std_bounds",
-                format!("[{lo}, {hi}] must be finite with lo < hi"),
-            );
-        }
-        for (key, v) in [
-            ("hidden_dim", self.hidden_dim),
-            ("batch_size", self.batch_size),
-        ] {
-            if v == 0 {
-                return bad(key, "must be at least 1".into());
-            }
-        }
-        for (key, v) in [
-            ("actor_update_frequency", self.actor_update_frequency),
-            (
-                "critic_target_update_frequency",
-                self.critic_target_update_frequency,
-            ),
-        ] {
-            if v == 0 {
-                return bad(key, "must be at least 1".into());
-            }
-        }
-        for (key, v) in [("discount", self.discount), ("critic_tau", self.critic_tau)] {
-            if !(0.0..=1.0).contains(&v) {
-                return bad(key, format!("{v} is not in [0, 1]"));
-            }
-        }
-        if !(self.init_temperature.is_finite() && self.init_temperature > 0.0) {
-            return bad(
-                "init_temperature",
-                format!("{} must be > 0", self.init_temperature),
-            );
-        }
-        if self.target_entropy.is_some_and(|h| !h.is_finite()) {
-            return bad("target_entropy", "must be finite".into());
-        }
-        for (key, lr, betas) in [
-            ("actor", self.actor_lr, self.actor_betas),
-            ("critic", self.critic_lr, self.critic_betas),
-            ("temp", self.temp_lr, self.temp_betas),
-        ] {
-            if let Err(e) = adam_config(lr, betas).validate() {
-                return bad(&format!("{key}_lr/{key}_betas"), e.to_string());
-            }
-        }
-        Ok(())
-    }
-}
-
-fn adam_config(lr: f64, betas: [f64; 2]) -> AdamConfig {
-    AdamConfig {
-        lr,
-        beta1: betas[0],
-        beta2: betas[1],
-        ..AdamConfig::default()
-    }
-}
-
-/// pytorch_sac's `utils.mlp` with `utils.weight_init` (orthogonal gain 1, zero bias).
-fn mlp_config(input: usize, output: usize, c: &SacConfig) -> MlpConfig {
-    MlpConfig {
-        init: Init::Orthogonal { gain: 1.0 },
-        activation: Activation::Relu,
-        ..MlpConfig::relu(input, c.hidden_dim, c.hidden_depth, output)
-    }
-}
 
 /// Losses and temperature of one [`SacAgent::update`].
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct UpdateStats {
-    /// MSE(Q1, y) + MSE(Q2, y), [RAT] eq. (3).
+    /// MSE(Q1, y) + MSE(Q2, y), \[RAT\] eq. (3).
     pub critic_loss: f32,
-    /// mean(temp·log π − min Q), [RAT] eq. (4); `None` when the actor was not updated.
+    /// mean(temp·log π − min Q), \[RAT\] eq. (4); `None` when the actor was not updated.
     pub actor_loss: Option<f32>,
     /// mean(temp·(−log π − H̄)); `None` when the temperature was not updated.
     pub temp_loss: Option<f32>,
@@ -222,91 +28,6 @@ pub struct UpdateStats {
     pub entropy: Option<f32>,
     /// The temperature after the update.
     pub temp: f32,
-}
-
-/// The smallest per-half forward work (multiply–accumulates of the actor, Q1 and Q2 over half a
-/// batch) for which the two halves of an update run on two threads: 2²² ≈ 4.2 M, a half's
-/// whole update then being about half a millisecond of work. A pendulum-sized agent (2×64
-/// networks, batch 256: 1.7 M) stays on one thread, where it measured twice as fast as on two;
-/// the victim (3×256, batch 512 or 1024: 110 M or 219 M) splits.
-pub const PAR_MIN_MACS: usize = 1 << 22;
-
-/// Reusable buffers and tapes of the updates and of acting (not part of the agent's state).
-///
-/// Updates split the batch into two fixed halves, rows [0, ⌊B/2⌋) and [⌊B/2⌋, B), each with its
-/// own tapes and buffers, run in `rayon::join`: rows are independent, so each half does the
-/// whole critic step (target included) and the whole actor step (whose Q(s, a(θ)) couples Q1 and
-/// Q2 through a) on its rows, backward passes included; the two halves' gradients are then
-/// summed. The split is the same on any number of threads, and half a batch's activations stay
-/// in a core's L2 cache.
-#[derive(Default)]
-struct Workspace {
-    batch: usize,
-    halves: [Half; 2],
-    temp_tape: Tape<f32>,
-    /// ε of the batch, row-major (the target's ε', then the actor step's ε).
-    eps: Vec<f32>,
-    act_out: Vec<f32>,
-    act_eps: Vec<f32>,
-    act_scratch: MlpScratch<f32>,
-}
-
-/// The buffers and tapes of one half of the batch rows.
-#[derive(Default)]
-struct Half {
-    /// First row and number of rows.
-    start: usize,
-    rows: usize,
-    actor_tape: Tape<f32>,
-    /// Q1's and Q2's tapes: the critic step's, then the actor step's frozen passes.
-    q_tapes: [Tape<f32>; 2],
-    actor_scratch: MlpScratch<f32>,
-    q_scratch: [MlpScratch<f32>; 2],
-    /// The actor's outputs [μ | raw log σ] on s'.
-    actor_out: Vec<f32>,
-    next_act: Vec<f32>,
-    next_log_prob: Vec<f32>,
-    /// concat(s', a'), then concat(s, a).
-    sa: Vec<f32>,
-    /// Q̄1, Q̄2 on (s', a'), then Q1, Q2 on (s, a(θ)).
-    q_out: [Vec<f32>; 2],
-    target: Vec<f32>,
-    /// (s, a(θ)) as a one-tensor store per Q network, so ∂Q/∂(s, a) is read allocation-free.
-    sa_param: [ParamStore<f32>; 2],
-    ones: Vec<f32>,
-    act_grad: Vec<f32>,
-}
-
-impl Workspace {
-    fn ensure(&mut self, b: usize, obs_dim: usize, act_dim: usize) {
-        if self.batch == b {
-            return;
-        }
-        let d = obs_dim + act_dim;
-        self.batch = b;
-        self.eps = vec![0.0; b * act_dim];
-        for (i, h) in self.halves.iter_mut().enumerate() {
-            (h.start, h.rows) = if i == 0 {
-                (0, b / 2)
-            } else {
-                (b / 2, b - b / 2)
-            };
-            let n = h.rows;
-            h.actor_out = vec![0.0; n * 2 * act_dim];
-            h.next_act = vec![0.0; n * act_dim];
-            h.next_log_prob = vec![0.0; n];
-            h.sa = vec![0.0; n * d];
-            h.q_out = [vec![0.0; n], vec![0.0; n]];
-            h.target = vec![0.0; n];
-            h.sa_param = std::array::from_fn(|_| {
-                let mut s = ParamStore::new();
-                s.push("sa", Tensor::zeros(&[n, d]));
-                s
-            });
-            h.ones = vec![1.0; n];
-            h.act_grad = vec![0.0; n * act_dim];
-        }
-    }
 }
 
 /// A SAC agent: actor, double-Q critic with targets, temperature, their Adam states and the
@@ -567,7 +288,7 @@ impl SacAgent {
         Ok(())
     }
 
-    /// [RAT] eq. (3): y = r + not_done_no_max·γ·(min(Q̄1, Q̄2)(s', a') − temp·log π(a'|s')) with
+    /// \[RAT\] eq. (3): y = r + not_done_no_max·γ·(min(Q̄1, Q̄2)(s', a') − temp·log π(a'|s')) with
     /// a' one reparameterised sample, then one Adam step on MSE(Q1, y) + MSE(Q2, y).
     /// Returns the loss.
     pub fn update_critic(&mut self, batch: &ReplayBatch) -> Result<f32> {
@@ -638,7 +359,7 @@ impl SacAgent {
         Ok(loss)
     }
 
-    /// [RAT] eq. (4): one Adam step of the actor on mean(temp·log π(a|s) − min(Q1, Q2)(s, a)), a
+    /// \[RAT\] eq. (4): one Adam step of the actor on mean(temp·log π(a|s) − min(Q1, Q2)(s, a)), a
     /// reparameterised (critic frozen: no critic weight gradients), then, if the temperature is
     /// learnable, one step of log_temp on (temp·(−log π − H̄).detach()).mean().
     /// Returns (actor loss, temperature loss, entropy estimate −mean log π).
@@ -737,230 +458,6 @@ impl SacAgent {
     }
 }
 
-/// rows of [x | y]: `dst[r] = concat(x[r], y[r])`.
-fn concat_rows(dst: &mut [f32], x: &[f32], y: &[f32], xd: usize, yd: usize) {
-    for (r, row) in dst.chunks_exact_mut(xd + yd).enumerate() {
-        row[..xd].copy_from_slice(&x[r * xd..(r + 1) * xd]);
-        row[xd..].copy_from_slice(&y[r * yd..(r + 1) * yd]);
-    }
-}
-
-/// [RAT] eq. (3) on the rows of `half`: a' = tanh(μ + σε') and log π(a'|s') (tape-free), the
-/// target y = r + not_done_no_max·γ·(min(Q̄1, Q̄2)(s', a') − temp·log π(a'|s')), then for each
-/// Q_i the backward pass of Σ_rows (Q_i(s, a) − y)² / B on its own tape (F.mse_loss over the
-/// whole batch, summed over the halves). Returns the half's share of MSE(Q1, y) + MSE(Q2, y).
-#[allow(clippy::too_many_arguments)]
-fn critic_half(
-    actor: &Mlp<f32>,
-    critic: &[Mlp<f32>; 2],
-    critic_target: &[Mlp<f32>; 2],
-    half: &mut Half,
-    batch: &ReplayBatch,
-    eps: &[f32],
-    temp: f32,
-    gamma: f32,
-    bounds: [f64; 2],
-) -> f32 {
-    let Half {
-        start,
-        rows,
-        q_tapes,
-        actor_scratch,
-        q_scratch,
-        actor_out,
-        next_act,
-        next_log_prob,
-        sa,
-        q_out,
-        target,
-        ..
-    } = half;
-    let (start, rows, b) = (*start, *rows, batch.batch_size);
-    q_tapes.iter_mut().for_each(Tape::reset);
-    if rows == 0 {
-        return 0.0;
-    }
-    let (od, ad) = (batch.obs_dim, batch.act_dim);
-    fn rows_of(v: &[f32], start: usize, rows: usize, width: usize) -> &[f32] {
-        &v[start * width..(start + rows) * width]
-    }
-    let row = |v, w| rows_of(v, start, rows, w);
-    let next_obs = row(&batch.next_obs, od);
-    // a' ~ π(·|s') (no gradient: the target is detached), log π(a'|s') summed over |A|.
-    actor.predict_into(next_obs, rows, actor_out, actor_scratch);
-    clear_simd_upper();
-    tanh_normal_sample(actor_out, row(eps, ad), bounds, next_act, next_log_prob);
-    concat_rows(sa, next_obs, next_act, od, ad);
-    for i in 0..2 {
-        critic_target[i].predict_into(sa, rows, &mut q_out[i], &mut q_scratch[i]);
-    }
-    clear_simd_upper();
-    let (reward, not_done_no_max) = (row(&batch.reward, 1), row(&batch.not_done_no_max, 1));
-    for r in 0..rows {
-        let target_v = q_out[0][r].min(q_out[1][r]) - temp * next_log_prob[r];
-        target[r] = reward[r] + not_done_no_max[r] * gamma * target_v;
-    }
-    // Σ_rows (Q_i(s, a) − y)² / B for Q1 and Q2, each on its own tape.
-    concat_rows(sa, row(&batch.obs, od), row(&batch.act, ad), od, ad);
-    let mut loss = 0.0;
-    for (q, tape) in critic.iter().zip(q_tapes.iter()) {
-        let pred = q.forward(tape, tape.constant_slice(sa, &[rows, od + ad]));
-        let err = pred - tape.constant_slice(target, &[rows, 1]);
-        let l = err.square().sum() * (1.0 / b as f32);
-        loss += l.item();
-        l.backward();
-    }
-    loss
-}
-
-/// [RAT] eq. (4) on the rows of `half`: a = tanh(μ + σε) from its own actor tape, Q1(s, a) and
-/// Q2(s, a) with the critic frozen (input gradients only), then the backward pass of
-/// Σ_rows [temp·log π − min(Q1, Q2)] / B, leaving ∂/∂θ on the half's actor tape.
-/// Returns (Σ log π, Σ min(Q1, Q2)) over the rows.
-#[allow(clippy::too_many_arguments)]
-fn actor_half(
-    actor: &Mlp<f32>,
-    critic: &[Mlp<f32>; 2],
-    half: &mut Half,
-    obs: &[f32],
-    eps: &[f32],
-    b: usize,
-    temp: f32,
-    bounds: [f64; 2],
-) -> (f64, f64) {
-    let Half {
-        start,
-        rows,
-        actor_tape,
-        q_tapes,
-        sa_param,
-        q_out,
-        ones,
-        act_grad,
-        ..
-    } = half;
-    let (start, rows) = (*start, *rows);
-    actor_tape.reset();
-    if rows == 0 {
-        return (0.0, 0.0);
-    }
-    let (od, ad) = (obs.len() / b, eps.len() / b);
-    let obs = &obs[start * od..(start + rows) * od];
-    let eps = &eps[start * ad..(start + rows) * ad];
-    let tape = &*actor_tape;
-    let out = actor.forward(tape, tape.constant_slice(obs, &[rows, od]));
-    clear_simd_upper();
-    let (mu, raw) = (out.slice_last(0, ad), out.slice_last(ad, ad));
-    let s = TanhNormal::new(mu, squash_log_std(raw, bounds[0], bounds[1])).rsample(eps);
-    {
-        let a = s.action.data();
-        let [p1, p2] = &mut *sa_param;
-        concat_rows(p1.get_mut(0).value.data_mut(), obs, &a, od, ad);
-        p2.get_mut(0)
-            .value
-            .data_mut()
-            .copy_from_slice(p1.get(0).value.data());
-    }
-    for i in 0..2 {
-        q_and_input_grad(
-            &critic[i],
-            &mut q_tapes[i],
-            &mut sa_param[i],
-            &mut q_out[i],
-            ones,
-        );
-    }
-    clear_simd_upper();
-    // ∂/∂a of −Σ min(Q1, Q2) / B; torch.min's backward splits ties evenly.
-    let (j1, j2) = (
-        sa_param[0].get(0).grad.data(),
-        sa_param[1].get(0).grad.data(),
-    );
-    let [o1, o2] = &*q_out;
-    let d = od + ad;
-    let mut min_q_sum = 0.0f64;
-    for r in 0..rows {
-        let w1 = match o1[r].partial_cmp(&o2[r]) {
-            Some(std::cmp::Ordering::Less) => 1.0,
-            Some(std::cmp::Ordering::Greater) => 0.0,
-            _ => 0.5,
-        };
-        min_q_sum += f64::from(o1[r].min(o2[r]));
-        for j in 0..ad {
-            let g = w1 * j1[r * d + od + j] + (1.0 - w1) * j2[r * d + od + j];
-            act_grad[r * ad + j] = -g / b as f32;
-        }
-    }
-    let log_prob_sum = s.log_prob.data().iter().map(|&v| f64::from(v)).sum::<f64>();
-    // Same gradient as the loss: Σ temp·log π / B + Σ a ⊙ ∂(−Σ min Q / B)/∂a.
-    let g = tape.constant_slice(act_grad, &[rows, ad]);
-    let surrogate = (s.log_prob * (temp / b as f32)).sum() + (s.action * g).sum();
-    surrogate.backward();
-    (log_prob_sum, min_q_sum)
-}
-
-/// Q(s, a) into `q_out` and ∂Q(s, a)_r/∂(s, a)_r into the gradient of `sa`'s only parameter,
-/// with the Q network frozen (only input gradients are computed).
-fn q_and_input_grad(
-    q: &Mlp<f32>,
-    tape: &mut Tape<f32>,
-    sa: &mut ParamStore<f32>,
-    q_out: &mut [f32],
-    ones: &[f32],
-) {
-    tape.reset();
-    let tape = &*tape;
-    let x = tape.param(sa.get(0));
-    let value = tape.frozen(|| q.forward(tape, x));
-    q_out.copy_from_slice(&value.data());
-    value.backward_with(ones);
-    tape.write_param_grads(sa);
-}
-
-/// Marks the upper halves of the vector registers clean (`vzeroupper`).
-///
-/// faer's AVX-512 GEMM micro-kernels return with them dirty; until they are cleared, every
-/// SSE-encoded instruction that follows (the scalar `libm` calls of the distribution heads, the
-/// Adam loop) carries a false dependency on them, which measured 10–13× slower on the
-/// element-wise loops of an update. Called after each block of matrix products.
-#[inline]
-fn clear_simd_upper() {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx") {
-        // SAFETY: `vzeroupper` needs AVX, which the CPU was just checked to support. The
-        // intrinsic is known to the compiler, which keeps no live value in the upper halves
-        // across it.
-        unsafe { std::arch::x86_64::_mm256_zeroupper() }
-    }
-}
-
-/// `rayon::join(a, b)` when `parallel`, else `(a(), b())`: the same computation either way.
-fn join<A, B, RA, RB>(parallel: bool, a: A, b: B) -> (RA, RB)
-where
-    A: FnOnce() -> RA + Send,
-    B: FnOnce() -> RB + Send,
-    RA: Send,
-    RB: Send,
-{
-    if parallel {
-        rayon::join(a, b)
-    } else {
-        (a(), b())
-    }
-}
-
-fn finite(what: &'static str, update: u64, value: f32) -> Result<()> {
-    if value.is_finite() {
-        Ok(())
-    } else {
-        Err(RlError::NonFinite {
-            what,
-            update,
-            value: f64::from(value),
-        })
-    }
-}
-
 impl Policy for SacAgent {
     fn observation_dim(&self) -> usize {
         self.obs_dim
@@ -1009,6 +506,8 @@ impl Policy for SacAgent {
 mod tests {
     use super::*;
     use crate::replay_buffer::ReplayBuffer;
+    use crate::tanh_normal::{TanhNormal, squash_log_std};
+    use autodiff::Tape;
     use rand::SeedableRng;
 
     fn small_config() -> SacConfig {
@@ -1041,50 +540,6 @@ mod tests {
             .unwrap();
         }
         buf
-    }
-
-    #[test]
-    fn presets_follow_the_table() {
-        let (v, i, a) = (
-            SacConfig::victim(),
-            SacConfig::intention(),
-            SacConfig::attacker(),
-        );
-        assert_eq!(
-            (v.actor_lr, v.critic_lr, v.temp_lr, v.batch_size),
-            (1e-4, 1e-4, 1e-4, 1024)
-        );
-        assert_eq!(
-            (i.actor_lr, i.critic_lr, i.temp_lr, i.batch_size),
-            (3e-4, 3e-4, 1e-4, 512)
-        );
-        assert_eq!(
-            (a.actor_lr, a.critic_lr, a.batch_size, a.log_std_bounds),
-            (3e-4, 1e-4, 2048, [-5.0, -0.7])
-        );
-        for c in [&v, &i, &a] {
-            assert_eq!(
-                (c.hidden_dim, c.hidden_depth, c.discount, c.critic_tau),
-                (256, 3, 0.99, 0.005)
-            );
-            assert_eq!(
-                (c.critic_target_update_frequency, c.actor_update_frequency),
-                (2, 1)
-            );
-            assert_eq!((c.init_temperature, c.actor_betas), (0.1, [0.9, 0.999]));
-            assert!(c.validate().is_ok());
-        }
-        assert_eq!(v.target_entropy_for(4), -4.0);
-        let json = serde_json::to_string(&i).unwrap();
-        assert_eq!(serde_json::from_str::<SacConfig>(&json).unwrap(), i);
-        assert!(serde_json::from_str::<SacConfig>(r#"{"alpha_lr": 1e-4}"#).is_err());
-        let partial: SacConfig = serde_json::from_str(r#"{"batch_size": 256}"#).unwrap();
-        assert_eq!(partial.batch_size, 256);
-        let bad = SacConfig {
-            critic_tau: 2.0,
-            ..SacConfig::default()
-        };
-        assert!(matches!(bad.validate(), Err(RlError::Config { key, .. }) if key == "critic_tau"));
     }
 
     #[test]
