@@ -3,13 +3,13 @@
 //! (eqs. (10)–(12)) every `outer_frequency` steps, both on batches from the shared replay buffer.
 
 use crate::actor::{Intention, Victim};
-use crate::attack::{
-    Attack, AttackLosses, AttackStep, UpdateContext, check_state_config, put_error, state_error,
-};
 use crate::bilevel::{Bilevel, OuterGradient};
 use crate::budget::{Budget, Mapping, Norm};
 use crate::error::AdversaryError;
 use crate::inner_loss::{InnerConfig, KlForm, PerturbationForm, inner_kl, inner_loss};
+use crate::interface::{
+    Attack, AttackLosses, AttackStep, UpdateContext, check_state_config, put_error, state_error,
+};
 use crate::weighting::WeightingNet;
 use autodiff::{Adam, AdamConfig, ParamStore, StateDict, Tape, Tensor};
 use rand::SeedableRng;
@@ -244,12 +244,8 @@ impl BattleAttack {
         let tape = Tape::new();
         let kl = inner_kl(
             &tape,
-            self.config.inner,
-            &self.attacker,
+            &self.problem(victim, intention),
             self.attacker.params(),
-            victim,
-            &intention,
-            &self.config.budget,
             obs,
         );
         let kl_mean = mean(&kl.data());

@@ -80,16 +80,7 @@ impl<'a, T: Float> Bilevel<'a, T> {
     pub fn inner_gradient(&self, alpha: &ParamStore<T>, obs: &Tensor<T>) -> (f64, Vec<Tensor<T>>) {
         let h = self.weights(obs);
         let tape = Tape::new();
-        let kl = inner_kl(
-            &tape,
-            self.inner,
-            self.attacker,
-            alpha,
-            self.victim,
-            &self.intention,
-            self.budget,
-            obs,
-        );
+        let kl = inner_kl(&tape, self, alpha, obs);
         let loss = inner_loss(kl, &h);
         loss.backward();
         (loss.item().to_f64(), grads_of(&tape, alpha))
@@ -110,16 +101,7 @@ impl<'a, T: Float> Bilevel<'a, T> {
         noise: &[T],
     ) -> (f64, Vec<Tensor<T>>) {
         let tape = Tape::new();
-        let j = outer_loss(
-            &tape,
-            self.attacker,
-            alpha_hat,
-            self.victim,
-            &self.intention,
-            self.budget,
-            obs,
-            noise,
-        );
+        let j = outer_loss(&tape, self, alpha_hat, obs, noise);
         j.backward();
         (j.item().to_f64(), grads_of(&tape, alpha_hat))
     }
@@ -129,18 +111,7 @@ impl<'a, T: Float> Bilevel<'a, T> {
         let tape = Tape::new();
         let refs: Vec<&Tensor<T>> = g.iter().collect();
         tape.set_store_tangents(alpha, &refs);
-        let kl = tape.no_grad(|| {
-            inner_kl(
-                &tape,
-                self.inner,
-                self.attacker,
-                alpha,
-                self.victim,
-                &self.intention,
-                self.budget,
-                obs,
-            )
-        });
+        let kl = tape.no_grad(|| inner_kl(&tape, self, alpha, obs));
         let n = obs.shape().as_rows().0;
         kl.tangent()
             .map_or_else(|| vec![T::ZERO; n], |t| t.into_vec())
@@ -149,16 +120,7 @@ impl<'a, T: Float> Bilevel<'a, T> {
     /// f̄ = ⟨g, ∇_α mean_s KL_s(α)⟩ by reverse mode, as the official code computes it.
     pub fn mean_f(&self, alpha: &ParamStore<T>, g: &[Tensor<T>], obs: &Tensor<T>) -> T {
         let tape = Tape::new();
-        let kl = inner_kl(
-            &tape,
-            self.inner,
-            self.attacker,
-            alpha,
-            self.victim,
-            &self.intention,
-            self.budget,
-            obs,
-        );
+        let kl = inner_kl(&tape, self, alpha, obs);
         kl.mean().backward();
         let g_kl = grads_of(&tape, alpha);
         let dot: f64 = g

@@ -7,10 +7,8 @@
 //! [`KlForm::AsCoded`] with [`PerturbationForm::UnprojectedLinf`] reproduces the official code
 //! (`train_RAT_mani.py:202-225`, `utils.py:145-152`; docs/algorithm.md §9 items 1–3).
 
-use crate::actor::{Intention, Victim};
-use crate::budget::Budget;
+use crate::bilevel::Bilevel;
 use autodiff::{Float, ParamStore, Tape, Tensor, Var};
-use rl_core::GaussianActor;
 use serde::{Deserialize, Serialize};
 
 /// Which divergence the inner loss uses.
@@ -75,27 +73,25 @@ pub fn kl_per_sample<'t, T: Float>(
 }
 
 /// D_KL(π_ν(s + δ_α(s)) ‖ π_θ(s)) `[N]` for a batch of observations, with the attacker's
-/// parameters `attacker_params` (bound on the tape, so gradients or tangents w.r.t. them flow).
-#[allow(clippy::too_many_arguments)]
+/// parameters `attacker_params` (bound on the tape, so gradients or tangents w.r.t. them flow) and
+/// the rest of the problem (π_α's architecture, π_ν, π_θ, the budget, the inner-loss form) from
+/// `problem`.
 pub fn inner_kl<'t, T: Float>(
     tape: &'t Tape<T>,
-    config: InnerConfig,
-    attacker: &GaussianActor<T>,
+    problem: &Bilevel<'_, T>,
     attacker_params: &ParamStore<T>,
-    victim: &dyn Victim<T>,
-    intention: &Intention<'_, T>,
-    budget: &Budget,
     obs: &Tensor<T>,
 ) -> Var<'t, T> {
+    let (config, budget) = (problem.inner, problem.budget);
     let s = tape.constant(obs);
-    let (mu_a, _) = attacker.gaussian_with(attacker_params, tape, s);
+    let (mu_a, _) = problem.attacker.gaussian_with(attacker_params, tape, s);
     let direction = mu_a.tanh(); // the deterministic squashed mean, as in the official inner loss
     let perturbed = match config.perturbation {
         PerturbationForm::Budgeted => budget.perturb(tape, s, direction),
         PerturbationForm::UnprojectedLinf => s + direction.scale(T::from_f64(budget.eps)),
     };
-    let v = victim.gaussian(tape, perturbed);
-    let target = tape.no_grad(|| intention.actor.gaussian(tape, s));
+    let v = problem.victim.gaussian(tape, perturbed);
+    let target = tape.no_grad(|| problem.intention.actor.gaussian(tape, s));
     kl_per_sample(config.kl, v, target)
 }
 

@@ -30,19 +30,18 @@
 #![warn(missing_docs)]
 
 mod actor;
-mod attack;
 mod baselines;
 mod battle_attack;
 mod bilevel;
 mod budget;
 mod error;
 mod inner_loss;
+mod interface;
 mod outer_loss;
 mod random;
 mod weighting;
 
 pub use actor::{Intention, IntentionPolicy, Victim};
-pub use attack::{Attack, AttackLosses, AttackStep, UpdateContext};
 pub use baselines::{
     PaAdActor, PaAdActorConfig, PaAdAttack, PaAdConfig, PaAdSign, PolicyOutput, PpoAttackConfig,
     RandomStart, SaRlAttack, SaRlConfig,
@@ -52,6 +51,7 @@ pub use bilevel::{Bilevel, MetaGradient, OuterGradient};
 pub use budget::{Budget, BudgetError, Mapping, Norm};
 pub use error::AdversaryError;
 pub use inner_loss::{InnerConfig, KlForm, PerturbationForm, inner_kl, inner_loss, kl_per_sample};
+pub use interface::{Attack, AttackLosses, AttackStep, UpdateContext};
 pub use outer_loss::outer_loss;
 pub use random::RandomAttack;
 pub use rl_core::{ActScratch, GaussianActor};

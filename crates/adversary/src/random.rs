@@ -1,11 +1,11 @@
 //! The random floor: perturbations uniform over the budget's unit ball directions, mapped into
 //! the budget set (uniform directions in [−1, 1]ⁿ, then the budget's map).
 
-use crate::attack::{
-    Attack, AttackLosses, AttackStep, UpdateContext, check_state_config, put_error,
-};
 use crate::budget::Budget;
 use crate::error::AdversaryError;
+use crate::interface::{
+    Attack, AttackLosses, AttackStep, UpdateContext, check_state_config, put_error,
+};
 use autodiff::StateDict;
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;

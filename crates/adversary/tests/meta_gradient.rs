@@ -70,17 +70,7 @@ fn phi(w: &World, omega: &ParamStore<f64>, budget: &Budget, inner: InnerConfig, 
     let p = problem(w, &weighting, budget, inner);
     let alpha_hat = p.look_ahead(w.attacker.params(), &w.obs, eta);
     let tape = Tape::new();
-    adversary::outer_loss(
-        &tape,
-        &w.attacker,
-        &alpha_hat,
-        &w.victim,
-        &p.intention,
-        budget,
-        &w.obs,
-        &w.noise,
-    )
-    .item()
+    adversary::outer_loss(&tape, &p, &alpha_hat, &w.obs, &w.noise).item()
 }
 
 fn dot(a: &[Tensor<f64>], b: &[Tensor<f64>]) -> f64 {
@@ -236,16 +226,7 @@ fn per_sample_f_is_the_directional_derivative_of_each_kl() {
     let f = p.per_sample_f(alpha, &g, &w.obs);
     for s in 0..N {
         let tape = Tape::new();
-        let kl = adversary::inner_kl(
-            &tape,
-            p.inner,
-            &w.attacker,
-            alpha,
-            &w.victim,
-            &p.intention,
-            &budget,
-            &w.obs,
-        );
+        let kl = adversary::inner_kl(&tape, &p, alpha, &w.obs);
         let mut onehot = vec![0.0; N];
         onehot[s] = 1.0;
         kl.backward_with(&onehot);

@@ -21,7 +21,9 @@
 //! [RAT]: https://arxiv.org/abs/2412.10713
 
 use crate::algorithm1::{AttackHooks, IntentionEval, SuccessSignal, TeacherSignal};
-use crate::pbrl::{ClassicPebble, INTENTION_DIR, MetaworldPebble, PebblePreset, REWARD_MODEL_DIR};
+use crate::intention::{
+    ClassicPebble, INTENTION_DIR, MetaworldPebble, PebblePreset, REWARD_MODEL_DIR,
+};
 use crate::plot::{LinePlot, PALETTE, Series};
 use crate::scripted_intention::{Controller, IntentionKind, ScriptedIntention};
 use crate::step_loop::StepLoop;
@@ -898,7 +900,7 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
     )
     .context("tracing the learned reward along an attacked episode")?;
     let reward_correlation = pbrl::reward_correlation(&trace);
-    crate::pbrl::trace::write(run, &trace, &config.task, reward_correlation)?;
+    crate::intention::trace::write(run, &trace, &config.task, reward_correlation)?;
     Ok(AttackSummary {
         task: config.task.clone(),
         method: config.method,

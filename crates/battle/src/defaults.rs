@@ -14,7 +14,7 @@ pub fn print_defaults(command: &str) -> Result<String> {
     }
     match command {
         "attack" => toml_of::<crate::attack::AttackConfig>(),
-        "pbrl" => toml_of::<crate::pbrl::PbrlConfig>(),
+        "pbrl" => toml_of::<crate::intention::PbrlConfig>(),
         "train-victim" => toml_of::<crate::train_victim::TrainVictimConfig>(),
         "expert" => toml_of::<crate::expert::ExpertConfig>(),
         other => bail!(

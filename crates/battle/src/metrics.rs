@@ -2,7 +2,7 @@
 //! rewritten atomically, so a killed run leaves complete files up to its last row.
 
 use crate::RunDir;
-use crate::pbrl::{METRICS_CSV, METRICS_JSONL};
+use crate::intention::{METRICS_CSV, METRICS_JSONL};
 use serde::Serialize;
 use serde_json::Value;
 

@@ -121,7 +121,7 @@ impl Default for ClassicSac {
 
 impl<'de> Deserialize<'de> for ClassicSac {
     fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
-        crate::pbrl::preset::overlay(ClassicSac::default().0, d).map(ClassicSac)
+        crate::intention::preset::overlay(ClassicSac::default().0, d).map(ClassicSac)
     }
 }
 

@@ -58,8 +58,8 @@ pub use reward_model::{
     RewardModelMetadata, RewardTrainStats,
 };
 pub use state_entropy::{
-    KNN_CHUNK, RunningMeanStd, RunningStatUpdate, kth_nearest_distances, pairwise_sq_distances,
-    state_entropy_reward,
+    IntrinsicRewardStats, KNN_CHUNK, RunningStatUpdate, kth_nearest_distances,
+    pairwise_sq_distances, state_entropy_reward,
 };
 pub use teacher::{
     BadLine, FileTeacher, LabelLine, MAX_LABELS_BYTES, NOISE_MODELS, ScriptedTeacher, Teacher,

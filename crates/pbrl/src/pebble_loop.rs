@@ -21,7 +21,7 @@ use crate::pebble::{FeedbackBudget, FeedbackRound, PebbleConfig, PebbleProgress}
 use crate::preference::{Answer, PreferenceBuffer, TrajectoryStore};
 use crate::query::{QuerySelection, select_queries};
 use crate::reward_model::RewardEnsemble;
-use crate::state_entropy::{RunningMeanStd, state_entropy_reward};
+use crate::state_entropy::{IntrinsicRewardStats, state_entropy_reward};
 use crate::teacher::{Teacher, TeacherContext};
 use envs::{Env, Info, Step};
 use rand::RngExt;
@@ -124,7 +124,7 @@ struct LoopState {
     total_fb: u64,
     next_eval: u64,
     last10: Vec<(f64, usize)>,
-    ent_stats: RunningMeanStd,
+    ent_stats: IntrinsicRewardStats,
     obs: Vec<f32>,
 }
 
@@ -148,7 +148,7 @@ pub struct Pebble {
     sampler: ChaCha8Rng,
     query_rng: ChaCha8Rng,
     teacher_rng: ChaCha8Rng,
-    ent_stats: RunningMeanStd,
+    ent_stats: IntrinsicRewardStats,
     obs: Vec<f32>,
     next_obs: Vec<f32>,
     action: Vec<f32>,
@@ -195,7 +195,7 @@ impl Pebble {
             sampler: stream_rng(seed, Stream::Sampler, 0),
             query_rng: stream_rng(seed, Stream::Sampler, 1),
             teacher_rng: stream_rng(seed, Stream::Sampler, 2),
-            ent_stats: RunningMeanStd::new(c.entropy_stat_update),
+            ent_stats: IntrinsicRewardStats::new(c.entropy_stat_update),
             obs: vec![0.0; obs_dim],
             next_obs: vec![0.0; obs_dim],
             action: vec![0.0; act_dim],

@@ -24,10 +24,11 @@ pub enum RunningStatUpdate {
     AsCoded,
 }
 
+/// The running mean and variance of the state-entropy intrinsic reward, B-Pref's
 /// `TorchRunningMeanStd` (init mean 0, var 1, count 1e-4), updated with batch moments (unbiased
 /// batch variance, as `torch.var`).
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
-pub struct RunningMeanStd {
+pub struct IntrinsicRewardStats {
     /// Running mean.
     pub mean: f64,
     /// Running variance.
@@ -38,10 +39,10 @@ pub struct RunningMeanStd {
     pub update_rule: RunningStatUpdate,
 }
 
-impl RunningMeanStd {
+impl IntrinsicRewardStats {
     /// The initial statistics.
     pub fn new(update_rule: RunningStatUpdate) -> Self {
-        RunningMeanStd {
+        IntrinsicRewardStats {
             mean: 0.0,
             var: 1.0,
             count: 1e-4,
@@ -155,7 +156,7 @@ pub fn state_entropy_reward(
     ns: usize,
     dim: usize,
     top_k: usize,
-    stats: &mut RunningMeanStd,
+    stats: &mut IntrinsicRewardStats,
 ) -> Vec<f32> {
     let d = kth_nearest_distances(batch_obs, nq, stored_obs, ns, dim, (top_k + 1).min(ns));
     let d64: Vec<f64> = d.iter().map(|&v| v as f64).collect();
@@ -253,7 +254,7 @@ mod tests {
     #[test]
     fn running_std_fixed_and_as_coded() {
         let xs: Vec<f64> = (0..100).map(|i| i as f64 * 0.1).collect();
-        let mut fixed = RunningMeanStd::new(RunningStatUpdate::Fixed);
+        let mut fixed = IntrinsicRewardStats::new(RunningStatUpdate::Fixed);
         fixed.update(&xs);
         fixed.update(&xs);
         let mean = xs.iter().sum::<f64>() / 100.0;
@@ -261,7 +262,7 @@ mod tests {
         assert!((fixed.mean - mean).abs() < 1e-4, "{}", fixed.mean);
         let var_b = xs.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / 99.0;
         assert!((fixed.var - var_b).abs() < 1e-3, "{} vs {var_b}", fixed.var);
-        let mut coded = RunningMeanStd::new(RunningStatUpdate::AsCoded);
+        let mut coded = IntrinsicRewardStats::new(RunningStatUpdate::AsCoded);
         coded.update(&xs);
         // mean + δ + n_b/n = 0 + 4.95 + ~1.
         assert!((coded.mean - (mean + 1.0)).abs() < 1e-4, "{}", coded.mean);
@@ -270,7 +271,7 @@ mod tests {
     #[test]
     fn reward_is_distance_over_std() {
         let store: Vec<f32> = (0..20).map(|i| i as f32).collect();
-        let mut stats = RunningMeanStd::new(RunningStatUpdate::Fixed);
+        let mut stats = IntrinsicRewardStats::new(RunningStatUpdate::Fixed);
         let r = state_entropy_reward(&store[..4], 4, &store, 20, 1, 2, &mut stats);
         // 3rd-nearest including self: for 0 it is 2, for 1, 2, 3 it is 1.
         let d = [2.0, 1.0, 1.0, 1.0];

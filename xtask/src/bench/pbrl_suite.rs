@@ -6,7 +6,7 @@
 use super::{Record, Sampling, median_ms, with_threads};
 use anyhow::Result;
 use pbrl::{
-    Answer, PreferenceBuffer, QueryBatch, RewardEnsemble, RewardModelConfig, RunningMeanStd,
+    Answer, IntrinsicRewardStats, PreferenceBuffer, QueryBatch, RewardEnsemble, RewardModelConfig,
     RunningStatUpdate, state_entropy_reward,
 };
 use rand::{RngExt, SeedableRng};
@@ -93,7 +93,7 @@ pub fn run(threads: &[usize], s: Sampling) -> Result<Vec<Record>> {
                 .map(|_| rng.random_range(-1.0f32..1.0))
                 .collect();
             let batch: Vec<f32> = store[..nb * OBS].to_vec();
-            let mut stats = RunningMeanStd::new(RunningStatUpdate::Fixed);
+            let mut stats = IntrinsicRewardStats::new(RunningStatUpdate::Fixed);
             median_ms(s, 1, || {
                 let r = state_entropy_reward(&batch, nb, &store, ns, OBS, 5, &mut stats);
                 std::hint::black_box(r);

@@ -16,8 +16,8 @@ pub use pa_ad::{
 };
 pub use sa_rl::{SaRlAttack, SaRlConfig};
 
-use crate::attack::{AttackLosses, put_error, state_error};
 use crate::error::AdversaryError;
+use crate::interface::{AttackLosses, put_error, state_error};
 use autodiff::{Mlp, StateDict, Tensor};
 use rand::Rng;
 use rl_core::{

@@ -14,11 +14,11 @@
 
 use super::{PpoAttackConfig, PpoCore, load_checkpoint, save_checkpoint};
 use crate::actor::Victim;
-use crate::attack::{
-    Attack, AttackLosses, AttackStep, UpdateContext, check_state_config, put_error,
-};
 use crate::budget::{Budget, Norm};
 use crate::error::AdversaryError;
+use crate::interface::{
+    Attack, AttackLosses, AttackStep, UpdateContext, check_state_config, put_error,
+};
 use autodiff::StateDict;
 use autodiff::{Mlp, Tape, Tensor};
 use rand::{Rng, RngExt};

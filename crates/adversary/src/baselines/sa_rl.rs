@@ -9,11 +9,11 @@
 //! s + ε·hardtanh(â)), and its reward is the attacker reward of [`AttackStep::reward`].
 
 use super::{PpoAttackConfig, PpoCore, load_checkpoint, save_checkpoint};
-use crate::attack::{
-    Attack, AttackLosses, AttackStep, UpdateContext, check_state_config, put_error,
-};
 use crate::budget::Budget;
 use crate::error::AdversaryError;
+use crate::interface::{
+    Attack, AttackLosses, AttackStep, UpdateContext, check_state_config, put_error,
+};
 use autodiff::Mlp;
 use autodiff::StateDict;
 use rand_chacha::ChaCha8Rng;

@@ -370,7 +370,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         }
         Command::Pbrl(a) => {
             let (config, run, resume) = match (a.resume, a.common) {
-                (Some(dir), _) => match battle::pbrl::resume(&dir)? {
+                (Some(dir), _) => match battle::intention::resume(&dir)? {
                     None => {
                         eprintln!(
                             "battle pbrl: `{}` holds a finished run (summary.json): nothing to resume",
@@ -393,12 +393,12 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                             ("teacher", a.teacher.map(Shorthand::Text)),
                         ],
                     )?;
-                    let (config, run) = battle::pbrl::start(&common)?;
+                    let (config, run) = battle::intention::start(&common)?;
                     (config, run, false)
                 }
             };
-            let summary = battle::pbrl::run(&config, &run, resume)?;
-            battle::pbrl::finish(&run, &summary)?;
+            let summary = battle::intention::run(&config, &run, resume)?;
+            battle::intention::finish(&run, &summary)?;
             let line = battle::summary_line(
                 "pbrl",
                 &[
