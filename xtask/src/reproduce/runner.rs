@@ -42,16 +42,45 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     Ok(())
 }
 
-/// Builds the `battle` binary (`cargo build --release -p battle --bin battle`) in the workspace at
-/// `root` and returns its path, as cargo reports it.
+/// The cargo profile this executable was built with ([`profile_of`] its path).
+pub fn own_profile() -> String {
+    std::env::current_exe().map_or_else(|_| "release".into(), |exe| profile_of(&exe))
+}
+
+/// The cargo profile of the executable at `exe`, from where cargo puts it:
+/// `<target>/<dir>/NAME` or, for a test binary, `<target>/<dir>/deps/NAME`, `<dir>` being the
+/// profile's name (`debug` for `dev`). `release` for a path of another shape.
+pub fn profile_of(exe: &Path) -> String {
+    let mut dir = exe.parent();
+    if dir.and_then(Path::file_name).is_some_and(|n| n == "deps") {
+        dir = dir.and_then(Path::parent);
+    }
+    let in_target = dir
+        .and_then(Path::parent)
+        .and_then(Path::file_name)
+        .is_some_and(|n| n == "target");
+    match dir.and_then(Path::file_name).and_then(|n| n.to_str()) {
+        Some("debug") => "dev".into(),
+        Some(name @ ("release" | "optimized")) => name.into(),
+        Some(name) if in_target => name.into(),
+        _ => "release".into(),
+    }
+}
+
+/// Builds the `battle` binary with the profile xtask itself was built with ([`own_profile`]:
+/// `optimized` under `cargo xtask`), so the workspace is compiled once for both, in the workspace
+/// at `root`, and returns its path, as cargo reports it.
 pub fn build_battle(root: &Path) -> Result<PathBuf> {
     let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-    eprintln!("reproduce: cargo build --release -p battle --bin battle");
+    let profile = own_profile();
+    let shown = format!("cargo build --profile {profile} -p battle --bin battle");
+    eprintln!("reproduce: {shown}");
     let out = Command::new(&cargo)
         .current_dir(root)
         .args([
             "build",
-            "--release",
+            "--profile",
+            &profile,
             "-p",
             "battle",
             "--bin",
@@ -60,12 +89,9 @@ pub fn build_battle(root: &Path) -> Result<PathBuf> {
         ])
         .stderr(Stdio::inherit())
         .output()
-        .context("running `cargo build --release -p battle --bin battle`")?;
+        .with_context(|| format!("running `{shown}`"))?;
     if !out.status.success() {
-        bail!(
-            "`cargo build --release -p battle --bin battle` failed ({})",
-            out.status
-        );
+        bail!("`{shown}` failed ({})", out.status);
     }
     let stdout = String::from_utf8_lossy(&out.stdout);
     for line in stdout.lines() {
@@ -543,4 +569,29 @@ fn spawn_logged(opts: &RunOptions<'_>, id: &str, args: &[String], log: &Path) ->
         );
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn battle_is_built_with_the_profile_xtask_was_built_with() {
+        for (exe, profile) in [
+            ("/w/target/optimized/xtask", "optimized"),
+            ("/w/target/release/deps/xtask-0123abcd", "release"),
+            ("/w/target/debug/xtask", "dev"),
+            ("/w/target/bench-lto/xtask", "bench-lto"),
+            ("/usr/local/bin/xtask", "release"),
+        ] {
+            assert_eq!(profile_of(Path::new(exe)), profile, "{exe}");
+        }
+        // This test binary's own profile: `release` under the CI's `cargo test --release`.
+        let own = own_profile();
+        if cfg!(debug_assertions) {
+            assert_eq!(own, "dev");
+        } else {
+            assert!(own == "release" || own == "optimized", "{own}");
+        }
+    }
 }
