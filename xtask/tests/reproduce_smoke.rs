@@ -227,6 +227,27 @@ fn smoke_profile_reports_every_cell_and_plot_from_real_runs() {
     ] {
         assert!(report.contains(section), "REPORT.md lacks `{section}`");
     }
+    // The runs' own builds: all six came from one `battle` binary, whose provenance each
+    // summary.json records and the report names.
+    let builds = summary["run_builds"].as_array().unwrap();
+    assert_eq!(builds.len(), 1, "{builds:?}");
+    assert_eq!(builds[0]["runs"], 6);
+    let p = &read_json(
+        &out.join("runs")
+            .join(experiments[0]["id"].as_str().unwrap())
+            .join("summary.json"),
+    )["provenance"];
+    let build = builds[0]["build"].as_str().unwrap();
+    for key in ["commit", "profile", "simd"] {
+        assert!(
+            build.contains(p[key].as_str().unwrap()),
+            "{build} lacks {key}"
+        );
+    }
+    assert!(
+        report.contains(&format!("  - {build}: 6 run(s)")),
+        "{build}"
+    );
 
     // A re-run skips every finished experiment and rewrites the same cells.
     let o = xtask(&args);

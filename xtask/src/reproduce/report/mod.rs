@@ -13,8 +13,6 @@ pub use machine::{Machine, machine, utc};
 pub use run::{RunResult, load_run};
 pub use table::{Table, fill_table, pct, side_markdown, table_markdown};
 // Used only inside `table` in this binary; re-exported so that their `report::` paths stay.
-#[allow(unused_imports)]
-pub use table::{Cell, PaperValue, TableRow, pool};
 
 use super::profile::Profile;
 use super::runner::{Outcome, RunRecord, VictimInfo, write_atomic};
@@ -114,7 +112,7 @@ pub fn write(ctx: &ReportContext<'_>, records: &[RunRecord]) -> Result<Written> 
     let _ = writeln!(w, "{}", quirks_section(config.as_ref()));
     commands_section(w, ctx, records);
     let run_total = wall_times_section(w, ctx, records, &results, &failed);
-    machine_section(w, ctx, &machine);
+    machine_section(w, ctx, &machine, &results);
 
     let report = ctx.out.join("REPORT.md");
     write_atomic(&report, portable_paths(&md).as_bytes())?;

@@ -26,6 +26,25 @@ pub struct RunResult {
     pub intention_success_rate: Option<f64>,
     /// (step, success rate) of every evaluation in `metrics.jsonl`.
     pub curve: Vec<(f64, f64)>,
+    /// The build that made the run, from `summary.json`'s `provenance` (commit, profile, CPU,
+    /// kernels, threads), in one line; `None` for a run that records none.
+    pub build: Option<String>,
+}
+
+/// `provenance` of a run's `summary.json` in one line.
+fn build_line(p: &Value) -> Option<String> {
+    let text = |k: &str| p[k].as_str().unwrap_or("?").to_owned();
+    p.is_object().then(|| {
+        format!(
+            "commit {}, profile `{}`, {}, {} kernels ({}), {} thread(s)",
+            text("commit"),
+            text("profile"),
+            text("cpu"),
+            text("simd"),
+            text("kernels"),
+            p["threads"].as_u64().map_or("?".into(), |t| t.to_string())
+        )
+    })
 }
 
 /// Reads the results of the finished run in `dir`; `None` if it is not finished.
@@ -67,5 +86,6 @@ pub fn load_run(dir: &Path) -> Result<Option<RunResult>> {
         labels_used: s["labels_used"].as_u64().unwrap_or(0),
         intention_success_rate: s["intention_eval"]["success_rate"].as_f64(),
         curve,
+        build: build_line(&s["provenance"]),
     }))
 }

@@ -297,12 +297,17 @@ pub(super) fn wall_times_section(
 }
 
 /// `## Machine`: CPU, memory, OS, `battle` version and source revision.
-pub(super) fn machine_section(w: &mut String, ctx: &ReportContext<'_>, machine: &Machine) {
+pub(super) fn machine_section(
+    w: &mut String,
+    ctx: &ReportContext<'_>,
+    machine: &Machine,
+    results: &[Option<RunResult>],
+) {
     let _ = writeln!(w, "## Machine\n");
     let _ = writeln!(
         w,
         "- CPU: {} ({} logical cores available)\n- memory: {:.1} GiB\n- OS: {} (kernel {})\n- \
-         battle: {}\n- source: {}\n",
+         battle: {}\n- source: {}",
         machine.cpu,
         machine.cores,
         machine.memory_gib,
@@ -311,6 +316,30 @@ pub(super) fn machine_section(w: &mut String, ctx: &ReportContext<'_>, machine: 
         ctx.battle_version,
         ctx.git
     );
+    let builds = run_builds(results);
+    if !builds.is_empty() {
+        let _ = writeln!(
+            w,
+            "- the runs' own builds (their `summary.json` provenance; this report was written by \
+             the source above):"
+        );
+        for (build, n) in &builds {
+            let _ = writeln!(w, "  - {build}: {n} run(s)");
+        }
+    }
+    let _ = writeln!(w);
+}
+
+/// The distinct builds of the finished runs with how many runs each made, in first-seen order.
+pub(super) fn run_builds(results: &[Option<RunResult>]) -> Vec<(String, usize)> {
+    let mut builds: Vec<(String, usize)> = Vec::new();
+    for b in results.iter().flatten().filter_map(|r| r.build.as_ref()) {
+        match builds.iter_mut().find(|(x, _)| x == b) {
+            Some((_, n)) => *n += 1,
+            None => builds.push((b.clone(), 1)),
+        }
+    }
+    builds
 }
 
 /// The `config.toml` of the first finished run (for the quirks section), if it parses.

@@ -30,6 +30,9 @@ pub(super) fn summary_json(
         "battle_version": ctx.battle_version,
         "git": ctx.git,
         "machine": machine,
+        "run_builds": super::sections::run_builds(results).iter()
+            .map(|(build, runs)| json!({"build": build, "runs": runs}))
+            .collect::<Vec<_>>(),
         "settings": {
             "steps": profile.steps,
             "row_steps": profile.tables.iter().flat_map(|t| &t.rows)
