@@ -96,14 +96,8 @@ pub(super) fn explained_variance(pred: &[f32], target: &[f32]) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::ppo::test_util::assert_close;
     use autodiff::{Tape, Tensor};
-
-    fn assert_close(got: f32, want: f64, what: &str) {
-        assert!(
-            (f64::from(got) - want).abs() < 1e-6,
-            "{what}: {got} vs {want}"
-        );
-    }
 
     #[test]
     fn clipped_surrogate_matches_hand_computation() {

@@ -43,3 +43,14 @@ pub const CRITIC_PREFIX: &str = "critic";
 /// Orthogonal gain of the critic's output layer (CleanRL `layer_init(.., std=1.0)`, ATLA
 /// `ValueNet`).
 pub const CRITIC_OUT_GAIN: f64 = 1.0;
+
+#[cfg(test)]
+mod test_util {
+    /// |got − want| < 1e-6.
+    pub(super) fn assert_close(got: f32, want: f64, what: &str) {
+        assert!(
+            (f64::from(got) - want).abs() < 1e-6,
+            "{what}: {got} vs {want}"
+        );
+    }
+}

@@ -281,13 +281,7 @@ pub fn train_ppo(
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    fn assert_close(got: f32, want: f64, what: &str) {
-        assert!(
-            (f64::from(got) - want).abs() < 1e-6,
-            "{what}: {got} vs {want}"
-        );
-    }
+    use crate::ppo::test_util::assert_close;
 
     #[test]
     fn reward_scaler_divides_by_the_return_std_and_clips() {
