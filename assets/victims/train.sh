@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Trains the from-scratch victims: one `battle train-victim` run per task with victim.toml (two
-# at a time, one thread each, at the lowest CPU priority), then copies each finished run's
-# shipped form (actor.safetensors + victim.json) into assets/victims/<task>/.
+# at a time, one thread each, at nice 19), then copies each finished run's shipped form
+# (actor.safetensors + victim.json) into assets/victims/<task>/. Detached with setsid, the runs
+# still get an equal share beside other sessions' work (autogroup): see docs/reproduce.md.
 #
 # A run dir that holds an unfinished run (RUNS/victims/<task>/ without summary.json) is resumed
 # from its last checkpoint (`--resume`, bit-identical to an uninterrupted run); a finished one is
