@@ -65,6 +65,7 @@ pub mod eval;
 pub mod expert;
 pub mod inspect;
 pub mod intention;
+pub mod interrupt;
 pub mod metrics;
 mod output;
 pub mod plot;

@@ -8,10 +8,15 @@
 //!   same step is written, so a resumed run starts with empty windows, as an uninterrupted one.
 //! * **Progress.** A bar on a terminal; otherwise (a log file, `cargo xtask reproduce`) a plain
 //!   line at most every [`PLAIN_PROGRESS_S`] seconds.
+//! * **Signals.** After [`crate::interrupt::install`], a SIGTERM, SIGUSR1 or SIGINT ends the loop
+//!   at the next piece: its checkpoint is written there, whatever `checkpoint.every`, and the
+//!   loop returns an [`Interrupted`] error (exit status [`crate::interrupt::INTERRUPTED_STATUS`]).
 //! * **Test stops.** With `BATTLE_TEST_EXIT_AT_STEP=k` the loop ends at step k with a
-//!   [`TestExit`] error, which the binary turns into the exit status [`TEST_EXIT_STATUS`].
+//!   [`TestExit`] error, which the binary turns into the exit status [`TEST_EXIT_STATUS`]; with
+//!   `BATTLE_TEST_RAISE=SIG@k` it raises SIG in the process at step k.
 
 use crate::RunDir;
+use crate::interrupt::{self, Interrupted};
 use crate::telemetry::{Telemetry, TelemetryConfig};
 use anyhow::{Context, Result, bail};
 use autodiff::StateDict;
@@ -47,6 +52,7 @@ pub struct StepLoop {
     total: u64,
     checkpoint_every: u64,
     exit_at: Option<u64>,
+    raise_at: Option<(i32, u64)>,
     checkpoint: PathBuf,
     config_value: serde_json::Value,
     telemetry: Telemetry,
@@ -124,6 +130,7 @@ impl StepLoop {
             total,
             checkpoint_every,
             exit_at,
+            raise_at: interrupt::test_raise(),
             checkpoint,
             config_value,
             telemetry,
@@ -142,6 +149,7 @@ impl StepLoop {
             next(self.checkpoint_every),
             self.telemetry.next_due(step),
             self.exit_at.filter(|&k| k > step),
+            self.raise_at.map(|(_, k)| k).filter(|&k| k > step),
         ]
         .into_iter()
         .flatten()
@@ -161,8 +169,9 @@ impl StepLoop {
 
     /// After a piece that ended at `step`: the telemetry row if one is due (`labels_used` and the
     /// components' `scalars`, taken where [`StepLoop::row_due`]), then the checkpoint if one is
-    /// due (`save` writes the components' states beside the config and the step), then the
-    /// progress (`status`: labels, success, …), then the test stop.
+    /// due or a signal asked the run to stop (`save` writes the components' states beside the
+    /// config and the step), then the progress (`status`: labels, success, …), then the stop:
+    /// [`Interrupted`] on a signal, [`TestExit`] at the test step.
     pub fn after_piece(
         &mut self,
         step: u64,
@@ -176,8 +185,16 @@ impl StepLoop {
                 .write(step, labels_used, &scalars)
                 .context("writing the telemetry row")?;
         }
+        if let Some((signal, k)) = self.raise_at
+            && k == step
+        {
+            interrupt::raise(signal)?;
+        }
+        // At the last step the run finishes instead (its final evaluation is short).
+        let signal = interrupt::requested().filter(|_| step < self.total);
         let every = self.checkpoint_every;
-        if every > 0 && step.is_multiple_of(every) && step < self.total {
+        let due = every > 0 && step.is_multiple_of(every) && step < self.total;
+        if due || signal.is_some() {
             let mut state = StateDict::new();
             state.put_value("config", &self.config_value)?;
             state.put_value("step", &step)?;
@@ -207,6 +224,20 @@ impl StepLoop {
                 100.0 * step as f64 / self.total.max(1) as f64,
             );
             p.last = now;
+        }
+        if let Some(signal) = signal {
+            self.bar.finish_and_clear();
+            return Err(Interrupted {
+                command: self.command,
+                step,
+                signal,
+                run_dir: self
+                    .checkpoint
+                    .parent()
+                    .map(PathBuf::from)
+                    .unwrap_or_default(),
+            }
+            .into());
         }
         if self.exit_at == Some(step) {
             self.bar.finish_and_clear();

@@ -53,7 +53,8 @@ fn pbrl(out: &Path, teacher: &str) -> Command {
     for s in sets {
         cmd.args(["--set", s]);
     }
-    cmd.env_remove("BATTLE_TEST_EXIT_AT_STEP");
+    cmd.env_remove("BATTLE_TEST_EXIT_AT_STEP")
+        .env_remove("BATTLE_TEST_RAISE");
     cmd
 }
 
@@ -61,7 +62,8 @@ fn resume(dir: &Path) -> Command {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_battle"));
     cmd.args(["pbrl", "--resume"])
         .arg(dir)
-        .env_remove("BATTLE_TEST_EXIT_AT_STEP");
+        .env_remove("BATTLE_TEST_EXIT_AT_STEP")
+        .env_remove("BATTLE_TEST_RAISE");
     cmd
 }
 
@@ -156,6 +158,35 @@ fn pending(path: &Path) -> (Vec<(String, u64)>, Vec<String>) {
         lines.push(v.to_string());
     }
     (keys, lines)
+}
+
+/// SIGINT (Ctrl-C) at a random step: the checkpoint is written there, the exit status is 75, and
+/// the resumed run is the uninterrupted one.
+#[test]
+fn pbrl_stopped_by_sigint_at_a_random_step_resumes_to_the_uninterrupted_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let full = dir.path().join("full");
+    ok(pbrl(&full, "scripted").output().unwrap(), "full run");
+    let cut = dir.path().join("cut");
+    let k = 1 + random(STEPS - 1);
+    let what = format!("SIGINT at step {k}");
+    let r = pbrl(&cut, "scripted")
+        .env("BATTLE_TEST_RAISE", format!("INT@{k}"))
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(75), "{what}: {}", stderr(&r));
+    assert!(
+        stderr(&r).contains(&format!("pbrl: stopped by SIGINT at step {k}")),
+        "{what}: {}",
+        stderr(&r)
+    );
+    let r = ok(resume(&cut).output().unwrap(), &what);
+    assert!(
+        stderr(&r).contains(&format!("resuming from step {k}")),
+        "{what}: {}",
+        stderr(&r)
+    );
+    assert_same_run(&full, &cut, &what);
 }
 
 #[test]

@@ -13,6 +13,8 @@ use std::time::{Duration, Instant};
 const STEPS: u64 = 1600;
 /// The exit status of `BATTLE_TEST_EXIT_AT_STEP` (battle::attack::TEST_EXIT_STATUS).
 const TEST_EXIT: i32 = 86;
+/// The exit status of a run stopped by a signal (battle::interrupt::INTERRUPTED_STATUS).
+const INTERRUPTED: i32 = 75;
 
 fn stderr(out: &Output) -> String {
     String::from_utf8_lossy(&out.stderr).into_owned()
@@ -43,7 +45,8 @@ fn attack(victim: &Path, out: &Path, method: &str) -> Command {
     for s in sets {
         cmd.args(["--set", s]);
     }
-    cmd.env_remove("BATTLE_TEST_EXIT_AT_STEP");
+    cmd.env_remove("BATTLE_TEST_EXIT_AT_STEP")
+        .env_remove("BATTLE_TEST_RAISE");
     cmd
 }
 
@@ -52,6 +55,7 @@ fn resume(dir: &Path) -> Output {
         .args(["attack", "--resume"])
         .arg(dir)
         .env_remove("BATTLE_TEST_EXIT_AT_STEP")
+        .env_remove("BATTLE_TEST_RAISE")
         .output()
         .unwrap()
 }
@@ -218,6 +222,90 @@ fn sigkill_then_resume(victim: Option<PathBuf>, method: &str) {
     child.wait().unwrap();
     let what = format!("{method}: SIGKILL after {delay:?} (still running: {killed})");
     ok(resume(&cut), &what);
+    assert_same_run(&full, &cut, &what);
+}
+
+/// A signal raised at a random step (any step: not only where `checkpoint.every` falls) stops
+/// the run there with its checkpoint written and exit status 75; the resumed run continues from
+/// that very step to the uninterrupted run's result.
+fn signal_at_a_random_step_then_resume(method: &str, signal: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    let victim = dir.path().join("victim");
+    common::tiny_victim(&victim, "drawer-open");
+    let full = dir.path().join("full");
+    ok(attack(&victim, &full, method).output().unwrap(), "full run");
+    let cut = dir.path().join("cut");
+    let k = 1 + random(STEPS - 1);
+    let what = format!("{method}: SIG{signal} at step {k}");
+    let r = attack(&victim, &cut, method)
+        .env("BATTLE_TEST_RAISE", format!("{signal}@{k}"))
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(INTERRUPTED), "{what}: {}", stderr(&r));
+    let message = format!("stopped by SIG{signal} at step {k}; checkpoint written");
+    assert!(stderr(&r).contains(&message), "{what}: {}", stderr(&r));
+    assert!(cut.join("checkpoint.safetensors").is_file(), "{what}");
+    assert!(!cut.join("summary.json").exists(), "{what}");
+    let r = ok(resume(&cut), &what);
+    let from = format!("resuming from step {k}");
+    assert!(stderr(&r).contains(&from), "{what}: {}", stderr(&r));
+    assert_same_run(&full, &cut, &what);
+}
+
+#[test]
+fn battle_stopped_by_sigterm_at_a_random_step_resumes_to_the_uninterrupted_run() {
+    signal_at_a_random_step_then_resume("battle", "TERM");
+}
+
+#[test]
+fn pa_ad_stopped_by_sigusr1_at_a_random_step_resumes_to_the_uninterrupted_run() {
+    signal_at_a_random_step_then_resume("pa-ad", "USR1");
+}
+
+/// A SIGTERM from another process at a random moment: the run stops at its next piece with
+/// status 75 (or, if it was already past its last step, finishes), and resuming it gives the
+/// uninterrupted run.
+#[test]
+fn an_external_sigterm_at_a_random_moment_then_resume_matches_an_uninterrupted_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let victim = dir.path().join("victim");
+    common::tiny_victim(&victim, "drawer-open");
+    let full = dir.path().join("full");
+    let t0 = Instant::now();
+    ok(
+        attack(&victim, &full, "sa-rl").output().unwrap(),
+        "full run",
+    );
+    let wall = t0.elapsed();
+    let cut = dir.path().join("cut");
+    let child = attack(&victim, &cut, "sa-rl")
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    while !cut.join("config.toml").exists() {
+        std::thread::sleep(Duration::from_millis(2));
+    }
+    let delay = wall.mul_f64(random(800) as f64 / 1000.0);
+    std::thread::sleep(delay);
+    let kill = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    let r = child.wait_with_output().unwrap();
+    let what = format!("SIGTERM after {delay:?} (sent: {})", kill.success());
+    match r.status.code() {
+        Some(INTERRUPTED) => {
+            assert!(
+                stderr(&r).contains("stopped by SIGTERM"),
+                "{what}: {}",
+                stderr(&r)
+            );
+            ok(resume(&cut), &what);
+        }
+        Some(0) => assert!(cut.join("summary.json").is_file(), "{what}"),
+        other => panic!("{what}: exit status {other:?}: {}", stderr(&r)),
+    }
     assert_same_run(&full, &cut, &what);
 }
 

@@ -208,21 +208,28 @@ fn main() -> ExitCode {
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
-        Err(err) => match err.downcast_ref::<battle::step_loop::TestExit>() {
-            // A stop the tests asked for (BATTLE_TEST_EXIT_AT_STEP), left to be resumed.
-            Some(stop) => {
+        Err(err) => {
+            if let Some(stop) = err.downcast_ref::<battle::interrupt::Interrupted>() {
+                // Stopped on a signal with its checkpoint written: `--resume` continues it.
+                eprintln!("battle {stop}");
+                ExitCode::from(battle::interrupt::INTERRUPTED_STATUS)
+            } else if let Some(stop) = err.downcast_ref::<battle::step_loop::TestExit>() {
+                // A stop the tests asked for (BATTLE_TEST_EXIT_AT_STEP), left to be resumed.
                 eprintln!("{stop}");
                 ExitCode::from(battle::step_loop::TEST_EXIT_STATUS)
-            }
-            None => {
+            } else {
                 eprintln!("battle: error: {err:#}");
                 ExitCode::FAILURE
             }
-        },
+        }
     }
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
+    // The long runs stop at a checkpoint on SIGTERM/SIGUSR1/SIGINT (`battle::interrupt`).
+    if matches!(cli.command, Command::Attack(_) | Command::Pbrl(_)) {
+        battle::interrupt::install()?;
+    }
     match cli.command {
         Command::Version => battle::emit_line(&battle::version_line())?,
         Command::Render(a) => battle::emit_line(&battle::render::run(&a)?.line())?,
