@@ -22,7 +22,7 @@ enum Command {
     /// Run the benchmarks: prints a table, optionally writes JSON records.
     Bench(bench::BenchArgs),
     /// Regenerate the paper's results (Table 6, Figure 8) on our simulator: runs, REPORT.md, plots.
-    Reproduce(reproduce::ReproduceArgs),
+    Reproduce(Box<reproduce::ReproduceArgs>),
 }
 
 fn main() -> Result<()> {

@@ -3,44 +3,11 @@
 //! `summary.json`, every plot checked as a PNG made from the runs' `metrics.jsonl`, and a re-run
 //! checked to skip every finished experiment.
 
+mod common;
+
+use common::{battle_bin, read_json, xtask};
 use serde_json::Value;
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-/// The `battle` binary: the one this `cargo test` invocation built beside the test executable
-/// (`cargo test --workspace` builds it for battle's CLI tests), else built here.
-fn battle_bin() -> PathBuf {
-    let exe = std::env::current_exe().expect("test executable");
-    let profile_dir = exe
-        .parent()
-        .and_then(Path::parent)
-        .expect("target/<profile>/deps/<test>");
-    let bin = profile_dir.join(format!("battle{}", std::env::consts::EXE_SUFFIX));
-    if !bin.is_file() {
-        let cargo = std::env::var_os("CARGO").unwrap_or_else(|| "cargo".into());
-        let status = Command::new(cargo)
-            .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap())
-            .args(["build", "--release", "-p", "battle", "--bin", "battle"])
-            .status()
-            .expect("running cargo build");
-        assert!(status.success(), "building battle failed");
-    }
-    assert!(bin.is_file(), "no battle binary at {}", bin.display());
-    bin
-}
-
-fn xtask(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_xtask"))
-        .args(args)
-        .output()
-        .expect("running xtask")
-}
-
-fn read_json(path: &Path) -> Value {
-    let text =
-        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
-    serde_json::from_str(&text).unwrap_or_else(|e| panic!("parsing {}: {e}", path.display()))
-}
+use std::process::Command;
 
 fn pct(mean: f64, std: f64) -> String {
     format!("{:.1}% ± {:.1}%", 100.0 * mean, 100.0 * std)

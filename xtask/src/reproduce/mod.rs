@@ -14,6 +14,7 @@ mod paper;
 mod profile;
 mod report;
 mod runner;
+mod slurm;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -59,6 +60,8 @@ pub struct ReproduceArgs {
     /// Only rewrite the report from the runs already in the output dir.
     #[arg(long)]
     report_only: bool,
+    #[command(flatten)]
+    slurm: slurm::SlurmArgs,
 }
 
 /// The workspace root (the parent of xtask's manifest dir).
@@ -116,39 +119,125 @@ fn git_description(root: &Path) -> String {
     }
 }
 
+/// Seconds since the Unix epoch.
+fn unix_now() -> u64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs())
+}
+
+/// The experiments `--only` selects (all without it), as a mask over `all`.
+fn select(all: &[profile::Experiment], only: Option<&str>, profile: &str) -> Result<Vec<bool>> {
+    let selected: Vec<bool> = all
+        .iter()
+        .map(|e| only.is_none_or(|p| matches(p, &e.id)))
+        .collect();
+    if !selected.iter().any(|s| *s) {
+        bail!(
+            "`--only {}` matches none of the {} experiments of `{profile}` (see --list)",
+            only.unwrap_or(""),
+            all.len(),
+        );
+    }
+    Ok(selected)
+}
+
+/// The experiments of `all` that `selected` marks.
+fn chosen(all: &[profile::Experiment], selected: &[bool]) -> Vec<profile::Experiment> {
+    all.iter()
+        .zip(selected)
+        .filter(|(_, s)| **s)
+        .map(|(e, _)| e.clone())
+        .collect()
+}
+
+/// The `battle` binary (`--battle-bin`, else built here) and the seconds its build took.
+fn battle_binary(args: &ReproduceArgs, root: &Path) -> Result<(PathBuf, f64)> {
+    match &args.battle_bin {
+        Some(p) => Ok((p.clone(), 0.0)),
+        None => {
+            let t = Instant::now();
+            let bin = runner::build_battle(root)?;
+            Ok((bin, t.elapsed().as_secs_f64()))
+        }
+    }
+}
+
+/// `--slurm`: the selected experiments submitted as a job array (no report: `--report-only`
+/// writes it when the tasks are done). Paths must be absolute: the tasks run elsewhere, and
+/// `--status`/`--report-only` must name the runs with the same arguments.
+fn submit_to_slurm(
+    args: &ReproduceArgs,
+    profile: &profile::Profile,
+    experiments: Vec<profile::Experiment>,
+    (out, victims_dir, root): (&Path, &Path, &Path),
+) -> Result<()> {
+    for (flag, path) in [("--out", out), ("--victims", victims_dir)] {
+        if !path.is_absolute() {
+            bail!(
+                "--slurm needs an absolute {flag} (the tasks run on other nodes, and --status and \
+                 --report-only must name the same runs): `{}`",
+                path.display()
+            );
+        }
+    }
+    let (battle, _) = battle_binary(args, root)?;
+    let battle = std::fs::canonicalize(&battle)
+        .with_context(|| format!("the battle binary `{}`", battle.display()))?;
+    runner::battle_version(&battle)?;
+    if !runner::resume_supported(&battle)? {
+        bail!(
+            "`{}` has no `attack --resume`: Slurm tasks need it",
+            battle.display()
+        );
+    }
+    runner::prepare_victims(
+        &battle,
+        victims_dir,
+        &experiments,
+        args.train_missing_victims,
+    )?;
+    let threads = args
+        .threads
+        .or(args.slurm.cpus_per_task)
+        .unwrap_or(1)
+        .max(1);
+    let sub = slurm::Submission {
+        profile,
+        experiments,
+        out: out.to_path_buf(),
+        victims: victims_dir.to_path_buf(),
+        battle,
+        threads,
+        root: root.to_path_buf(),
+        command: invocation(),
+    };
+    slurm::submit(&sub, &args.slurm)
+}
+
+/// This invocation as `cargo xtask reproduce …`.
+fn invocation() -> String {
+    std::iter::once("cargo xtask reproduce".to_owned())
+        .chain(std::env::args().skip(2))
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
 /// Runs `cargo xtask reproduce`.
 pub fn run(args: &ReproduceArgs) -> Result<()> {
     let t0 = Instant::now();
-    let started = SystemTime::now()
-        .duration_since(UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs());
+    let started = unix_now();
     let root = workspace_root();
     let profile = profile::profile(&args.profile)
         .with_context(|| format!("unknown profile `{}`", args.profile))?;
     let all = profile.experiments();
-    let selected: Vec<bool> = all
-        .iter()
-        .map(|e| args.only.as_deref().is_none_or(|p| matches(p, &e.id)))
-        .collect();
-    if !selected.iter().any(|s| *s) {
-        bail!(
-            "`--only {}` matches none of the {} experiments of `{}` (see --list)",
-            args.only.as_deref().unwrap_or(""),
-            all.len(),
-            profile.name
-        );
-    }
+    let selected = select(&all, args.only.as_deref(), profile.name)?;
     if args.list {
-        for (e, s) in all.iter().zip(&selected) {
-            if *s {
-                println!("{}", e.id);
-            }
+        for e in chosen(&all, &selected) {
+            println!("{}", e.id);
         }
         return Ok(());
     }
-    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
-    let jobs = args.jobs.unwrap_or(cores).max(1);
-    let threads = args.threads.unwrap_or((cores / jobs).max(1)).max(1);
     let out = args
         .out
         .clone()
@@ -157,16 +246,17 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         .victims
         .clone()
         .unwrap_or_else(|| root.join("assets").join("victims"));
-    let build_start = Instant::now();
-    let battle = match &args.battle_bin {
-        Some(p) => p.clone(),
-        None => runner::build_battle(&root)?,
-    };
-    let build_s = if args.battle_bin.is_some() {
-        0.0
-    } else {
-        build_start.elapsed().as_secs_f64()
-    };
+    if args.slurm.status {
+        return slurm::status(&profile, &chosen(&all, &selected), &out, &victims_dir);
+    }
+    if args.slurm.slurm {
+        let dirs = (out.as_path(), victims_dir.as_path(), root.as_path());
+        return submit_to_slurm(args, &profile, chosen(&all, &selected), dirs);
+    }
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    let jobs = args.jobs.unwrap_or(cores).max(1);
+    let threads = args.threads.unwrap_or((cores / jobs).max(1)).max(1);
+    let (battle, build_s) = battle_binary(args, &root)?;
     let battle_version = runner::battle_version(&battle)?;
     let resume = runner::resume_supported(&battle)?;
     std::fs::create_dir_all(&out).with_context(|| format!("creating `{}`", out.display()))?;
@@ -176,12 +266,7 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         runner::prepare_victims(&battle, &victims_dir, &all, None)
             .or_else(|_| runner::prepare_victims(&battle, &victims_dir, &[], None))?
     } else {
-        let needed: Vec<profile::Experiment> = all
-            .iter()
-            .zip(&selected)
-            .filter(|(_, s)| **s)
-            .map(|(e, _)| e.clone())
-            .collect();
+        let needed = chosen(&all, &selected);
         runner::prepare_victims(&battle, &victims_dir, &needed, args.train_missing_victims)?
     };
     let opts = runner::RunOptions {
@@ -193,20 +278,12 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         resume,
     };
     let none = vec![false; all.len()];
-    let records = runner::run_all(
-        &profile,
-        &all,
-        if args.report_only { &none } else { &selected },
-        &opts,
-    );
-    let command = std::iter::once("cargo xtask reproduce".to_owned())
-        .chain(std::env::args().skip(2))
-        .collect::<Vec<_>>()
-        .join(" ");
+    let run_these = if args.report_only { &none } else { &selected };
+    let records = runner::run_all(&profile, &all, run_these, &opts);
     let ctx = report::ReportContext {
         profile: &profile,
         out: &out,
-        command,
+        command: invocation(),
         battle_version,
         victims: &victims,
         jobs,

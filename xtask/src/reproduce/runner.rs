@@ -348,9 +348,9 @@ pub struct RunRecord {
 
 /// The stored form of [`EXPERIMENT_FILE`].
 #[derive(Serialize, Deserialize, PartialEq, Debug)]
-struct ExperimentFile {
-    id: String,
-    args: Vec<String>,
+pub(crate) struct ExperimentFile {
+    pub(crate) id: String,
+    pub(crate) args: Vec<String>,
 }
 
 /// Settings of [`run_all`].
@@ -464,9 +464,22 @@ pub fn run_all(
     records.into_inner().expect("records")
 }
 
-fn read_experiment_file(run_dir: &Path) -> Option<ExperimentFile> {
+/// The experiment file of `run_dir`, if it has a readable one.
+pub(crate) fn read_experiment_file(run_dir: &Path) -> Option<ExperimentFile> {
     let text = std::fs::read_to_string(run_dir.join(EXPERIMENT_FILE)).ok()?;
     serde_json::from_str(&text).ok()
+}
+
+/// Records in `run_dir` that it runs experiment `id` with `args` (atomically).
+pub(crate) fn write_experiment_file(run_dir: &Path, id: &str, args: &[String]) -> Result<()> {
+    let file = ExperimentFile {
+        id: id.to_owned(),
+        args: args.to_vec(),
+    };
+    write_atomic(
+        &run_dir.join(EXPERIMENT_FILE),
+        &serde_json::to_vec_pretty(&file)?,
+    )
 }
 
 /// Runs (or resumes) one experiment, its output appended to `log`.
@@ -483,14 +496,7 @@ fn run_one(
     let interrupted = same_command && run_dir.join(battle::CONFIG_FILE).is_file();
     std::fs::create_dir_all(run_dir)
         .with_context(|| format!("creating the run dir `{}`", run_dir.display()))?;
-    let file = ExperimentFile {
-        id: e.id.clone(),
-        args: args.clone(),
-    };
-    write_atomic(
-        &run_dir.join(EXPERIMENT_FILE),
-        &serde_json::to_vec_pretty(&file)?,
-    )?;
+    write_experiment_file(run_dir, &e.id, &args)?;
     if interrupted && opts.resume {
         let resume = [
             "attack".to_owned(),

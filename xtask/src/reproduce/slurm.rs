@@ -1,0 +1,717 @@
+//! `cargo xtask reproduce --slurm`: a profile's unfinished experiments as a Slurm job array.
+//!
+//! Writes `OUT/slurm/manifest.tsv` (one line per selected experiment: its index, id, run dir and
+//! the exact `battle attack` command) and `OUT/slurm/array.sbatch`, a job array over the lines
+//! that are not finished, throttled to `--max-parallel` tasks at a time; then submits it with
+//! `sbatch` (or, with `--dry-run`, only prints it) and appends the job id to
+//! `OUT/slurm/jobs.jsonl`. Each task runs its line into its run dir, or `battle attack --resume`
+//! where the run dir already holds a started run, so a requeued or preempted task continues from
+//! its checkpoint. Before the time limit Slurm sends the batch shell SIGUSR1 (`--signal-lead`
+//! seconds early); the shell passes it on, `battle` writes a checkpoint and exits with status
+//! 75, and the task requeues itself. A SIGTERM (preemption, `scancel`, `scontrol requeue`)
+//! reaches `battle` directly, with the same effect. Arrays whose indices reach the cluster's
+//! `MaxArraySize` are split into several (`array.1.sbatch`, …), each starting after the one
+//! before it. `--status` summarises the runs and the jobs; `--report-only` writes the report.
+
+use super::profile::{Experiment, Profile};
+use super::runner::{self, attack_args, shell_line};
+use anyhow::{Context, Result, bail};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+/// The options of `--slurm` (and `--status`).
+#[derive(clap::Args, Debug, Clone)]
+pub struct SlurmArgs {
+    /// Submit the selected, unfinished experiments as a Slurm job array instead of running them
+    /// here (see docs/cluster.md).
+    #[arg(long)]
+    pub slurm: bool,
+    /// The partition (`sbatch --partition`; default: the cluster's).
+    #[arg(long, requires = "slurm")]
+    pub partition: Option<String>,
+    /// Time limit of each task, `HH:MM:SS` or `D-HH:MM:SS` (`sbatch --time`). A task that reaches
+    /// it checkpoints and requeues itself.
+    #[arg(long, requires = "slurm", default_value = "24:00:00", value_parser = parse_time)]
+    pub time: String,
+    /// CPUs of each task (default: `--threads`, else 1); `RAYON_NUM_THREADS` is `--threads`
+    /// (default: this), so that the numbers are those of a local run with as many threads.
+    #[arg(long, requires = "slurm")]
+    pub cpus_per_task: Option<usize>,
+    /// Memory of each task (`sbatch --mem`, e.g. `8G`; default: the cluster's).
+    #[arg(long, requires = "slurm")]
+    pub mem: Option<String>,
+    /// At most this many tasks running at once (the array's `%K` throttle; default: none).
+    #[arg(long, requires = "slurm")]
+    pub max_parallel: Option<usize>,
+    /// Seconds before the time limit at which a task is told to checkpoint (SIGUSR1).
+    #[arg(long, requires = "slurm", default_value_t = 600)]
+    pub signal_lead: u64,
+    /// An extra `#SBATCH` option for the site (e.g. `--sbatch-arg=--account=lab`); repeatable.
+    #[arg(
+        long = "sbatch-arg",
+        requires = "slurm",
+        value_name = "OPTION",
+        allow_hyphen_values = true
+    )]
+    pub sbatch_args: Vec<String>,
+    /// Write the manifest and the scripts and print them, but submit nothing and touch no run
+    /// dir.
+    #[arg(long, requires = "slurm")]
+    pub dry_run: bool,
+    /// Print the progress of the selected experiments (from their run dirs, and from Slurm for
+    /// the submitted arrays) and exit.
+    #[arg(long, conflicts_with_all = ["slurm", "report_only", "list"])]
+    pub status: bool,
+}
+
+/// `HH:MM:SS` or `D-HH:MM:SS`, the two forms whose meaning every Slurm reads the same way.
+fn parse_time(s: &str) -> Result<String, String> {
+    let (days, hms) = match s.split_once('-') {
+        Some((d, rest)) => (Some(d), rest),
+        None => (None, s),
+    };
+    let parts: Vec<&str> = hms.split(':').collect();
+    let digits = |p: &str| !p.is_empty() && p.chars().all(|c| c.is_ascii_digit());
+    let ok = parts.len() == 3
+        && parts.iter().all(|p| digits(p))
+        && parts[1..].iter().all(|p| p.len() == 2 && p < &"60")
+        && days.is_none_or(digits);
+    if ok {
+        Ok(s.to_owned())
+    } else {
+        Err(format!("`{s}` is not HH:MM:SS or D-HH:MM:SS"))
+    }
+}
+
+/// The directory of the manifest, the scripts, the job records and the task logs.
+pub fn slurm_dir(out: &Path) -> PathBuf {
+    out.join("slurm")
+}
+
+/// What a submission needs besides [`SlurmArgs`].
+pub struct Submission<'a> {
+    /// The profile.
+    pub profile: &'a Profile,
+    /// The selected experiments, in profile order.
+    pub experiments: Vec<Experiment>,
+    /// The output dir (absolute).
+    pub out: PathBuf,
+    /// The victims dir (absolute).
+    pub victims: PathBuf,
+    /// The `battle` binary (absolute).
+    pub battle: PathBuf,
+    /// `RAYON_NUM_THREADS` of each task.
+    pub threads: usize,
+    /// The workspace root: the tasks' working directory.
+    pub root: PathBuf,
+    /// The `cargo xtask reproduce …` command line, for the scripts' header.
+    pub command: String,
+}
+
+/// One line of `manifest.tsv`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ManifestLine {
+    /// The line's index (the array task id, plus the array's offset).
+    pub index: usize,
+    /// The experiment id.
+    pub id: String,
+    /// Its run dir.
+    pub run_dir: PathBuf,
+    /// The exact `battle attack` arguments (after the binary).
+    pub args: Vec<String>,
+}
+
+/// Where an experiment's run dir stands relative to the command it would run now.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum RunState {
+    /// Finished with the same command: nothing to do.
+    Finished,
+    /// Started with the same command and not finished: the task resumes it.
+    Interrupted,
+    /// Nothing started yet.
+    Fresh,
+    /// Holds a run of another command (an edited profile): replaced, as a local run would.
+    Stale,
+}
+
+/// The state of `run_dir` for `args`.
+pub fn run_state(run_dir: &Path, args: &[String]) -> RunState {
+    let same = runner::read_experiment_file(run_dir).is_some_and(|f| f.args == args);
+    let finished = battle::RunDir::is_finished(run_dir);
+    let started = finished || run_dir.join(battle::CONFIG_FILE).is_file();
+    match (same, finished, started) {
+        (true, true, _) => RunState::Finished,
+        (true, false, true) => RunState::Interrupted,
+        (_, _, false) => RunState::Fresh,
+        (false, _, true) => RunState::Stale,
+    }
+}
+
+/// The manifest of `sub`'s experiments (all selected ones, finished or not).
+pub fn manifest(sub: &Submission<'_>) -> Vec<ManifestLine> {
+    sub.experiments
+        .iter()
+        .enumerate()
+        .map(|(index, e)| {
+            let run_dir = sub.out.join("runs").join(&e.id);
+            let args = attack_args(e, sub.profile, &sub.victims, &run_dir);
+            ManifestLine {
+                index,
+                id: e.id.clone(),
+                run_dir,
+                args,
+            }
+        })
+        .collect()
+}
+
+/// `manifest.tsv`: a header, then `index, id, run_dir, command` per line (tab-separated; the
+/// command shell-quoted).
+pub fn manifest_tsv(lines: &[ManifestLine], battle: &Path) -> String {
+    let mut s = String::from("index\tid\trun_dir\tcommand\n");
+    for l in lines {
+        s.push_str(&format!(
+            "{}\t{}\t{}\t{}\n",
+            l.index,
+            l.id,
+            l.run_dir.display(),
+            shell_line(&battle.display().to_string(), &l.args)
+        ));
+    }
+    s
+}
+
+/// Indices as a Slurm array spec: `0-3,5,7-9`.
+pub fn array_spec(indices: &[usize]) -> String {
+    let mut parts: Vec<String> = Vec::new();
+    let mut i = 0;
+    while i < indices.len() {
+        let mut j = i;
+        while j + 1 < indices.len() && indices[j + 1] == indices[j] + 1 {
+            j += 1;
+        }
+        parts.push(if j == i {
+            indices[i].to_string()
+        } else {
+            format!("{}-{}", indices[i], indices[j])
+        });
+        i = j + 1;
+    }
+    parts.join(",")
+}
+
+/// One job array: the manifest indices it covers and the offset its task ids are taken from.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ArrayChunk {
+    /// Task id `t` runs manifest line `offset + t`.
+    pub offset: usize,
+    /// The manifest indices, ascending.
+    pub indices: Vec<usize>,
+}
+
+impl ArrayChunk {
+    /// The array's task ids.
+    pub fn task_ids(&self) -> Vec<usize> {
+        self.indices.iter().map(|i| i - self.offset).collect()
+    }
+}
+
+/// `indices` (ascending) split so that no task id reaches `max_array_size` (Slurm's
+/// `MaxArraySize`: task ids run from 0 to `MaxArraySize − 1`).
+pub fn split_arrays(indices: &[usize], max_array_size: usize) -> Vec<ArrayChunk> {
+    let size = max_array_size.max(1);
+    let mut chunks: Vec<ArrayChunk> = Vec::new();
+    for &i in indices {
+        let offset = i / size * size;
+        match chunks.last_mut() {
+            Some(c) if c.offset == offset => c.indices.push(i),
+            _ => chunks.push(ArrayChunk {
+                offset,
+                indices: vec![i],
+            }),
+        }
+    }
+    chunks
+}
+
+/// The cluster's `MaxArraySize` (`scontrol show config`), if Slurm answers.
+fn max_array_size() -> Option<usize> {
+    let out = Command::new("scontrol")
+        .args(["show", "config"])
+        .output()
+        .ok()
+        .filter(|o| o.status.success())?;
+    String::from_utf8_lossy(&out.stdout).lines().find_map(|l| {
+        let (key, value) = l.split_once('=')?;
+        (key.trim() == "MaxArraySize").then(|| value.trim().parse().ok())?
+    })
+}
+
+/// Slurm's default `MaxArraySize`.
+const DEFAULT_MAX_ARRAY_SIZE: usize = 1001;
+
+/// The script file of chunk `k`: `array.sbatch`, then `array.1.sbatch`, ….
+pub fn script_name(k: usize) -> String {
+    if k == 0 {
+        "array.sbatch".into()
+    } else {
+        format!("array.{k}.sbatch")
+    }
+}
+
+/// Shell-quotes one word.
+fn quote(s: &str) -> String {
+    shell_line(s, &[])
+}
+
+/// The batch script of `chunk` (see the module docs).
+pub fn sbatch_script(sub: &Submission<'_>, args: &SlurmArgs, chunk: &ArrayChunk) -> String {
+    let dir = slurm_dir(&sub.out);
+    let cpus = args.cpus_per_task.unwrap_or(sub.threads);
+    let mut array = array_spec(&chunk.task_ids());
+    if let Some(k) = args.max_parallel {
+        array.push_str(&format!("%{k}"));
+    }
+    let mut s = format!(
+        "#!/bin/bash\n\
+         # Written by `{}`.\n\
+         # A job array over manifest.tsv's unfinished experiments: task T runs line {} + T, into its\n\
+         # run dir, or resumes it there (`battle attack --resume`) if it was started before.\n",
+        sub.command, chunk.offset
+    );
+    let mut opt = |o: String| s.push_str(&format!("#SBATCH {o}\n"));
+    opt(format!("--job-name=battle-{}", sub.profile.name));
+    opt(format!("--array={array}"));
+    opt(format!("--time={}", args.time));
+    opt("--ntasks=1".into());
+    opt(format!("--cpus-per-task={cpus}"));
+    if let Some(p) = &args.partition {
+        opt(format!("--partition={p}"));
+    }
+    if let Some(m) = &args.mem {
+        opt(format!("--mem={m}"));
+    }
+    opt(format!("--chdir={}", sub.root.display()));
+    opt(format!("--output={}", dir.join("logs/%A_%a.out").display()));
+    opt("--open-mode=append".into());
+    opt("--requeue".into());
+    opt(format!("--signal=B:USR1@{}", args.signal_lead));
+    for a in &args.sbatch_args {
+        opt(a.clone());
+    }
+    s.push_str(&format!(
+        r#"set -uo pipefail
+manifest={manifest}
+battle={battle}
+logs={logs}
+index=$((SLURM_ARRAY_TASK_ID + {offset}))
+IFS=$'\t' read -r _ id run_dir command < <(awk -F '\t' -v i="$index" 'NR > 1 && $1 == i' "$manifest")
+if [[ -z ${{id:-}} ]]; then
+    echo "no line $index in $manifest" >&2
+    exit 2
+fi
+echo "task ${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}} (restart ${{SLURM_RESTART_COUNT:-0}}): $id on $(hostname)"
+if [[ -f $run_dir/summary.json ]]; then
+    echo "$id: finished before"
+    exit 0
+elif [[ -f $run_dir/config.toml ]]; then
+    set -- "$battle" attack --resume "$run_dir"
+else
+    eval "set -- $command"
+fi
+mkdir -p "$logs"
+log=$logs/$id.log
+printf '$ RAYON_NUM_THREADS={threads} %s\n' "$*" >>"$log"
+# Slurm's pre-timeout SIGUSR1 goes to this shell only: pass it on. A SIGTERM reaches battle
+# directly; this shell waits for it to write its checkpoint.
+timed_out=0
+trap 'timed_out=1; kill -USR1 "$pid" 2>/dev/null' USR1
+trap ':' TERM
+RAYON_NUM_THREADS={threads} "$@" >>"$log" 2>&1 &
+pid=$!
+while :; do
+    wait "$pid"
+    status=$?
+    kill -0 "$pid" 2>/dev/null || break
+done
+if [[ $status -eq 75 && $timed_out -eq 1 ]]; then
+    echo "$id: checkpointed before the time limit: requeueing"
+    scontrol requeue "${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}}"
+    exit 0
+fi
+echo "$id: battle exited with status $status"
+exit "$status"
+"#,
+        manifest = quote(&dir.join("manifest.tsv").display().to_string()),
+        battle = quote(&sub.battle.display().to_string()),
+        logs = quote(&sub.out.join("logs").display().to_string()),
+        offset = chunk.offset,
+        threads = sub.threads,
+    ));
+    s
+}
+
+/// One submitted array, a line of `jobs.jsonl`.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct JobRecord {
+    /// Slurm's job id of the array.
+    pub job_id: String,
+    /// The script submitted.
+    pub script: String,
+    /// Task id `t` ran manifest line `offset + t`.
+    pub offset: usize,
+    /// The experiment ids of the array's tasks, by manifest index.
+    pub ids: Vec<(usize, String)>,
+    /// Seconds since the Unix epoch.
+    pub submitted: u64,
+}
+
+/// Writes the manifest and the scripts, prepares the run dirs and submits (see the module docs).
+pub fn submit(sub: &Submission<'_>, args: &SlurmArgs) -> Result<()> {
+    let dir = slurm_dir(&sub.out);
+    let lines = manifest(sub);
+    let states: Vec<RunState> = lines
+        .iter()
+        .map(|l| run_state(&l.run_dir, &l.args))
+        .collect();
+    let todo: Vec<&ManifestLine> = lines
+        .iter()
+        .zip(&states)
+        .filter(|(_, s)| **s != RunState::Finished)
+        .map(|(l, _)| l)
+        .collect();
+    let count = |k: RunState| states.iter().filter(|s| **s == k).count();
+    eprintln!(
+        "reproduce: {} experiments selected: {} finished, {} to resume, {} to start, {} to replace \
+         (another command)",
+        lines.len(),
+        count(RunState::Finished),
+        count(RunState::Interrupted),
+        count(RunState::Fresh),
+        count(RunState::Stale),
+    );
+    runner::write_atomic(
+        &dir.join("manifest.tsv"),
+        manifest_tsv(&lines, &sub.battle).as_bytes(),
+    )?;
+    if todo.is_empty() {
+        eprintln!("reproduce: nothing to submit; `--report-only` writes the report");
+        return Ok(());
+    }
+    let max = max_array_size().unwrap_or(DEFAULT_MAX_ARRAY_SIZE);
+    let indices: Vec<usize> = todo.iter().map(|l| l.index).collect();
+    let chunks = split_arrays(&indices, max);
+    let mut scripts = Vec::new();
+    for (k, chunk) in chunks.iter().enumerate() {
+        let path = dir.join(script_name(k));
+        runner::write_atomic(&path, sbatch_script(sub, args, chunk).as_bytes())?;
+        scripts.push(path);
+    }
+    if args.dry_run {
+        for (path, chunk) in scripts.iter().zip(&chunks) {
+            println!("# {} ({} tasks)", path.display(), chunk.indices.len());
+            print!("{}", std::fs::read_to_string(path)?);
+        }
+        println!("# manifest: {}", dir.join("manifest.tsv").display());
+        println!(
+            "# dry run: nothing submitted; without --dry-run: sbatch --parsable {}",
+            scripts[0].display()
+        );
+        return Ok(());
+    }
+    for (l, s) in lines.iter().zip(&states) {
+        if *s != RunState::Finished {
+            prepare_run_dir(l, *s)?;
+        }
+    }
+    std::fs::create_dir_all(dir.join("logs"))
+        .with_context(|| format!("creating `{}`", dir.join("logs").display()))?;
+    let mut previous: Option<String> = None;
+    for (path, chunk) in scripts.iter().zip(&chunks) {
+        let mut cmd = Command::new("sbatch");
+        cmd.arg("--parsable");
+        if let Some(p) = &previous {
+            cmd.arg(format!("--dependency=afterany:{p}"));
+        }
+        let out = cmd
+            .arg(path)
+            .output()
+            .context("running `sbatch` (is Slurm installed here?)")?;
+        if !out.status.success() {
+            bail!(
+                "`sbatch {}` failed: {}",
+                path.display(),
+                String::from_utf8_lossy(&out.stderr).trim()
+            );
+        }
+        let stdout = String::from_utf8_lossy(&out.stdout);
+        let job_id = stdout.trim().split(';').next().unwrap_or("").to_owned();
+        if job_id.is_empty() || !job_id.chars().all(|c| c.is_ascii_digit()) {
+            bail!(
+                "`sbatch --parsable` printed `{}`, not a job id",
+                stdout.trim()
+            );
+        }
+        let record = JobRecord {
+            job_id: job_id.clone(),
+            script: path.display().to_string(),
+            offset: chunk.offset,
+            ids: chunk
+                .indices
+                .iter()
+                .map(|&i| (i, lines[i].id.clone()))
+                .collect(),
+            submitted: std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0, |d| d.as_secs()),
+        };
+        append_job(&dir, &record)?;
+        println!(
+            "reproduce: submitted job array {job_id} ({} tasks, {})",
+            chunk.indices.len(),
+            path.display()
+        );
+        previous = Some(job_id);
+    }
+    println!(
+        "reproduce: follow it with `cargo xtask reproduce --profile {0} --status{1}`; when it is \
+         done, `cargo xtask reproduce --profile {0} --report-only{1}` writes the report",
+        sub.profile.name,
+        out_flag(sub)
+    );
+    Ok(())
+}
+
+/// ` --out DIR --victims DIR` where not the defaults (`--status` and `--report-only` need them).
+fn out_flag(sub: &Submission<'_>) -> String {
+    let mut s = String::new();
+    if sub.out != sub.root.join("results").join(sub.profile.name) {
+        s.push_str(&format!(" --out {}", quote(&sub.out.display().to_string())));
+    }
+    if sub.victims != sub.root.join("assets").join("victims") {
+        s.push_str(&format!(
+            " --victims {}",
+            quote(&sub.victims.display().to_string())
+        ));
+    }
+    s
+}
+
+/// Makes `line`'s run dir ready for its task: the experiment file written, and a run of another
+/// command (`Stale`) made to look unstarted (its summary, config and checkpoint removed), as a
+/// local run with `--force` would replace it.
+fn prepare_run_dir(line: &ManifestLine, state: RunState) -> Result<()> {
+    std::fs::create_dir_all(&line.run_dir)
+        .with_context(|| format!("creating `{}`", line.run_dir.display()))?;
+    if state == RunState::Stale {
+        for name in [
+            battle::SUMMARY_FILE,
+            battle::CONFIG_FILE,
+            battle::step_loop::CHECKPOINT_FILE,
+        ] {
+            let path = line.run_dir.join(name);
+            if path.exists() {
+                std::fs::remove_file(&path)
+                    .with_context(|| format!("removing the stale `{}`", path.display()))?;
+            }
+        }
+    }
+    runner::write_experiment_file(&line.run_dir, &line.id, &line.args)
+}
+
+fn append_job(dir: &Path, record: &JobRecord) -> Result<()> {
+    use std::io::Write;
+    let path = dir.join("jobs.jsonl");
+    let mut f = std::fs::OpenOptions::new()
+        .create(true)
+        .append(true)
+        .open(&path)
+        .with_context(|| format!("opening `{}`", path.display()))?;
+    writeln!(f, "{}", serde_json::to_string(record)?)
+        .with_context(|| format!("appending to `{}`", path.display()))
+}
+
+/// The submitted arrays (`jobs.jsonl`), oldest first; none if there is no file.
+pub fn read_jobs(out: &Path) -> Result<Vec<JobRecord>> {
+    let path = slurm_dir(out).join("jobs.jsonl");
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        return Ok(Vec::new());
+    };
+    text.lines()
+        .filter(|l| !l.trim().is_empty())
+        .map(|l| {
+            serde_json::from_str(l)
+                .with_context(|| format!("parsing a line of `{}`", path.display()))
+        })
+        .collect()
+}
+
+/// The last step an experiment's run dir records (its last telemetry or metrics row).
+fn last_step(run_dir: &Path) -> Option<u64> {
+    ["scalars.jsonl", "metrics.jsonl"]
+        .iter()
+        .filter_map(|f| {
+            let text = std::fs::read_to_string(run_dir.join(f)).ok()?;
+            let last = text.lines().rev().find(|l| !l.trim().is_empty())?;
+            serde_json::from_str::<serde_json::Value>(last).ok()?["step"].as_u64()
+        })
+        .max()
+}
+
+/// Slurm's view of the submitted tasks: experiment id → `STATE (elapsed)`, from `squeue` (pending
+/// and running tasks) and, where accounting is configured, `sacct` (finished ones too).
+fn slurm_states(jobs: &[JobRecord]) -> (Vec<(String, String)>, Option<String>) {
+    let mut states: Vec<(String, String)> = Vec::new();
+    let ids = jobs
+        .iter()
+        .map(|j| j.job_id.clone())
+        .collect::<Vec<_>>()
+        .join(",");
+    let find = |job: &str, task: usize| -> Option<String> {
+        let j = jobs.iter().find(|j| j.job_id == job)?;
+        j.ids
+            .iter()
+            .find(|(i, _)| *i == j.offset + task)
+            .map(|(_, id)| id.clone())
+    };
+    // `JOB_TASK STATE ELAPSED` lines.
+    let mut parse = |text: &str, sep: char| {
+        for line in text.lines() {
+            let f: Vec<&str> = line.split(sep).map(str::trim).collect();
+            if f.len() < 3 {
+                continue;
+            }
+            let Some((job, task)) = f[0].split_once('_') else {
+                continue;
+            };
+            let Ok(task) = task.parse::<usize>() else {
+                continue;
+            };
+            if let Some(id) = find(job, task) {
+                let state = format!("{} ({})", f[1], f[2]);
+                match states.iter_mut().find(|(i, _)| *i == id) {
+                    Some(s) => s.1 = state,
+                    None => states.push((id, state)),
+                }
+            }
+        }
+    };
+    let mut note = None;
+    let sacct = Command::new("sacct")
+        .args(["-n", "-P", "-X", "-j", &ids, "-o", "JobID,State,Elapsed"])
+        .output();
+    match sacct {
+        Ok(o) if o.status.success() => parse(&String::from_utf8_lossy(&o.stdout), '|'),
+        _ => {
+            note = Some(
+                "sacct unavailable (no accounting): finished tasks are read from their run dirs"
+                    .into(),
+            )
+        }
+    }
+    // squeue last: the live state of pending and running tasks wins.
+    match Command::new("squeue")
+        .args(["-h", "-r", "-j", &ids, "-o", "%i|%T|%M"])
+        .output()
+    {
+        Ok(o) if o.status.success() => parse(&String::from_utf8_lossy(&o.stdout), '|'),
+        Ok(o) => {
+            note = Some(format!(
+                "squeue: {}",
+                String::from_utf8_lossy(&o.stderr).trim()
+            ))
+        }
+        Err(e) => note = Some(format!("squeue: {e}")),
+    }
+    (states, note)
+}
+
+/// `--status`: one line per selected experiment (its run dir's state and last step, and Slurm's
+/// state of its task where it was submitted), then the totals.
+pub fn status(
+    profile: &Profile,
+    experiments: &[Experiment],
+    out: &Path,
+    victims: &Path,
+) -> Result<()> {
+    let jobs = read_jobs(out)?;
+    let (slurm, note) = if jobs.is_empty() {
+        (Vec::new(), None)
+    } else {
+        slurm_states(&jobs)
+    };
+    let width = experiments.iter().map(|e| e.id.len()).max().unwrap_or(2);
+    println!("{:width$}  {:<24}  slurm", "experiment", "run dir");
+    let mut totals = [0usize; 4];
+    for e in experiments {
+        let run_dir = out.join("runs").join(&e.id);
+        let state = run_state(&run_dir, &attack_args(e, profile, victims, &run_dir));
+        let step = last_step(&run_dir);
+        let shown = match state {
+            RunState::Finished => "finished".to_owned(),
+            RunState::Interrupted => match step {
+                Some(s) => format!(
+                    "step {s}/{} ({:.0} %)",
+                    e.steps,
+                    100.0 * s as f64 / e.steps as f64
+                ),
+                None => "started".to_owned(),
+            },
+            RunState::Fresh => "not started".to_owned(),
+            RunState::Stale => "another command's run".to_owned(),
+        };
+        totals[state as usize] += 1;
+        let task = slurm
+            .iter()
+            .find(|(id, _)| *id == e.id)
+            .map_or("-", |(_, s)| s.as_str());
+        println!("{:width$}  {shown:<24}  {task}", e.id);
+    }
+    println!(
+        "{} finished, {} started, {} not started, {} of another command; {} array(s) submitted",
+        totals[RunState::Finished as usize],
+        totals[RunState::Interrupted as usize],
+        totals[RunState::Fresh as usize],
+        totals[RunState::Stale as usize],
+        jobs.len()
+    );
+    if let Some(n) = note {
+        println!("({n})");
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn array_specs_compress_runs_of_indices() {
+        assert_eq!(array_spec(&[0, 1, 2, 3, 5, 7, 8, 9]), "0-3,5,7-9");
+        assert_eq!(array_spec(&[4]), "4");
+        assert_eq!(array_spec(&[]), "");
+    }
+
+    #[test]
+    fn arrays_are_split_below_max_array_size() {
+        let indices: Vec<usize> = (0..10).filter(|i| *i != 4).collect();
+        let chunks = split_arrays(&indices, 4);
+        assert_eq!(chunks.len(), 3);
+        assert_eq!(chunks[0].task_ids(), vec![0, 1, 2, 3]);
+        assert_eq!((chunks[1].offset, chunks[1].task_ids()), (4, vec![1, 2, 3]));
+        assert_eq!((chunks[2].offset, chunks[2].task_ids()), (8, vec![0, 1]));
+        assert!(chunks.iter().all(|c| c.task_ids().iter().all(|t| *t < 4)));
+        assert_eq!(split_arrays(&indices, 1001).len(), 1);
+    }
+
+    #[test]
+    fn time_limits_are_checked() {
+        for ok in ["24:00:00", "1-12:00:00", "100:30:00", "0:05:00"] {
+            assert!(parse_time(ok).is_ok(), "{ok}");
+        }
+        for bad in ["24:00", "1:60:00", "x-1:00:00", "1:00:0", "", "-1:00:00"] {
+            assert!(parse_time(bad).is_err(), "{bad}");
+        }
+    }
+}

@@ -1,0 +1,301 @@
+//! `cargo xtask reproduce --slurm` against a real Slurm (CI starts a single-node one with
+//! `.ci/slurm.sh`, `MaxArraySize=4`, so the smoke profile's six runs go out as two arrays): the
+//! profile run as job arrays reports the numbers of the same profile run locally with the same
+//! thread count, and a task requeued (`scontrol requeue`) after its first checkpoint resumes
+//! from its checkpoint and ends identical.
+//!
+//! Without a Slurm (`sinfo` fails) the tests say so and pass, unless `BATTLE_REQUIRE_SLURM=1`
+//! (set by `.ci/run`), where they fail.
+
+mod common;
+
+use common::{battle_bin, read_json, xtask_ok};
+use std::path::{Path, PathBuf};
+use std::process::Command;
+use std::sync::Mutex;
+use std::time::{Duration, Instant};
+
+/// One test at a time: both share the node's two CPUs.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+/// The longest an array may take here (the smoke profile's tasks take about 20 s each).
+const LIMIT: Duration = Duration::from_secs(20 * 60);
+
+fn slurm_available() -> bool {
+    let ok = Command::new("sinfo")
+        .arg("-h")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ok {
+        let msg = "no Slurm here (`sinfo` fails); start one with `source .ci/slurm.sh up DIR`";
+        assert!(
+            std::env::var("BATTLE_REQUIRE_SLURM").as_deref() != Ok("1"),
+            "{msg} (BATTLE_REQUIRE_SLURM=1: the Slurm tests must run)"
+        );
+        eprintln!("skipped: {msg}");
+    }
+    ok
+}
+
+fn run(cmd: &mut Command) -> String {
+    let o = cmd.output().expect("running a Slurm command");
+    assert!(
+        o.status.success(),
+        "{cmd:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// The common arguments of a `reproduce` invocation of the smoke profile into `out`.
+fn reproduce<'a>(out: &'a str, victims: &'a str, battle: &'a str) -> Vec<&'a str> {
+    vec![
+        "reproduce",
+        "--profile",
+        "smoke",
+        "--out",
+        out,
+        "--victims",
+        victims,
+        "--battle-bin",
+        battle,
+        "--threads",
+        "1",
+    ]
+}
+
+/// The job ids `out`'s submissions recorded.
+fn job_ids(out: &Path) -> Vec<String> {
+    let text = std::fs::read_to_string(out.join("slurm/jobs.jsonl")).expect("jobs.jsonl");
+    text.lines()
+        .map(|l| {
+            serde_json::from_str::<serde_json::Value>(l).unwrap()["job_id"]
+                .as_str()
+                .unwrap()
+                .to_owned()
+        })
+        .collect()
+}
+
+/// Waits until no task of `out`'s arrays is pending or running.
+fn wait_for_arrays(out: &Path) {
+    let ids = job_ids(out).join(",");
+    let t0 = Instant::now();
+    loop {
+        let queued = run(Command::new("squeue").args(["-h", "-r", "-j", &ids, "-o", "%i %T"]));
+        if queued.trim().is_empty() {
+            return;
+        }
+        assert!(
+            t0.elapsed() < LIMIT,
+            "arrays {ids} still queued after {LIMIT:?}:\n{queued}"
+        );
+        std::thread::sleep(Duration::from_millis(500));
+    }
+}
+
+/// The cluster's `MaxArraySize`.
+fn max_array_size() -> usize {
+    run(Command::new("scontrol").args(["show", "config"]))
+        .lines()
+        .find_map(|l| {
+            let (k, v) = l.split_once('=')?;
+            (k.trim() == "MaxArraySize").then(|| v.trim().parse().ok())?
+        })
+        .expect("MaxArraySize in `scontrol show config`")
+}
+
+/// The two reports agree on every number: the tables, and each run's evaluations, labels and
+/// metrics rows (byte for byte).
+fn assert_same_numbers(local: &Path, slurm: &Path) {
+    let (a, b) = (
+        read_json(&local.join("summary.json")),
+        read_json(&slurm.join("summary.json")),
+    );
+    assert_eq!(a["tables"], b["tables"], "the report tables differ");
+    let ids: Vec<&str> = a["experiments"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|e| e["outcome"] != "not_run")
+        .map(|e| e["id"].as_str().unwrap())
+        .collect();
+    assert!(!ids.is_empty());
+    for id in ids {
+        let (ra, rb) = (local.join("runs").join(id), slurm.join("runs").join(id));
+        let (sa, sb) = (
+            read_json(&ra.join("summary.json")),
+            read_json(&rb.join("summary.json")),
+        );
+        for key in ["eval", "intention_eval", "labels_used", "steps"] {
+            assert_eq!(sa[key], sb[key], "{id}: `{key}` differs");
+        }
+        let read = |dir: &Path, file: &str| std::fs::read_to_string(dir.join(file)).unwrap();
+        assert_eq!(
+            read(&ra, "metrics.jsonl"),
+            read(&rb, "metrics.jsonl"),
+            "{id}: metrics.jsonl differs"
+        );
+        // The telemetry rows, but for when they were written and how fast it went.
+        let rows = |dir: &Path| -> Vec<serde_json::Value> {
+            read(dir, "scalars.jsonl")
+                .lines()
+                .map(|l| {
+                    let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+                    let row = v.as_object_mut().unwrap();
+                    row.remove("unix_s");
+                    row.remove("steps_per_s");
+                    v
+                })
+                .collect()
+        };
+        assert_eq!(rows(&ra), rows(&rb), "{id}: scalars.jsonl differs");
+    }
+}
+
+struct Dirs {
+    _tmp: tempfile::TempDir,
+    root: PathBuf,
+    battle: String,
+}
+
+impl Dirs {
+    fn new() -> Self {
+        let tmp = tempfile::tempdir().unwrap();
+        Dirs {
+            root: tmp.path().to_path_buf(),
+            _tmp: tmp,
+            battle: battle_bin().to_str().unwrap().to_owned(),
+        }
+    }
+
+    fn path(&self, name: &str) -> String {
+        self.root.join(name).to_str().unwrap().to_owned()
+    }
+}
+
+#[test]
+fn the_smoke_profile_as_slurm_arrays_reports_the_numbers_of_a_local_run() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    if !slurm_available() {
+        return;
+    }
+    let d = Dirs::new();
+    let (local, slurm, victims) = (d.path("local"), d.path("slurm"), d.path("victims"));
+    let mut args = reproduce(&local, &victims, &d.battle);
+    args.extend(["--jobs", "2", "--train-missing-victims", "600"]);
+    xtask_ok(&args);
+
+    let mut args = reproduce(&slurm, &victims, &d.battle);
+    args.extend(["--slurm", "--max-parallel", "2", "--time", "00:30:00"]);
+    let mut dry = args.clone();
+    dry.push("--dry-run");
+    let o = xtask_ok(&dry);
+    let printed = String::from_utf8_lossy(&o.stdout);
+    assert!(printed.contains("#SBATCH --array=") && printed.contains("nothing submitted"));
+    assert!(!Path::new(&slurm).join("slurm/jobs.jsonl").exists());
+    assert!(
+        !Path::new(&slurm).join("runs").exists(),
+        "a dry run touches no run dir"
+    );
+
+    let o = xtask_ok(&args);
+    let arrays = 6usize.div_ceil(max_array_size());
+    assert_eq!(
+        job_ids(Path::new(&slurm)).len(),
+        arrays,
+        "{}",
+        String::from_utf8_lossy(&o.stdout)
+    );
+    wait_for_arrays(Path::new(&slurm));
+
+    let mut status = reproduce(&slurm, &victims, &d.battle);
+    status.push("--status");
+    let o = xtask_ok(&status);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("6 finished, 0 started, 0 not started"),
+        "{text}"
+    );
+    // Submitting again finds nothing to do.
+    let o = xtask_ok(&args);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nothing to submit"));
+    assert_eq!(job_ids(Path::new(&slurm)).len(), arrays);
+
+    let mut report = reproduce(&slurm, &victims, &d.battle);
+    report.push("--report-only");
+    xtask_ok(&report);
+    assert_same_numbers(Path::new(&local), Path::new(&slurm));
+}
+
+#[test]
+fn a_task_requeued_after_its_first_checkpoint_resumes_and_ends_identical() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    if !slurm_available() {
+        return;
+    }
+    let d = Dirs::new();
+    let (local, slurm, victims) = (d.path("local"), d.path("slurm"), d.path("victims"));
+    let only = "drawer-open.manipulation.battle";
+    let mut args = reproduce(&local, &victims, &d.battle);
+    args.extend(["--only", only, "--train-missing-victims", "600"]);
+    xtask_ok(&args);
+
+    let mut args = reproduce(&slurm, &victims, &d.battle);
+    args.extend(["--only", only, "--slurm", "--time", "00:30:00"]);
+    xtask_ok(&args);
+    let job = &job_ids(Path::new(&slurm))[0];
+    let task = format!("{job}_0");
+    let run_dir = std::fs::read_dir(Path::new(&slurm).join("runs"))
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap()
+        .path();
+    // The first checkpoint (smoke: every 1000 of 2000 steps), while the task still runs.
+    let t0 = Instant::now();
+    while !run_dir.join("checkpoint.safetensors").is_file() {
+        assert!(
+            !run_dir.join("summary.json").exists(),
+            "the run finished before its checkpoint was seen"
+        );
+        assert!(t0.elapsed() < LIMIT, "no checkpoint after {LIMIT:?}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    run(Command::new("scontrol").args(["requeue", &task]));
+    // A requeued job waits two minutes before it may start again: let it start now.
+    let t1 = Instant::now();
+    loop {
+        let state = run(Command::new("squeue").args(["-h", "-j", &task, "-o", "%T"]));
+        if state.trim() == "PENDING"
+            && Command::new("scontrol")
+                .args(["update", &format!("JobId={task}"), "StartTime=now"])
+                .status()
+                .is_ok_and(|s| s.success())
+        {
+            break;
+        }
+        assert!(
+            t1.elapsed() < LIMIT,
+            "{task} not pending again: `{}`",
+            state.trim()
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    wait_for_arrays(Path::new(&slurm));
+
+    let id = run_dir.file_name().unwrap().to_str().unwrap();
+    let log =
+        std::fs::read_to_string(Path::new(&slurm).join("logs").join(format!("{id}.log"))).unwrap();
+    assert!(log.contains("stopped by SIGTERM at step"), "{log}");
+    assert!(log.contains("resuming from step"), "{log}");
+    assert!(log.contains("attack --resume"), "{log}");
+    let out =
+        std::fs::read_to_string(Path::new(&slurm).join(format!("slurm/logs/{task}.out"))).unwrap();
+    assert!(out.contains("(restart 1)"), "{out}");
+
+    let mut report = reproduce(&slurm, &victims, &d.battle);
+    report.extend(["--only", only, "--report-only"]);
+    xtask_ok(&report);
+    assert_same_numbers(Path::new(&local), Path::new(&slurm));
+}
