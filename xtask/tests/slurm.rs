@@ -1,8 +1,8 @@
 //! `cargo xtask reproduce --slurm` against a real Slurm (CI starts a single-node one with
 //! `.ci/slurm.sh`, `MaxArraySize=4`, so the smoke profile's six runs go out as two arrays): the
 //! profile run as job arrays reports the numbers of the same profile run locally with the same
-//! thread count, and a task requeued (`scontrol requeue`) after its first checkpoint resumes
-//! from its checkpoint and ends identical.
+//! thread count, and a task interrupted after its first checkpoint — requeued (`scontrol
+//! requeue`), or sent the pre-timeout SIGUSR1 — resumes from its checkpoint and ends identical.
 //!
 //! Without a Slurm (`sinfo` fails) the tests say so and pass, unless `BATTLE_REQUIRE_SLURM=1`
 //! (set by `.ci/run`), where they fail.
@@ -228,8 +228,19 @@ fn the_smoke_profile_as_slurm_arrays_reports_the_numbers_of_a_local_run() {
     assert_same_numbers(Path::new(&local), Path::new(&slurm));
 }
 
-#[test]
-fn a_task_requeued_after_its_first_checkpoint_resumes_and_ends_identical() {
+/// How a running task is interrupted after its first checkpoint.
+#[derive(Clone, Copy, Debug)]
+enum Interrupt {
+    /// `scontrol requeue`: Slurm's SIGTERM reaches `battle`, and Slurm requeues the task.
+    Requeue,
+    /// SIGUSR1 to the batch shell only (`scancel --batch`), as Slurm's pre-timeout `--signal=B:`
+    /// sends it: the shell passes it on and the task requeues itself.
+    TimeLimitSignal,
+}
+
+/// One experiment as a one-task array, interrupted after its first checkpoint, started again
+/// and compared with the same experiment run locally.
+fn interrupted_task_resumes_and_ends_identical(how: Interrupt) {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
     if !slurm_available() {
         return;
@@ -262,7 +273,12 @@ fn a_task_requeued_after_its_first_checkpoint_resumes_and_ends_identical() {
         assert!(t0.elapsed() < LIMIT, "no checkpoint after {LIMIT:?}");
         std::thread::sleep(Duration::from_millis(20));
     }
-    run(Command::new("scontrol").args(["requeue", &task]));
+    match how {
+        Interrupt::Requeue => run(Command::new("scontrol").args(["requeue", &task])),
+        Interrupt::TimeLimitSignal => {
+            run(Command::new("scancel").args(["--batch", "--signal=USR1", &task]))
+        }
+    };
     // A requeued job waits two minutes before it may start again: let it start now.
     let t1 = Instant::now();
     loop {
@@ -287,15 +303,38 @@ fn a_task_requeued_after_its_first_checkpoint_resumes_and_ends_identical() {
     let id = run_dir.file_name().unwrap().to_str().unwrap();
     let log =
         std::fs::read_to_string(Path::new(&slurm).join("logs").join(format!("{id}.log"))).unwrap();
-    assert!(log.contains("stopped by SIGTERM at step"), "{log}");
-    assert!(log.contains("resuming from step"), "{log}");
-    assert!(log.contains("attack --resume"), "{log}");
+    let signal = match how {
+        Interrupt::Requeue => "SIGTERM",
+        Interrupt::TimeLimitSignal => "SIGUSR1",
+    };
+    assert!(
+        log.contains(&format!("stopped by {signal} at step")),
+        "{how:?}: {log}"
+    );
+    assert!(log.contains("resuming from step"), "{how:?}: {log}");
+    assert!(log.contains("attack --resume"), "{how:?}: {log}");
     let out =
         std::fs::read_to_string(Path::new(&slurm).join(format!("slurm/logs/{task}.out"))).unwrap();
-    assert!(out.contains("(restart 1)"), "{out}");
+    assert!(out.contains("(restart 1)"), "{how:?}: {out}");
+    if let Interrupt::TimeLimitSignal = how {
+        assert!(
+            out.contains("checkpointed before the time limit: requeueing"),
+            "{out}"
+        );
+    }
 
     let mut report = reproduce(&slurm, &victims, &d.battle);
     report.extend(["--only", only, "--report-only"]);
     xtask_ok(&report);
     assert_same_numbers(Path::new(&local), Path::new(&slurm));
+}
+
+#[test]
+fn a_task_requeued_after_its_first_checkpoint_resumes_and_ends_identical() {
+    interrupted_task_resumes_and_ends_identical(Interrupt::Requeue);
+}
+
+#[test]
+fn a_task_signalled_before_its_time_limit_requeues_itself_and_ends_identical() {
+    interrupted_task_resumes_and_ends_identical(Interrupt::TimeLimitSignal);
 }
