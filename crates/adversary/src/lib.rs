@@ -38,6 +38,7 @@ mod error;
 mod inner_loss;
 mod interface;
 mod outer_loss;
+mod perturbed_env;
 mod random;
 mod weighting;
 
@@ -53,6 +54,7 @@ pub use error::AdversaryError;
 pub use inner_loss::{InnerConfig, KlForm, PerturbationForm, inner_kl, inner_loss, kl_per_sample};
 pub use interface::{Attack, AttackLosses, AttackStep, UpdateContext};
 pub use outer_loss::outer_loss;
+pub use perturbed_env::Perturbed;
 pub use random::RandomAttack;
 pub use rl_core::{ActScratch, GaussianActor};
 pub use weighting::{WEIGHTING_HIDDEN, WEIGHTING_LR, WeightingNet};
