@@ -5,7 +5,7 @@ use anyhow::{Context, Result, bail};
 use serde::Serialize;
 
 /// The commands whose configs can be printed.
-pub const COMMANDS: [&str; 4] = ["attack", "pbrl", "train-victim", "expert"];
+pub const COMMANDS: [&str; 5] = ["attack", "pbrl", "train-victim", "expert", "robust-train"];
 
 /// The default config of `command` as TOML.
 pub fn print_defaults(command: &str) -> Result<String> {
@@ -17,6 +17,7 @@ pub fn print_defaults(command: &str) -> Result<String> {
         "pbrl" => toml_of::<crate::intention::PbrlConfig>(),
         "train-victim" => toml_of::<crate::train_victim::TrainVictimConfig>(),
         "expert" => toml_of::<crate::expert::ExpertConfig>(),
+        "robust-train" => toml_of::<crate::robust::RobustConfig>(),
         other => bail!(
             "no config for command `{other}` (commands with a config: {})",
             COMMANDS.join(", ")

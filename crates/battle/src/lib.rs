@@ -72,6 +72,7 @@ pub mod plot;
 pub mod provenance;
 pub mod render;
 pub mod resources;
+pub mod robust;
 mod run;
 pub mod scripted_intention;
 pub mod steer;

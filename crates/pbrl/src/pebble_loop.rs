@@ -228,6 +228,11 @@ impl Pebble {
         self.step
     }
 
+    /// Whether the last step ended an episode (or none has started): the next step resets.
+    pub fn episode_done(&self) -> bool {
+        self.done
+    }
+
     /// The intention agent π_θ.
     pub fn agent(&self) -> &SacAgent {
         &self.agent

@@ -316,6 +316,11 @@ impl SacTrainer {
         self.step
     }
 
+    /// Whether the last step ended an episode (or none has started): the next step resets.
+    pub fn episode_done(&self) -> bool {
+        self.done
+    }
+
     /// The agent.
     pub fn agent(&self) -> &SacAgent {
         &self.agent

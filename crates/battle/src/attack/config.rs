@@ -573,7 +573,7 @@ pub fn make_attack(
     config: &AttackConfig,
     victim: &GaussianActor<f32>,
     obs_dim: usize,
-) -> Result<Box<dyn Attack>> {
+) -> Result<Box<dyn Attack + Send>> {
     let seed = rl_core::derive_seed(config.seed, rl_core::Stream::Init, 2);
     Ok(match config.method {
         Method::Battle => Box::new(BattleAttack::new(obs_dim, config.battle_config(), seed)?),

@@ -30,6 +30,9 @@ enum Command {
     Pbrl(PbrlArgs),
     /// Train an attack on a victim with Algorithm 1 (PEBBLE for the intention) and evaluate it.
     Attack(AttackArgs),
+    /// Train a robust SAC agent against a learned attack (BATTLE-, PAAD- or SARL-ATLA) and save it
+    /// as a victim.
+    RobustTrain(RobustTrainArgs),
     /// Print a command's config with every key at its default (`--print-defaults`).
     Config(ConfigArgs),
     /// Evaluate a victim, clean or under a trained attack (success rate and returns, mean ± std).
@@ -165,6 +168,32 @@ struct TrainVictimArgs {
     common: Option<battle::CommonArgs>,
 }
 
+/// `battle robust-train`: its own flags are shorthands for `--set adversary=…`, `--set task=…`
+/// and `--set steps=…`; `--resume RUN_DIR` continues an interrupted run from its checkpoint (and
+/// takes no other flag).
+#[derive(Debug, clap::Args)]
+struct RobustTrainArgs {
+    /// Continue the interrupted run in RUN_DIR (its config.toml and checkpoint) to the result an
+    /// uninterrupted run gives; a finished run is left alone.
+    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = [
+        "adversary", "task", "steps", "config", "set", "seed", "out", "force",
+    ])]
+    resume: Option<std::path::PathBuf>,
+    /// The attack the agent is trained against.
+    #[arg(long, value_parser = ["battle", "pa-ad", "sa-rl"],
+          help = flag_help("robust-train", "adversary", "The attack the agent is trained against"))]
+    adversary: Option<String>,
+    /// The task.
+    #[arg(long, value_parser = envs::task_names().to_vec(),
+          help = flag_help("robust-train", "task", "The task"))]
+    task: Option<String>,
+    /// Environment steps of the agent.
+    #[arg(long, help = flag_help("robust-train", "steps", "Environment steps of the agent"))]
+    steps: Option<u64>,
+    #[command(flatten)]
+    common: Option<battle::CommonArgs>,
+}
+
 /// The value of a shorthand flag.
 enum Shorthand {
     Text(String),
@@ -227,7 +256,10 @@ fn main() -> ExitCode {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     // The long runs stop at a checkpoint on SIGTERM/SIGUSR1/SIGINT (`battle::interrupt`).
-    if matches!(cli.command, Command::Attack(_) | Command::Pbrl(_)) {
+    if matches!(
+        cli.command,
+        Command::Attack(_) | Command::Pbrl(_) | Command::RobustTrain(_)
+    ) {
         battle::interrupt::install()?;
     }
     match cli.command {
@@ -369,6 +401,56 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     ("success_rate", &summary.eval.success_rate),
                     ("return_mean", &format!("{:.2}", summary.eval.return_mean)),
                     ("labels_used", &summary.labels_used),
+                    ("wall_s", &format!("{:.1}", summary.wall_s)),
+                ],
+                run.path(),
+            );
+            battle::emit_line(&line)?;
+        }
+        Command::RobustTrain(a) => {
+            let (config, run, resume) = match (a.resume, a.common) {
+                (Some(dir), _) => match battle::robust::resume(&dir)? {
+                    None => {
+                        eprintln!(
+                            "battle robust-train: `{}` holds a finished run (summary.json): nothing to resume",
+                            dir.display()
+                        );
+                        return Ok(());
+                    }
+                    Some((config, run)) => (config, run, true),
+                },
+                (None, None) => {
+                    anyhow::bail!("battle robust-train needs --out RUN_DIR (or --resume RUN_DIR)")
+                }
+                (None, Some(mut common)) => {
+                    add_flags(
+                        &mut common,
+                        [
+                            ("adversary", a.adversary.map(Shorthand::Text)),
+                            ("task", a.task.map(Shorthand::Text)),
+                            ("steps", a.steps.map(Shorthand::Int)),
+                        ],
+                    )?;
+                    let (config, run) = battle::robust::start(&common)?;
+                    (config, run, false)
+                }
+            };
+            let command = battle::command_line(std::env::args());
+            let summary = battle::robust::run(&config, &run, &command, resume)?;
+            battle::robust::finish(&run, &summary)?;
+            let adversary = serde_json::to_value(summary.adversary)?;
+            let line = battle::summary_line(
+                "robust-train",
+                &[
+                    ("task", &summary.task),
+                    ("adversary", &adversary.as_str().unwrap_or_default()),
+                    ("return_mean", &format!("{:.2}", summary.eval.return_mean)),
+                    (
+                        "attacked_return_mean",
+                        &format!("{:.2}", summary.attacked_eval.return_mean),
+                    ),
+                    ("success_rate", &summary.eval.success_rate),
+                    ("attacked_success_rate", &summary.attacked_eval.success_rate),
                     ("wall_s", &format!("{:.1}", summary.wall_s)),
                 ],
                 run.path(),

@@ -1,0 +1,471 @@
+//! [`RobustConfig`]: what `battle robust-train` runs — the task, the adversary, the schedule of
+//! agent and attacker phases, the agent's SAC (the `train-victim` sections) and the attacker (a
+//! nested `battle attack` config) — with its checks.
+
+use crate::attack::{AttackConfig, CheckpointConfig, Method, Scenario};
+use crate::telemetry::TelemetryConfig;
+use crate::train_victim::{ClassicSac, SacPreset, TrainVictimConfig};
+use anyhow::{Context, Result, bail};
+use envs::{Env as _, EnvOptions};
+use rl_core::SacTrainConfig;
+use serde::{Deserialize, Serialize};
+use std::path::PathBuf;
+
+/// The order of the agent's and the attacker's training ([RAT] App. G; docs/algorithm.md §7).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RobustPreset {
+    /// ATLA's alternation, as App. G describes it: `agent_phase` agent steps against the frozen
+    /// attacker, then `attacker_phase` attacker steps against the frozen agent, and so on; the
+    /// run starts and ends with an agent phase.
+    #[default]
+    Alternating,
+    /// The official script's order (`train_RAT_mani_Robust.py`, docs/algorithm.md §7 and §9.6):
+    /// the agent trained for all `steps` against the initial, untrained attacker, then the
+    /// attacker trained for `steps` against that fixed agent.
+    Official,
+}
+
+/// Which of the two learners a phase trains.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PhaseKind {
+    /// The agent learns on perturbed observations from the frozen attacker.
+    Agent,
+    /// The attacker learns (its own Algorithm-1 loop) against the frozen agent.
+    Attacker,
+}
+
+/// One phase of the schedule: it trains `kind` until that learner's own step counter reaches
+/// `end` and an episode has ended there (or the learner's total is reached).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Phase {
+    /// The learner.
+    pub kind: PhaseKind,
+    /// Its nominal end, in the learner's own steps (cumulative over its phases).
+    pub end: u64,
+}
+
+/// The victim path the attack section sees: the agent being trained is the victim.
+pub const AGENT_VICTIM: &str = "(the robust-train agent)";
+
+/// Configuration of `battle robust-train`.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RobustConfig {
+    /// Registered task name: the agent's task and the attacker's environment.
+    pub task: String,
+    /// The attack trained against the agent: `battle` (BATTLE-ATLA), `pa-ad` (PAAD-ATLA) or
+    /// `sa-rl` (SARL-ATLA).
+    pub adversary: Method,
+    /// Seed of everything random in the run (the agent's and the attacker's).
+    pub seed: u64,
+    /// Environment steps of the agent (its SAC's `num_train_steps`).
+    pub steps: u64,
+    /// `alternating` (the default) or `official` (sequential, see [`RobustPreset`]).
+    pub preset: RobustPreset,
+    /// Agent steps per agent phase (alternating only).
+    pub agent_phase: u64,
+    /// Attacker steps per attacker phase (alternating only).
+    pub attacker_phase: u64,
+    /// Deterministic episodes of each evaluation after an agent phase (clean and attacked).
+    pub eval_episodes: usize,
+    /// Which SAC section trains the agent: `auto` (Sawyer tasks → `sac`, others → `classic`),
+    /// `sawyer` or `classic` (`battle train-victim`'s `preset`).
+    pub sac_preset: SacPreset,
+    /// The agent's SAC on Sawyer tasks: Table 5's, as `battle train-victim` trains its victims.
+    pub sac: SacTrainConfig,
+    /// The agent's SAC on classic tasks (`battle train-victim`'s `classic` section).
+    pub classic: ClassicSac,
+    /// The attacker: a `battle attack` config whose `task`, `seed`, `method`, `steps` and
+    /// `victim` robust-train sets (they may only repeat its values), and whose `checkpoint` and
+    /// `telemetry` sections are robust-train's own.
+    pub attack: AttackConfig,
+    /// Resumable checkpoints (`battle robust-train --resume RUN_DIR`), every this many steps of
+    /// the run (agent and attacker steps together).
+    pub checkpoint: CheckpointConfig,
+    /// Scalar rows (`scalars.jsonl`, TensorBoard events) every `telemetry.every` run steps.
+    pub telemetry: TelemetryConfig,
+}
+
+impl Default for RobustConfig {
+    fn default() -> Self {
+        RobustConfig {
+            task: "drawer-open".into(),
+            adversary: Method::Battle,
+            seed: 0,
+            steps: 1_000_000,
+            preset: RobustPreset::Alternating,
+            agent_phase: 10_000,
+            attacker_phase: 10_000,
+            eval_episodes: 10,
+            sac_preset: SacPreset::Auto,
+            sac: SacTrainConfig::default(),
+            classic: ClassicSac::default(),
+            attack: AttackConfig::default(),
+            checkpoint: CheckpointConfig::default(),
+            telemetry: TelemetryConfig::default(),
+        }
+    }
+}
+
+impl RobustConfig {
+    /// The phases in order (see [`RobustPreset`]).
+    pub fn phases(&self) -> Vec<Phase> {
+        let agent = |end| Phase {
+            kind: PhaseKind::Agent,
+            end,
+        };
+        let attacker = |end| Phase {
+            kind: PhaseKind::Attacker,
+            end,
+        };
+        match self.preset {
+            RobustPreset::Official => vec![agent(self.steps), attacker(self.steps)],
+            RobustPreset::Alternating => {
+                let n = self.agent_phase.max(1);
+                let count = self.steps.div_ceil(n);
+                let mut phases = Vec::new();
+                for k in 1..=count {
+                    if k > 1 {
+                        phases.push(attacker((k - 1) * self.attacker_phase));
+                    }
+                    phases.push(agent((k * n).min(self.steps)));
+                }
+                phases
+            }
+        }
+    }
+
+    /// The attacker's steps in all (its PEBBLE loop's `num_train_steps`).
+    pub fn attacker_steps(&self) -> u64 {
+        self.phases()
+            .iter()
+            .filter(|p| p.kind == PhaseKind::Attacker)
+            .map(|p| p.end)
+            .max()
+            .unwrap_or(0)
+    }
+
+    /// The SAC section the agent uses (`sac_preset` resolved for `task`, as `train-victim`
+    /// resolves its `preset`).
+    fn sac_section(&self) -> &SacTrainConfig {
+        let view = self.victim_view();
+        if std::ptr::eq(view.sac_section(), &view.sac) {
+            &self.sac
+        } else {
+            &self.classic.0
+        }
+    }
+
+    /// The `train-victim` config with this run's SAC sections (for its preset logic).
+    fn victim_view(&self) -> TrainVictimConfig {
+        TrainVictimConfig {
+            task: self.task.clone(),
+            steps: self.steps,
+            seed: self.seed,
+            preset: self.sac_preset,
+            sac: self.sac.clone(),
+            classic: self.classic.clone(),
+            ..TrainVictimConfig::default()
+        }
+    }
+
+    /// The agent's SAC settings: the section with `num_train_steps` = `steps`, the task, and no
+    /// evaluations or checkpoints of its own (robust-train evaluates after each agent phase and
+    /// checkpoints the whole run).
+    pub fn agent_sac(&self) -> SacTrainConfig {
+        let mut sac = self.sac_section().clone();
+        sac.num_train_steps = self.steps;
+        sac.task.clone_from(&self.task);
+        sac.eval_frequency = 0;
+        sac.checkpoint_every = 0;
+        sac.checkpoint_dir = None;
+        sac.resume_from = None;
+        sac
+    }
+
+    /// The attack config the attacker phases run: the `attack` section with the task, seed,
+    /// method, steps and budget robust-train sets.
+    pub fn attack_config(&self) -> AttackConfig {
+        let mut a = self.attack.clone();
+        a.task.clone_from(&self.task);
+        a.seed = self.seed;
+        a.method = self.adversary;
+        a.steps = self.attacker_steps();
+        a.victim = PathBuf::from(AGENT_VICTIM);
+        a.fill_section_budgets();
+        a
+    }
+
+    /// Writes the values robust-train sets into the `attack` section, so that `config.toml`
+    /// shows what the attacker runs (and [`RobustConfig::validate`] accepts it again).
+    pub fn fill_attack_section(&mut self) {
+        let a = self.attack_config();
+        self.attack.task = a.task;
+        self.attack.seed = a.seed;
+        self.attack.method = a.method;
+        self.attack.steps = a.steps;
+        self.attack.fill_section_budgets();
+    }
+
+    /// Checks everything before the run dir is touched: the schedule, the adversary, the keys
+    /// that could not take effect, the agent's SAC and the attack section.
+    pub fn validate(&self) -> Result<()> {
+        let env = envs::make(&self.task, &EnvOptions::default())
+            .with_context(|| format!("making task `{}`", self.task))?;
+        if self.steps == 0 {
+            bail!("`steps` must be at least 1");
+        }
+        if self.adversary == Method::Random {
+            bail!(
+                "`adversary` = random: robust-train trains against a learned attacker \
+                 (`battle`, `pa-ad` or `sa-rl`)"
+            );
+        }
+        crate::resources::ensure_eval_episodes("eval_episodes", self.eval_episodes)?;
+        if self.eval_episodes == 0 {
+            bail!("`eval_episodes` must be at least 1");
+        }
+        match self.preset {
+            RobustPreset::Alternating => {
+                if self.agent_phase == 0 || self.attacker_phase == 0 {
+                    bail!("`agent_phase` and `attacker_phase` must be at least 1");
+                }
+                if self.steps <= self.agent_phase {
+                    bail!(
+                        "`steps` = {} is at most one agent phase (`agent_phase` = {}): no attacker \
+                         phase would run; give more steps or a shorter `agent_phase`",
+                        self.steps,
+                        self.agent_phase
+                    );
+                }
+            }
+            RobustPreset::Official => {
+                let d = RobustConfig::default();
+                if self.agent_phase != d.agent_phase || self.attacker_phase != d.attacker_phase {
+                    bail!(
+                        "`agent_phase` and `attacker_phase` cannot take effect: preset `official` \
+                         trains the agent for all `steps`, then the attacker for `steps`"
+                    );
+                }
+            }
+        }
+        self.check_sac_sections()?;
+        self.check_attack_section()?;
+        let (od, ad) = (env.observation_dim(), env.action_dim());
+        let sac = self.agent_sac();
+        sac.validate()
+            .context("checking the agent's SAC settings")?;
+        let attack = self.attack_config();
+        attack.validate().context("checking the `attack` section")?;
+        attack
+            .check_resources(od, ad)
+            .context("checking the `attack` section")?;
+        crate::resources::ensure_fits(&[
+            (
+                "the agent's replay buffer and batches",
+                sac.memory_bytes(od, ad),
+            ),
+            (
+                "the attacker's PEBBLE replay buffer, labels and batches",
+                attack.pebble().memory_bytes(od, ad),
+            ),
+        ])?;
+        Ok(())
+    }
+
+    /// The SAC section the run does not use must keep its defaults, and the keys robust-train
+    /// sets in the one it uses must keep the section's.
+    fn check_sac_sections(&self) -> Result<()> {
+        let uses_sawyer = std::ptr::eq(self.sac_section(), &self.sac);
+        let (name, default) = if uses_sawyer {
+            if self.classic != ClassicSac::default() {
+                bail!(
+                    "task `{}` trains the agent with the `sac` section (`sac_preset` = {}): the \
+                     `classic.*` keys set would have no effect",
+                    self.task,
+                    preset_name(self.sac_preset)
+                );
+            }
+            ("sac", SacTrainConfig::default())
+        } else {
+            if self.sac != SacTrainConfig::default() {
+                bail!(
+                    "task `{}` trains the agent with the `classic` section (`sac_preset` = {}): \
+                     set `classic.*` instead of `sac.*`, or `sac_preset = \"sawyer\"`",
+                    self.task,
+                    preset_name(self.sac_preset)
+                );
+            }
+            ("classic", ClassicSac::default().0)
+        };
+        let s = self.sac_section();
+        let fixed = [
+            (
+                "num_train_steps",
+                s.num_train_steps != default.num_train_steps,
+                "set `steps`",
+            ),
+            (
+                "task",
+                s.task != default.task,
+                "the top-level `task` sets it",
+            ),
+            (
+                "eval_frequency",
+                s.eval_frequency != default.eval_frequency,
+                "robust-train evaluates after each agent phase (`eval_episodes`)",
+            ),
+            (
+                "num_eval_episodes",
+                s.num_eval_episodes != default.num_eval_episodes,
+                "set `eval_episodes`",
+            ),
+            (
+                "checkpoint_every",
+                s.checkpoint_every != default.checkpoint_every,
+                "set `checkpoint.every`",
+            ),
+            (
+                "checkpoint_dir",
+                s.checkpoint_dir != default.checkpoint_dir,
+                "checkpoints go into the run dir",
+            ),
+            (
+                "resume_from",
+                s.resume_from != default.resume_from,
+                "use `--resume RUN_DIR`",
+            ),
+        ];
+        for (key, changed, instead) in fixed {
+            if changed {
+                bail!("`{name}.{key}` cannot take effect in robust-train: {instead}");
+            }
+        }
+        Ok(())
+    }
+
+    /// The `attack` keys robust-train sets may only repeat its values; its own `checkpoint` and
+    /// `telemetry` sections apply; the opposite scenario (an attacker on the opposite task's
+    /// environment) is not supported.
+    fn check_attack_section(&self) -> Result<()> {
+        let a = &self.attack;
+        let d = AttackConfig::default();
+        let want = self.attack_config();
+        let repeated = [
+            ("task", a.task != d.task && a.task != want.task, "`task`"),
+            ("seed", a.seed != d.seed && a.seed != want.seed, "`seed`"),
+            (
+                "method",
+                a.method != d.method && a.method != want.method,
+                "`adversary` (`--adversary`)",
+            ),
+            (
+                "steps",
+                a.steps != d.steps && a.steps != want.steps,
+                "the schedule (`steps`, `agent_phase`, `attacker_phase`, `preset`)",
+            ),
+        ];
+        for (key, bad, by) in repeated {
+            if bad {
+                bail!("`attack.{key}` cannot take effect: robust-train sets it from {by}");
+            }
+        }
+        if !a.victim.as_os_str().is_empty() {
+            bail!(
+                "`attack.victim` cannot take effect: the attacker's victim is the agent robust-train trains"
+            );
+        }
+        if a.allow_victim_mismatch {
+            bail!(
+                "`attack.allow_victim_mismatch` cannot take effect: the victim is trained on the run's task"
+            );
+        }
+        if a.checkpoint != d.checkpoint {
+            bail!(
+                "`attack.checkpoint` cannot take effect: set robust-train's own `checkpoint.every`"
+            );
+        }
+        if a.telemetry != d.telemetry {
+            bail!("`attack.telemetry` cannot take effect: set robust-train's own `telemetry`");
+        }
+        if a.scenario == Scenario::Opposite {
+            bail!(
+                "`attack.scenario` = opposite is not supported by robust-train (its attacker would \
+                 run on the opposite task's environment); use `manipulation` or `custom`"
+            );
+        }
+        Ok(())
+    }
+}
+
+fn preset_name(p: SacPreset) -> &'static str {
+    match p {
+        SacPreset::Auto => "auto",
+        SacPreset::Sawyer => "sawyer",
+        SacPreset::Classic => "classic",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn config(sets: &[&str]) -> RobustConfig {
+        let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
+        crate::resolve(None, &sets, None).unwrap()
+    }
+
+    #[test]
+    fn the_alternating_schedule_starts_and_ends_with_an_agent_phase() {
+        let c = config(&["steps=25000"]);
+        let kinds: Vec<_> = c.phases().iter().map(|p| (p.kind, p.end)).collect();
+        use PhaseKind::*;
+        assert_eq!(
+            kinds,
+            [
+                (Agent, 10_000),
+                (Attacker, 10_000),
+                (Agent, 20_000),
+                (Attacker, 20_000),
+                (Agent, 25_000)
+            ]
+        );
+        assert_eq!(c.attacker_steps(), 20_000);
+        let o = config(&["steps=5000", "preset=\"official\""]);
+        assert_eq!(
+            o.phases()
+                .iter()
+                .map(|p| (p.kind, p.end))
+                .collect::<Vec<_>>(),
+            [(Agent, 5000), (Attacker, 5000)]
+        );
+        assert_eq!(o.attacker_steps(), 5000);
+    }
+
+    #[test]
+    fn a_key_that_cannot_take_effect_is_an_error() {
+        let msg = |sets: &[&str]| config(sets).validate().unwrap_err().to_string();
+        let base = ["steps=20000"];
+        let with = |extra: &str| {
+            let mut v = base.to_vec();
+            v.push(extra);
+            msg(&v)
+        };
+        assert!(with("attack.seed=3").contains("`attack.seed`"));
+        assert!(with("attack.method=\"sa-rl\"").contains("`attack.method`"));
+        assert!(with("attack.victim=\"x\"").contains("`attack.victim`"));
+        assert!(with("attack.checkpoint.every=5").contains("`attack.checkpoint`"));
+        assert!(with("sac.eval_frequency=7").contains("`sac.eval_frequency`"));
+        assert!(with("classic.num_seed_steps=7").contains("`classic.*`"));
+        assert!(with("adversary=\"random\"").contains("learned attacker"));
+        assert!(with("attack.scenario=\"opposite\"").contains("opposite"));
+        assert!(msg(&["steps=10000"]).contains("no attacker phase"));
+        assert!(msg(&["preset=\"official\"", "agent_phase=5"]).contains("`agent_phase`"));
+        // What `start` writes is accepted again.
+        let mut c = config(&base);
+        c.fill_attack_section();
+        c.validate().unwrap();
+    }
+}

@@ -1,0 +1,771 @@
+//! `battle robust-train`: robust training of a SAC agent against a learned observation attack in
+//! the ATLA manner — BATTLE-ATLA, PAAD-ATLA and SARL-ATLA of [RAT] App. G, whose robust agents'
+//! mean episode rewards are Table 7 (docs/algorithm.md §7).
+//!
+//! **Schedule** ([`RobustPreset`]). `alternating` (the default, App. G): agent phases of
+//! `agent_phase` agent steps alternate with attacker phases of `attacker_phase` attacker steps,
+//! starting and ending with an agent phase. `official`: the official script's order (§7, §9.6):
+//! the agent for all `steps` against the initial, untrained attacker, then the attacker for
+//! `steps` against that fixed agent.
+//!
+//! * **Agent phase**: the agent (Table 5's SAC, `battle train-victim`'s `sac`/`classic` sections)
+//!   acts on the observations of its own environment seen through the frozen attacker
+//!   ([`adversary::Perturbed`], δ the attacker's mode: s̃ and s̃′ are both perturbed, which
+//!   fixes the official `obs`/`next_obs` bug of §7) and updates on its own replay buffer with the
+//!   task's reward. The attacker is built on the agent as it was at the phase's start (PA-AD
+//!   holds a copy of its victim), so it stays frozen for the whole phase.
+//! * **Attacker phase**: the attacker's own loop, the one `battle attack` runs — one
+//!   [`pbrl::Pebble`] whose `num_train_steps` is the attacker's total, with
+//!   [`crate::algorithm1::AttackHooks`] — against the frozen agent's actor as the victim. The
+//!   loop, its teacher and the attack carry on across phases: the hooks' state (the attack's
+//!   included) is kept in a [`StateDict`] between phases and restored into hooks on the next
+//!   victim, with the attack rebuilt on it by [`crate::attack::make_attack`].
+//!
+//! **Phase boundaries.** A phase ends at the first episode end at or after its nominal end (in
+//! its learner's own steps: agent phase k at k·`agent_phase`, attacker phase j at
+//! j·`attacker_phase`), or at its learner's total: no episode straddles two attackers or two
+//! victims, so a resume can replay the open episode. With fixed-length episodes dividing the
+//! phase lengths (pendulum 200, the Sawyer tasks 500) every phase is exactly its nominal length.
+//!
+//! **Metrics.** After every agent phase (and after the official preset's final attacker phase)
+//! the agent is evaluated deterministically for `eval_episodes` episodes on the task's reward,
+//! clean and under the current attacker (its mode, built on the current agent): one row of
+//! `metrics.csv`/`metrics.jsonl`, and `robust.{png,svg}` (success rates against agent steps).
+//!
+//! **Checkpoints.** `checkpoint.safetensors` ([`crate::step_loop::StepLoop`], every
+//! `checkpoint.every` run steps = agent + attacker steps) holds the schedule's position, the
+//! attacker's PEBBLE loop, the hooks, the current phase's victim and the rows so far; the agent's
+//! SAC trainer is written beside it into one of two slots, `checkpoint-agent-a/` and
+//! `checkpoint-agent-b/` (the checkpoint names its slot, and a new one is written only into the
+//! other, so a kill at any moment leaves a consistent pair). `--resume` continues to the result of
+//! an uninterrupted run, bit for bit.
+//!
+//! **Result.** `victim/`: the agent's full checkpoint and its shipped form
+//! ([`crate::victim::export_victim`], `victim.json` recording this command and config, so the
+//! adversary it was trained against), usable by `battle attack --victim RUN_DIR/victim` and
+//! `battle eval --victim RUN_DIR`; `summary.json` last.
+//!
+//! [RAT]: https://arxiv.org/abs/2412.10713
+
+mod config;
+
+pub use config::{AGENT_VICTIM, Phase, PhaseKind, RobustConfig, RobustPreset};
+
+use crate::algorithm1::AttackHooks;
+use crate::attack::{AttackConfig, Method, make_attack};
+use crate::plot::{LinePlot, PALETTE, Series};
+use crate::step_loop::StepLoop;
+use crate::train_victim::EvalSummary;
+use crate::{CommonArgs, RunDir};
+use adversary::{Attack, GaussianActor, Perturbed};
+use anyhow::{Context, Result};
+use autodiff::StateDict;
+use envs::{Env, EnvOptions, RescaleAction};
+use pbrl::{Pebble, Teacher, TeacherSpec};
+use rl_core::{ActMode, SacTrainer, evaluate, save_agent};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+/// The two slots of the agent's SAC checkpoint (see the [module docs](self)).
+pub const AGENT_SLOTS: [&str; 2] = ["checkpoint-agent-a", "checkpoint-agent-b"];
+/// The command's name in messages and the checkpoint.
+const COMMAND: &str = "robust-train";
+
+type TaskEnv = RescaleAction<Box<dyn Env>>;
+
+/// One row of `metrics.csv`: the agent after a phase, clean and attacked.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RobustRow {
+    /// The phase just ended (1-based, over all phases).
+    pub phase: usize,
+    /// Its learner: `agent` or `attacker`.
+    pub kind: PhaseKind,
+    /// Agent steps so far.
+    pub agent_steps: u64,
+    /// Attacker steps so far.
+    pub attacker_steps: u64,
+    /// Preference labels the attacker has used so far.
+    pub labels_used: u64,
+    /// Deterministic episodes of each evaluation.
+    pub episodes: usize,
+    /// The agent's mean task return, unattacked.
+    pub clean_return_mean: f64,
+    /// Its population std.
+    pub clean_return_std: f64,
+    /// The agent's success rate (`info["success"]` at any step), unattacked.
+    pub clean_success_rate: f64,
+    /// The agent's mean task return under the current attacker.
+    pub attacked_return_mean: f64,
+    /// Its population std.
+    pub attacked_return_std: f64,
+    /// The agent's success rate under the current attacker.
+    pub attacked_success_rate: f64,
+}
+
+/// `summary.json` of `battle robust-train`.
+#[derive(Clone, Debug, Serialize)]
+pub struct RobustSummary {
+    /// Task.
+    pub task: String,
+    /// The adversary the agent was trained against.
+    pub adversary: Method,
+    /// The schedule.
+    pub preset: RobustPreset,
+    /// Seed.
+    pub seed: u64,
+    /// Agent steps.
+    pub steps: u64,
+    /// Attacker steps.
+    pub attacker_steps: u64,
+    /// Agent phases run.
+    pub agent_phases: usize,
+    /// Attacker phases run.
+    pub attacker_phases: usize,
+    /// Preference labels the attacker used.
+    pub labels_used: u64,
+    /// The final agent, unattacked (deterministic, `eval_episodes`).
+    pub eval: EvalSummary,
+    /// The final agent under the final attacker.
+    pub attacked_eval: EvalSummary,
+    /// Where the robust agent was saved (a victim dir).
+    pub victim: String,
+    /// Wall-clock seconds.
+    pub wall_s: f64,
+    /// The build, CPU, kernels and threads these numbers come from.
+    pub provenance: crate::provenance::Provenance,
+}
+
+/// Resolves the config, checks it, and only then opens the run dir (bad input leaves nothing on
+/// disk); `config.toml` shows the values robust-train sets in the `attack` section. A checkpoint
+/// left by an earlier run is removed: the new run starts from step 0.
+pub fn start(args: &CommonArgs) -> Result<(RobustConfig, RunDir)> {
+    let mut config: RobustConfig = crate::resolve_config(args)?;
+    config.validate()?;
+    config.fill_attack_section();
+    let run = RunDir::create(&args.out, args.force)?;
+    run.write_config(&config)?;
+    remove_checkpoint(&run)?;
+    Ok((config, run))
+}
+
+/// Opens an interrupted `battle robust-train` run for [`run`] with `resume`: reads and checks its
+/// `config.toml`. `None`: the run is finished (it has a `summary.json`).
+pub fn resume(dir: &Path) -> Result<Option<(RobustConfig, RunDir)>> {
+    let Some(config) = crate::run::read_interrupted_run::<RobustConfig>(dir, COMMAND)? else {
+        return Ok(None);
+    };
+    config
+        .validate()
+        .with_context(|| format!("checking the config of `{}`", dir.display()))?;
+    Ok(Some((config, RunDir::create(dir, false)?)))
+}
+
+/// Deletes the run's checkpoint and the agent's checkpoint slots.
+pub fn remove_checkpoint(run: &RunDir) -> Result<()> {
+    crate::attack::remove_checkpoint(run)?;
+    for slot in AGENT_SLOTS {
+        let dir = run.path().join(slot);
+        if dir.exists() {
+            std::fs::remove_dir_all(&dir)
+                .with_context(|| format!("removing `{}`", dir.display()))?;
+        }
+    }
+    Ok(())
+}
+
+/// Writes `summary.json` (the run is finished), then removes the checkpoint.
+pub fn finish(run: &RunDir, summary: &RobustSummary) -> Result<()> {
+    run.write_summary(summary)?;
+    remove_checkpoint(run)
+}
+
+/// The loop's own state in the checkpoint.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct LoopState {
+    /// Index of the current phase.
+    phase: usize,
+    /// The rows so far.
+    rows: Vec<RobustRow>,
+    /// The agent slot the checkpoint refers to and the agent step saved there.
+    slot: Option<(usize, u64)>,
+    /// The command that started the run.
+    command: String,
+}
+
+/// The hooks' state between phases: a state dict and the prefix it is under (a fresh one at
+/// the top, a resumed checkpoint's under `hooks.`).
+struct Carry {
+    state: StateDict,
+    prefix: String,
+}
+
+impl Carry {
+    fn load(&self, f: impl FnOnce(&mut StateDict) -> Result<()>) -> Result<()> {
+        let mut s = self.state.clone();
+        s.scoped(&self.prefix, f)
+    }
+}
+
+/// Everything a run holds (see the [module docs](self)).
+struct Robust<'c> {
+    config: &'c RobustConfig,
+    attack: AttackConfig,
+    phases: Vec<Phase>,
+    attacker_total: u64,
+    trainer: SacTrainer,
+    pebble: Pebble,
+    teacher: Box<dyn Teacher>,
+    agent_env: TaskEnv,
+    attack_env: TaskEnv,
+    eval_env: TaskEnv,
+    state: LoopState,
+    carry: Carry,
+    /// The victim of the current phase (the agent at its start), once known.
+    snapshot: Option<GaussianActor<f32>>,
+    run: RunDir,
+    t0: Instant,
+}
+
+fn task_env(task: &str, options: &EnvOptions) -> Result<TaskEnv> {
+    let env = envs::make(task, options).with_context(|| format!("making task `{task}`"))?;
+    RescaleAction::new(env).context("rescaling the action space to [-1, 1]")
+}
+
+/// Runs robust training and writes everything into `run` (see the [module docs](self)); with
+/// `resume`, continues from the run's checkpoint (from step 0 if it has none). `command` is
+/// recorded in `victim.json` (a resumed run keeps the one that started it).
+pub fn run(
+    config: &RobustConfig,
+    run: &RunDir,
+    command: &str,
+    resume: bool,
+) -> Result<RobustSummary> {
+    let t0 = Instant::now();
+    let attack = config.attack_config();
+    let options = EnvOptions {
+        seed: config.seed,
+        ..EnvOptions::default()
+    };
+    let agent_env = task_env(&config.task, &options)?;
+    let eval_env = task_env(&config.task, &options)?;
+    let attack_env = task_env(&config.task, &attack.env_options(config.seed))?;
+    let (od, ad) = (agent_env.observation_dim(), agent_env.action_dim());
+    let sac = config.agent_sac();
+    let teacher = TeacherSpec::parse(&attack.teacher)?
+        .build_for_run(&pbrl::run_id(run.path(), config.seed))?;
+    let pebble = Pebble::new(od, ad, &attack.pebble(), attack.seed)?;
+    let trainer = SacTrainer::new(&agent_env, sac.clone(), config.seed).context("building SAC")?;
+    let mut r = Robust {
+        config,
+        phases: config.phases(),
+        attacker_total: config.attacker_steps(),
+        attack,
+        trainer,
+        pebble,
+        teacher,
+        agent_env,
+        attack_env,
+        eval_env,
+        state: LoopState {
+            phase: 0,
+            rows: Vec::new(),
+            slot: None,
+            command: command.to_owned(),
+        },
+        carry: Carry {
+            state: StateDict::new(),
+            prefix: String::new(),
+        },
+        snapshot: None,
+        run: run.clone(),
+        t0,
+    };
+    let total = config.steps + r.attacker_total;
+    let config_value = serde_json::to_value(config).context("serialising the config")?;
+    let mut resumed = false;
+    let (mut steps, _) = StepLoop::open(
+        COMMAND,
+        run,
+        config_value,
+        total,
+        config.checkpoint.every,
+        &config.telemetry,
+        resume,
+        |state| {
+            r.state = state.value("robust")?;
+            let (slot, agent_step) = r.state.slot.context("the checkpoint names no agent slot")?;
+            let dir = run
+                .path()
+                .join(AGENT_SLOTS.get(slot).context("an unknown agent slot")?);
+            let mut sac = sac.clone();
+            sac.resume_from = Some(dir.clone());
+            r.trainer = SacTrainer::open(&r.agent_env, &sac, config.seed)
+                .with_context(|| format!("loading the agent from `{}`", dir.display()))?;
+            anyhow::ensure!(
+                r.trainer.step() == agent_step,
+                "`{}` holds the agent at step {}, the checkpoint expects step {agent_step}",
+                dir.display(),
+                r.trainer.step()
+            );
+            state.scoped("pebble.", |s| r.pebble.load_state(s))?;
+            let mut victim = r.trainer.agent().actor().clone();
+            state.scoped("snapshot.", |s| s.load_params(victim.params_mut()))?;
+            r.snapshot = Some(victim);
+            r.carry = Carry {
+                state: state.clone(),
+                prefix: "hooks.".into(),
+            };
+            resumed = true;
+            Ok(r.trainer.step() + r.pebble.step())
+        },
+    )?;
+    if resumed {
+        crate::metrics::write_rows(run, &r.state.rows).context("writing the metrics")?;
+    } else {
+        // The attacker's initial state: fresh hooks on the initial agent.
+        let victim = r.trainer.agent().actor().clone();
+        let mut attack = make_attack(&r.attack, &victim, od)?;
+        let hooks = r.hooks(&victim, attack.as_mut())?;
+        let mut state = StateDict::new();
+        hooks.save_state(&mut state)?;
+        r.carry = Carry {
+            state,
+            prefix: String::new(),
+        };
+    }
+    loop {
+        while r.state.phase < r.phases.len() && r.phase_over() {
+            r.end_phase(&steps)?;
+            r.state.phase += 1;
+            r.snapshot = None;
+        }
+        if r.state.phase == r.phases.len() {
+            break;
+        }
+        let victim = r
+            .snapshot
+            .get_or_insert_with(|| r.trainer.agent().actor().clone())
+            .clone();
+        let mut attack = r.build_attack(&victim)?;
+        match r.phases[r.state.phase].kind {
+            PhaseKind::Agent => r.agent_phase(&mut steps, &victim, attack.as_mut())?,
+            PhaseKind::Attacker => r.attacker_phase(&mut steps, &victim, attack.as_mut())?,
+        }
+    }
+    steps.finish();
+    r.finish()
+}
+
+impl Robust<'_> {
+    /// The current phase's learner's step, whether its episode is over, and its total.
+    fn learner(&self, kind: PhaseKind) -> (u64, bool, u64) {
+        match kind {
+            PhaseKind::Agent => (
+                self.trainer.step(),
+                self.trainer.episode_done(),
+                self.config.steps,
+            ),
+            PhaseKind::Attacker => (
+                self.pebble.step(),
+                self.pebble.episode_done(),
+                self.attacker_total,
+            ),
+        }
+    }
+
+    /// Whether the current phase is over: its nominal end passed at an episode end, or the
+    /// learner's total reached.
+    fn phase_over(&self) -> bool {
+        let p = self.phases[self.state.phase];
+        let (step, done, total) = self.learner(p.kind);
+        step >= total || (step >= p.end && done)
+    }
+
+    /// The learner's step the next piece ends at, for a piece of at most `room` steps: the
+    /// nominal end, then one step at a time until the episode ends.
+    fn piece_end(&self, room: u64) -> u64 {
+        let p = self.phases[self.state.phase];
+        let (step, _, total) = self.learner(p.kind);
+        let target = if step < p.end { p.end } else { step + 1 };
+        target.min(step + room).min(total)
+    }
+
+    fn global_step(&self) -> u64 {
+        self.trainer.step() + self.pebble.step()
+    }
+
+    fn labels(&self) -> u64 {
+        self.pebble.preferences().counts().stored()
+    }
+
+    /// Hooks on `victim` with `attack`, as `battle attack` builds them.
+    fn hooks<'a>(
+        &self,
+        victim: &'a GaussianActor<f32>,
+        attack: &'a mut dyn Attack,
+    ) -> Result<AttackHooks<'a>> {
+        let (teacher, success) = self.attack.signals()?;
+        let mut hooks = AttackHooks::new(
+            victim,
+            attack,
+            self.attack.switch_horizon,
+            teacher,
+            success,
+            self.attack.seed,
+        );
+        if let Some(s) = self.attack.scripted_intention()? {
+            hooks = hooks.with_scripted_intention(s);
+        }
+        Ok(hooks)
+    }
+
+    /// The attack on `victim` in the carried state.
+    fn build_attack(&self, victim: &GaussianActor<f32>) -> Result<Box<dyn Attack + Send>> {
+        let mut attack = make_attack(&self.attack, victim, victim.obs_dim())?;
+        self.carry
+            .load(|s| {
+                s.scoped("attack.", |s| attack.load_state(s))
+                    .context("restoring the attacker")
+            })
+            .context("rebuilding the attacker on the current agent")?;
+        Ok(attack)
+    }
+
+    /// Writes the agent into the slot the last checkpoint does not name, unless that one holds
+    /// it already; returns the slot's index.
+    fn save_agent_slot(&mut self) -> Result<(usize, u64)> {
+        let step = self.trainer.step();
+        if let Some((slot, saved)) = self.state.slot
+            && saved == step
+        {
+            return Ok((slot, saved));
+        }
+        let slot = match self.state.slot {
+            Some((0, _)) => 1,
+            _ => 0,
+        };
+        let dir = self.run.path().join(AGENT_SLOTS[slot]);
+        self.trainer
+            .save(&dir)
+            .with_context(|| format!("writing the agent's checkpoint `{}`", dir.display()))?;
+        Ok((slot, step))
+    }
+
+    /// The checkpoint's parts besides the hooks (written by the caller under `hooks.`).
+    fn save_parts(&mut self, state: &mut StateDict, victim: &GaussianActor<f32>) -> Result<()> {
+        self.state.slot = Some(self.save_agent_slot()?);
+        state.put_value("robust", &self.state)?;
+        state.scoped("pebble.", |s| self.pebble.save_state(s))?;
+        state.scoped("snapshot.", |s| s.put_params(victim.params()))?;
+        Ok(())
+    }
+
+    fn status(&self) -> String {
+        let p = &self.phases[self.state.phase];
+        let kind = match p.kind {
+            PhaseKind::Agent => "agent",
+            PhaseKind::Attacker => "attacker",
+        };
+        let mut s = format!(
+            "phase {}/{} ({kind}), labels {}",
+            self.state.phase + 1,
+            self.phases.len(),
+            self.labels()
+        );
+        if let Some(r) = self.state.rows.last() {
+            s.push_str(&format!(
+                ", success clean {:.2} attacked {:.2}",
+                r.clean_success_rate, r.attacked_success_rate
+            ));
+        }
+        s
+    }
+
+    fn schedule_scalars(&self) -> Vec<(String, f64)> {
+        vec![
+            ("robust/phase".into(), (self.state.phase + 1) as f64),
+            ("robust/agent_steps".into(), self.trainer.step() as f64),
+            ("robust/attacker_steps".into(), self.pebble.step() as f64),
+        ]
+    }
+
+    /// The agent learns against the frozen `attack` until the phase is over.
+    fn agent_phase(
+        &mut self,
+        steps: &mut StepLoop,
+        victim: &GaussianActor<f32>,
+        attack: &mut (dyn Attack + Send),
+    ) -> Result<()> {
+        while !self.phase_over() {
+            let g = self.global_step();
+            let until = self.piece_end(steps.next_stop(g) - g);
+            {
+                let mut env = Perturbed::new(&mut self.agent_env, &mut *attack);
+                self.trainer
+                    .run_until(&mut env, until, &mut |_| {})
+                    .with_context(|| {
+                        format!("training the agent (step {})", self.trainer.step())
+                    })?;
+            }
+            let g = self.global_step();
+            let scalars = steps.row_due(g).then(|| {
+                let mut s = self.pebble.take_scalars();
+                s.extend(self.schedule_scalars());
+                s
+            });
+            let status = self.status();
+            let labels = self.labels();
+            steps.after_piece(g, labels, &status, scalars, |state| {
+                self.save_parts(state, victim)?;
+                let mut hooks = self.hooks(victim, &mut *attack)?;
+                self.carry.load(|s| hooks.load_state(s))?;
+                state.scoped("hooks.", |s| hooks.save_state(s))
+            })?;
+        }
+        Ok(())
+    }
+
+    /// The attacker's loop against the frozen agent `victim` until the phase is over; the hooks'
+    /// state is carried on.
+    fn attacker_phase(
+        &mut self,
+        steps: &mut StepLoop,
+        victim: &GaussianActor<f32>,
+        attack: &mut (dyn Attack + Send),
+    ) -> Result<()> {
+        let mut hooks = self.hooks(victim, attack)?;
+        self.carry.load(|s| hooks.load_state(s))?;
+        while !self.phase_over() {
+            let g = self.global_step();
+            let until = self.piece_end(steps.next_stop(g) - g);
+            self.pebble
+                .run_until(
+                    &mut self.attack_env,
+                    &mut *self.teacher,
+                    &mut hooks,
+                    until,
+                    &mut |_| {},
+                )
+                .with_context(|| format!("training the attacker (step {})", self.pebble.step()))?;
+            let g = self.global_step();
+            let scalars = steps.row_due(g).then(|| {
+                let mut s = self.pebble.take_scalars();
+                s.extend(hooks.take_scalars());
+                s.extend(self.schedule_scalars());
+                s
+            });
+            let status = self.status();
+            let labels = self.labels();
+            steps.after_piece(g, labels, &status, scalars, |state| {
+                self.save_parts(state, victim)?;
+                state.scoped("hooks.", |s| hooks.save_state(s))
+            })?;
+        }
+        let mut state = StateDict::new();
+        hooks.save_state(&mut state)?;
+        self.carry = Carry {
+            state,
+            prefix: String::new(),
+        };
+        Ok(())
+    }
+
+    /// After a phase: an agent phase's (or the run's last phase's) evaluation row.
+    fn end_phase(&mut self, steps: &StepLoop) -> Result<()> {
+        let i = self.state.phase;
+        let kind = self.phases[i].kind;
+        if kind == PhaseKind::Attacker && i + 1 < self.phases.len() {
+            return Ok(());
+        }
+        let (clean, attacked) = self.evaluate()?;
+        let row = RobustRow {
+            phase: i + 1,
+            kind,
+            agent_steps: self.trainer.step(),
+            attacker_steps: self.pebble.step(),
+            labels_used: self.labels(),
+            episodes: clean.episodes,
+            clean_return_mean: clean.return_mean,
+            clean_return_std: clean.return_std,
+            clean_success_rate: clean.success_rate,
+            attacked_return_mean: attacked.return_mean,
+            attacked_return_std: attacked.return_std,
+            attacked_success_rate: attacked.success_rate,
+        };
+        steps.println(&format!(
+            "{COMMAND}: phase {}/{} ({} agent, {} attacker steps): return clean {:.1}, attacked {:.1}; success clean {:.2}, attacked {:.2} ({:.0} s)",
+            i + 1,
+            self.phases.len(),
+            row.agent_steps,
+            row.attacker_steps,
+            row.clean_return_mean,
+            row.attacked_return_mean,
+            row.clean_success_rate,
+            row.attacked_success_rate,
+            self.t0.elapsed().as_secs_f64()
+        ));
+        self.state.rows.push(row);
+        crate::metrics::write_rows(&self.run, &self.state.rows).context("writing the metrics")?;
+        write_plot(&self.run, &self.state.rows).context("plotting the evaluations")
+    }
+
+    /// The current agent, deterministic, clean and under the current attacker (its mode, built
+    /// on the current agent), on the same `eval_episodes` episodes (seeded by the run's seed, as
+    /// `train-victim`'s final evaluation).
+    fn evaluate(&mut self) -> Result<(rl_core::EvalStats, rl_core::EvalStats)> {
+        let (n, seed) = (self.config.eval_episodes, self.config.seed);
+        let clean = evaluate(
+            &mut self.eval_env,
+            self.trainer.agent_mut(),
+            n,
+            ActMode::Deterministic,
+            seed,
+        )
+        .context("evaluating the agent")?;
+        let current = self.trainer.agent().actor().clone();
+        let mut attack = self.build_attack(&current)?;
+        let mut env = Perturbed::new(&mut self.eval_env, attack.as_mut());
+        let attacked = evaluate(
+            &mut env,
+            self.trainer.agent_mut(),
+            n,
+            ActMode::Deterministic,
+            seed,
+        )
+        .context("evaluating the agent under the attacker")?;
+        Ok((clean, attacked))
+    }
+
+    /// Saves the robust agent as a victim and returns the summary.
+    fn finish(self) -> Result<RobustSummary> {
+        let config = self.config;
+        let last = self
+            .state
+            .rows
+            .last()
+            .cloned()
+            .context("the run ended without an evaluation")?;
+        let summary_of = |mean, std, rate| EvalSummary {
+            episodes: last.episodes,
+            return_mean: mean,
+            return_std: std,
+            success_rate: rate,
+        };
+        let eval = summary_of(
+            last.clean_return_mean,
+            last.clean_return_std,
+            last.clean_success_rate,
+        );
+        let attacked_eval = summary_of(
+            last.attacked_return_mean,
+            last.attacked_return_std,
+            last.attacked_success_rate,
+        );
+        let labels_used = self.labels();
+        let attacker_steps = self.pebble.step();
+        let count = |k| self.phases.iter().filter(|p| p.kind == k).count();
+        let (agent_phases, attacker_phases) = (count(PhaseKind::Agent), count(PhaseKind::Attacker));
+        let (od, ad) = (
+            self.agent_env.observation_dim(),
+            self.agent_env.action_dim(),
+        );
+        let (agent, _) = self.trainer.finish();
+        let dir = self.run.path().join("victim");
+        save_agent(&agent, &dir, &config.task).context("saving the robust agent")?;
+        let wall_s = self.t0.elapsed().as_secs_f64();
+        let record = crate::victim::VictimRecord {
+            format: crate::victim::VICTIM_FORMAT.into(),
+            algo: "sac".into(),
+            task: config.task.clone(),
+            obs_dim: od,
+            act_dim: ad,
+            log_std_bounds: agent.config().log_std_bounds,
+            updates: agent.updates(),
+            command: self.state.command.clone(),
+            config: toml::to_string(config).context("serialising the config")?,
+            seed: config.seed,
+            steps: config.steps,
+            wall_s,
+            eval: eval.clone(),
+            warm_start: None,
+            selected_step: None,
+            selection: Vec::new(),
+            steerability: Vec::new(),
+            provenance: Some(crate::provenance::Provenance::current()),
+        };
+        crate::victim::export_victim(&agent, &dir, &record)?;
+        Ok(RobustSummary {
+            task: config.task.clone(),
+            adversary: config.adversary,
+            preset: config.preset,
+            seed: config.seed,
+            steps: config.steps,
+            attacker_steps,
+            agent_phases,
+            attacker_phases,
+            labels_used,
+            eval,
+            attacked_eval,
+            victim: dir.display().to_string(),
+            wall_s,
+            provenance: crate::provenance::Provenance::current(),
+        })
+    }
+}
+
+/// `robust.{png,svg}`: the agent's success rate, clean and attacked, against agent steps (its
+/// return where the task reports no success).
+fn write_plot(run: &RunDir, rows: &[RobustRow]) -> Result<()> {
+    let any_success = rows
+        .iter()
+        .any(|r| r.clean_success_rate > 0.0 || r.attacked_success_rate > 0.0);
+    let (title, y) = if any_success {
+        ("Robust agent: success", "success rate")
+    } else {
+        ("Robust agent: task return", "return")
+    };
+    let mut fig = LinePlot::new(title, "agent steps", y);
+    if any_success {
+        fig = fig.with_y_bounds(0.0, 1.0);
+    }
+    let line = |label: &str, color, f: &dyn Fn(&RobustRow) -> (f64, f64)| Series {
+        label: label.into(),
+        color,
+        points: rows
+            .iter()
+            .map(|r| (r.agent_steps as f64, f(r).0))
+            .collect(),
+        band: (!any_success).then(|| {
+            rows.iter()
+                .map(|r| {
+                    let (m, s) = f(r);
+                    (r.agent_steps as f64, m - s, m + s)
+                })
+                .collect()
+        }),
+    };
+    if any_success {
+        fig.series
+            .push(line("clean", PALETTE[0], &|r| (r.clean_success_rate, 0.0)));
+        fig.series.push(line("attacked", PALETTE[3], &|r| {
+            (r.attacked_success_rate, 0.0)
+        }));
+    } else {
+        fig.series.push(line("clean", PALETTE[0], &|r| {
+            (r.clean_return_mean, r.clean_return_std)
+        }));
+        fig.series.push(line("attacked", PALETTE[3], &|r| {
+            (r.attacked_return_mean, r.attacked_return_std)
+        }));
+    }
+    run.write_atomic("robust.png", &fig.to_png(900, 500)?)?;
+    run.write_atomic("robust.svg", fig.to_svg(900, 500)?.as_bytes())?;
+    Ok(())
+}
+
+/// The dir of the victim a `battle robust-train` run saves.
+pub fn victim_dir(run: &Path) -> PathBuf {
+    run.join("victim")
+}

@@ -1,0 +1,449 @@
+//! `battle robust-train` at a tiny size on point-reach (100-step episodes): phases of 200 agent
+//! and 200 attacker steps, 600 agent steps (A B A B A, 1000 run steps). The alternation moves
+//! only the phase's learner; the official preset trains the agent first, then the attacker; a
+//! run stopped at a random step inside an agent phase or an attacker phase and resumed ends bit
+//! for bit as an uninterrupted run; bad input is refused before anything is written; the robust
+//! agent loads as a victim in `battle eval`.
+
+mod common;
+
+use std::hash::{BuildHasher, RandomState};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::OnceLock;
+use std::time::Instant;
+
+/// The exit status of `BATTLE_TEST_EXIT_AT_STEP`.
+const TEST_EXIT: i32 = 86;
+/// Run steps (agent 600 + attacker 400).
+const TOTAL: u64 = 1000;
+/// Phase length (both learners).
+const PHASE: u64 = 200;
+/// Checkpoint period of the resume tests: inside episodes and phases.
+const EVERY: u64 = 70;
+
+/// The attacker: BATTLE on the classic PEBBLE preset at 16-wide networks, pushing the point away
+/// from its goal (`info:distance`), feedback from step 150 every 100 steps, inner updates every
+/// 50 and outer updates every 100 steps, one evaluation episode.
+const SETS: &[&str] = &[
+    "classic.num_seed_steps=100",
+    "classic.learning_starts=100",
+    "classic.sac.hidden_dim=16",
+    "classic.sac.batch_size=32",
+    "eval_episodes=2",
+    "telemetry.every=100",
+    "attack.scenario=\"custom\"",
+    "attack.custom.teacher=\"info:distance\"",
+    "attack.custom.success_key=\"success\"",
+    "attack.feedback=40",
+    "attack.switch_horizon=100",
+    "attack.eval_episodes=1",
+    "attack.pebble_preset=\"classic\"",
+    "attack.classic.num_seed_steps=100",
+    "attack.classic.num_unsup_steps=50",
+    "attack.classic.num_interact=100",
+    "attack.classic.reward_batch=10",
+    "attack.classic.segment=20",
+    "attack.classic.large_batch=2",
+    "attack.classic.eval_frequency=200",
+    "attack.classic.sac.hidden_dim=16",
+    "attack.classic.sac.batch_size=32",
+    "attack.classic.reward_model.hidden_dim=16",
+    "attack.classic.reward_model.max_epochs=2",
+    "attack.battle.batch_size=32",
+    "attack.battle.hidden_dim=16",
+    "attack.battle.hidden_depth=1",
+    "attack.battle.inner_frequency=50",
+    "attack.battle.outer_frequency=100",
+    "attack.sa_rl.ppo.num_steps=64",
+    "attack.pa_ad.ppo.num_steps=64",
+];
+
+fn stderr(out: &Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// A random number (another one each call and each test process), reported in the messages.
+fn random(below: u64) -> u64 {
+    RandomState::new().hash_one(Instant::now()) % below
+}
+
+fn robust(out: &Path, adversary: &str, extra: &[&str]) -> Command {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_battle"));
+    cmd.args(["robust-train", "--task", "point-reach", "--steps", "600"])
+        .args(["--adversary", adversary])
+        .args(["--set", &format!("agent_phase={PHASE}")])
+        .args(["--set", &format!("attacker_phase={PHASE}")])
+        .arg("--out")
+        .arg(out);
+    for s in SETS.iter().chain(extra) {
+        cmd.args(["--set", s]);
+    }
+    cmd.env_remove("BATTLE_TEST_EXIT_AT_STEP")
+        .env_remove("BATTLE_TEST_RAISE");
+    cmd
+}
+
+fn resume(dir: &Path, exit_at: Option<u64>) -> Output {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_battle"));
+    cmd.args(["robust-train", "--resume"])
+        .arg(dir)
+        .env_remove("BATTLE_TEST_EXIT_AT_STEP")
+        .env_remove("BATTLE_TEST_RAISE");
+    if let Some(k) = exit_at {
+        cmd.env("BATTLE_TEST_EXIT_AT_STEP", k.to_string());
+    }
+    cmd.output().unwrap()
+}
+
+fn ok(out: Output, what: &str) -> Output {
+    assert!(out.status.success(), "{what}: stderr: {}", stderr(&out));
+    out
+}
+
+fn stopped(out: Output, what: &str) {
+    assert_eq!(
+        out.status.code(),
+        Some(TEST_EXIT),
+        "{what}: stderr: {}",
+        stderr(&out)
+    );
+}
+
+/// The uninterrupted BATTLE run every comparison uses (made once per test process).
+fn reference() -> &'static Path {
+    static DIR: OnceLock<PathBuf> = OnceLock::new();
+    DIR.get_or_init(|| {
+        let dir = tempfile::tempdir().unwrap().keep();
+        let full = dir.join("full");
+        let every = format!("checkpoint.every={EVERY}");
+        ok(
+            robust(&full, "battle", &[&every]).output().unwrap(),
+            "full run",
+        );
+        full
+    })
+}
+
+/// `victim.json` without the fields that differ between equal runs (the command line, wall time,
+/// the config text with its checkpoint period), rewritten in place.
+fn normalise_victim_record(run: &Path) {
+    let path = run.join("victim/victim.json");
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    for k in ["wall_s", "command", "config"] {
+        v.as_object_mut().unwrap().remove(k).unwrap();
+    }
+    std::fs::write(&path, serde_json::to_string_pretty(&v).unwrap()).unwrap();
+}
+
+fn assert_same_run(expected: &Path, got: &Path, what: &str) {
+    let copy = expected.with_file_name(format!(
+        "{}-{}",
+        expected.file_name().unwrap().to_string_lossy(),
+        random(1 << 40)
+    ));
+    copy_dir(expected, &copy);
+    normalise_victim_record(&copy);
+    normalise_victim_record(got);
+    let allowed = common::Allowed {
+        summary_keys: &[],
+        config_lines: &["every ="],
+    };
+    common::assert_same_run(&copy, got, what, allowed);
+}
+
+fn copy_dir(from: &Path, to: &Path) {
+    for (name, path) in common::every_file(from) {
+        let target = to.join(name);
+        std::fs::create_dir_all(target.parent().unwrap()).unwrap();
+        std::fs::copy(path, target).unwrap();
+    }
+}
+
+fn summary(run: &Path) -> serde_json::Value {
+    serde_json::from_str(&std::fs::read_to_string(run.join("summary.json")).unwrap()).unwrap()
+}
+
+/// The tensors of a safetensors file whose names start with `prefix`, by name.
+fn tensors(path: &Path, prefix: &str) -> Vec<(String, Vec<u32>)> {
+    let (t, _) = autodiff::load_safetensors::<f32>(path).unwrap();
+    let mut v: Vec<(String, Vec<u32>)> = t
+        .into_iter()
+        .filter(|(n, _)| n.starts_with(prefix))
+        .map(|(n, x)| (n, x.data().iter().map(|f| f.to_bits()).collect()))
+        .collect();
+    v.sort();
+    assert!(!v.is_empty(), "no `{prefix}` tensors in {path:?}");
+    v
+}
+
+/// At a phase boundary: (the agent's parameters, the attacker's, π_θ's), read from the run's
+/// checkpoint and the agent slot it names.
+type Snapshot = (
+    Vec<(String, Vec<u32>)>,
+    Vec<(String, Vec<u32>)>,
+    Vec<(String, Vec<u32>)>,
+);
+
+fn snapshot(run: &Path) -> Snapshot {
+    let ckpt = run.join("checkpoint.safetensors");
+    let state = autodiff::StateDict::load(&ckpt).unwrap();
+    let loop_state: serde_json::Value = state.value("robust").unwrap();
+    let slot = loop_state["slot"][0].as_u64().unwrap() as usize;
+    let agent = run
+        .join(battle::robust::AGENT_SLOTS[slot])
+        .join("agent.safetensors");
+    (
+        tensors(&agent, ""),
+        tensors(&ckpt, "hooks.attack."),
+        tensors(&ckpt, "pebble.agent."),
+    )
+}
+
+#[test]
+fn alternation_moves_only_the_phase_learner() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("run");
+    let every = format!("checkpoint.every={PHASE}");
+    // Stop at every phase boundary (a checkpoint each), then finish.
+    let mut cmd = robust(&run, "battle", &[&every]);
+    stopped(
+        cmd.env("BATTLE_TEST_EXIT_AT_STEP", PHASE.to_string())
+            .output()
+            .unwrap(),
+        "first agent phase",
+    );
+    let mut at = vec![snapshot(&run)];
+    for k in 2..TOTAL / PHASE {
+        stopped(resume(&run, Some(k * PHASE)), &format!("phase {k}"));
+        at.push(snapshot(&run));
+    }
+    ok(resume(&run, None), "last agent phase");
+    // at[i]: after phase i + 1 (A, B, A, B).
+    let names = ["agent", "attacker", "intention"];
+    let moved = |a: &Snapshot, b: &Snapshot| [a.0 != b.0, a.1 != b.1, a.2 != b.2];
+    for (i, want) in [
+        (0, [false, true, true]),
+        (1, [true, false, false]),
+        (2, [false, true, true]),
+    ] {
+        let got = moved(&at[i], &at[i + 1]);
+        assert_eq!(
+            got,
+            want,
+            "phase {} moved {:?} (agent, attacker, π_θ)",
+            i + 2,
+            names
+        );
+    }
+    let s = summary(&run);
+    assert_eq!(
+        (&s["agent_phases"], &s["attacker_phases"]),
+        (&3.into(), &2.into())
+    );
+    assert_eq!(
+        (&s["steps"], &s["attacker_steps"]),
+        (&600.into(), &400.into())
+    );
+    let rows: Vec<serde_json::Value> = std::fs::read_to_string(run.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let steps: Vec<(u64, u64, u64)> = rows
+        .iter()
+        .map(|r| {
+            let n = |k: &str| r[k].as_u64().unwrap();
+            (n("phase"), n("agent_steps"), n("attacker_steps"))
+        })
+        .collect();
+    assert_eq!(steps, [(1, 200, 0), (3, 400, 200), (5, 600, 400)]);
+    assert!(run.join("robust.png").is_file() && run.join("robust.svg").is_file());
+    // Resumed at each boundary, the run is the uninterrupted one.
+    assert_same_run(reference(), &run, "resumed at every phase boundary");
+    for slot in battle::robust::AGENT_SLOTS {
+        assert!(!run.join(slot).exists(), "{slot} removed at the end");
+    }
+}
+
+#[test]
+fn the_official_preset_trains_the_agent_first_then_the_attacker() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("official");
+    let sets = ["preset=\"official\"", "checkpoint.every=600"];
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_battle"));
+    cmd.args(["robust-train", "--task", "point-reach", "--steps", "600"])
+        .args(["--adversary", "battle", "--out"])
+        .arg(&run);
+    for s in SETS.iter().chain(&sets) {
+        cmd.args(["--set", s]);
+    }
+    cmd.env("BATTLE_TEST_EXIT_AT_STEP", "600");
+    stopped(cmd.output().unwrap(), "after the agent's 600 steps");
+    let after_agent = snapshot(&run);
+    ok(resume(&run, None), "the attacker's 600 steps");
+    let s = summary(&run);
+    assert_eq!(s["preset"], "official");
+    assert_eq!(
+        (&s["agent_phases"], &s["attacker_phases"]),
+        (&1.into(), &1.into())
+    );
+    assert_eq!(
+        (&s["steps"], &s["attacker_steps"]),
+        (&600.into(), &600.into())
+    );
+    let text = std::fs::read_to_string(run.join("metrics.csv")).unwrap();
+    let rows: Vec<&str> = text.lines().collect();
+    assert_eq!(rows.len(), 3, "{text}");
+    // Sorted columns: agent_steps, attacked_*, attacker_steps, ...
+    let jsonl: Vec<serde_json::Value> = std::fs::read_to_string(run.join("metrics.jsonl"))
+        .unwrap()
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let at = |i: usize, k: &str| jsonl[i][k].clone();
+    assert_eq!(
+        (at(0, "kind"), at(0, "agent_steps"), at(0, "attacker_steps")),
+        ("agent".into(), 600.into(), 0.into())
+    );
+    assert_eq!(
+        (at(1, "kind"), at(1, "agent_steps"), at(1, "attacker_steps")),
+        ("attacker".into(), 600.into(), 600.into())
+    );
+    // The attacker learned against the fixed agent: the saved victim is the agent at step 600.
+    let agent = tensors(&run.join("victim/agent.safetensors"), "");
+    assert_eq!(
+        agent, after_agent.0,
+        "the agent moved in the attacker phase"
+    );
+    assert_eq!(at(0, "clean_return_mean"), at(1, "clean_return_mean"));
+}
+
+/// A run stopped at a random step of a phase of `kind` (its last checkpoint inside that phase,
+/// mid-episode) and resumed ends as the uninterrupted one.
+fn resume_inside(kind: &str) {
+    // Checkpoints (multiples of EVERY) strictly inside phases of this kind.
+    let checkpoints: Vec<u64> = (1..TOTAL / EVERY + 1)
+        .map(|k| k * EVERY)
+        .filter(|&c| c < TOTAL && c % PHASE != 0)
+        .filter(|&c| ((c / PHASE) % 2 == 0) == (kind == "agent"))
+        .collect();
+    let from = checkpoints[random(checkpoints.len() as u64) as usize];
+    let exit_at = from + random(EVERY.min(PHASE - from % PHASE));
+    let what = format!("{kind} phase: checkpoint {from}, stopped at {exit_at}");
+    let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("cut");
+    let every = format!("checkpoint.every={EVERY}");
+    let mut cmd = robust(&run, "battle", &[&every]);
+    stopped(
+        cmd.env("BATTLE_TEST_EXIT_AT_STEP", exit_at.to_string())
+            .output()
+            .unwrap(),
+        &what,
+    );
+    let out = ok(resume(&run, None), &what);
+    assert!(
+        stderr(&out).contains(&format!("resuming from step {from}")),
+        "{what}: {}",
+        stderr(&out)
+    );
+    assert_same_run(reference(), &run, &what);
+}
+
+#[test]
+fn a_run_stopped_inside_an_agent_phase_resumes_bit_for_bit() {
+    resume_inside("agent");
+}
+
+#[test]
+fn a_run_stopped_inside_an_attacker_phase_resumes_bit_for_bit() {
+    resume_inside("attacker");
+}
+
+#[test]
+fn a_pa_ad_run_resumes_bit_for_bit() {
+    // PA-AD holds a copy of its victim: it is rebuilt on the agent at every phase.
+    let dir = tempfile::tempdir().unwrap();
+    let every = format!("checkpoint.every={EVERY}");
+    let full = dir.path().join("full");
+    ok(robust(&full, "pa-ad", &[&every]).output().unwrap(), "full");
+    let cut = dir.path().join("cut");
+    let exit_at = 1 + random(TOTAL - 1);
+    let mut cmd = robust(&cut, "pa-ad", &[&every]);
+    stopped(
+        cmd.env("BATTLE_TEST_EXIT_AT_STEP", exit_at.to_string())
+            .output()
+            .unwrap(),
+        &format!("stopped at {exit_at}"),
+    );
+    ok(resume(&cut, None), "resumed");
+    assert_same_run(&full, &cut, &format!("pa-ad, stopped at {exit_at}"));
+}
+
+#[test]
+fn bad_input_is_refused_before_anything_is_written() {
+    let dir = tempfile::tempdir().unwrap();
+    let cases: &[(&[&str], &str)] = &[
+        (&["attack.seed=4"], "`attack.seed` cannot take effect"),
+        (
+            &["attack.victim=\"x\""],
+            "`attack.victim` cannot take effect",
+        ),
+        (
+            &["classic.eval_frequency=5"],
+            "`classic.eval_frequency` cannot take effect",
+        ),
+        (
+            &["sac.num_seed_steps=5"],
+            "set `classic.*` instead of `sac.*`",
+        ),
+        (&["agent_phase=600"], "no attacker phase would run"),
+        (
+            &["preset=\"official\""],
+            "`agent_phase` and `attacker_phase` cannot take effect",
+        ),
+        (&["adversary=\"random\""], "learned attacker"),
+        (&["attack.custom.success_key=\"nope\""], "never reports"),
+        (&["nope=1"], "nope"),
+    ];
+    for (i, (sets, message)) in cases.iter().enumerate() {
+        let out = dir.path().join(format!("bad-{i}"));
+        let r = robust(&out, "battle", sets).output().unwrap();
+        assert!(!r.status.success(), "{sets:?} was accepted");
+        assert!(stderr(&r).contains(message), "{sets:?}: {}", stderr(&r));
+        assert!(!out.exists(), "{sets:?}: the run dir was created");
+    }
+}
+
+#[test]
+fn the_robust_agent_is_a_victim_for_battle_eval() {
+    let run = reference();
+    let s = summary(run);
+    assert_eq!(s["adversary"], "battle");
+    let record: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(run.join("victim/victim.json")).unwrap())
+            .unwrap();
+    assert_eq!(record["task"], "point-reach");
+    assert!(
+        record["config"]
+            .as_str()
+            .unwrap()
+            .contains("adversary = \"battle\""),
+        "{record}"
+    );
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("eval");
+    let r = Command::new(env!("CARGO_BIN_EXE_battle"))
+        .args(["eval", "--victim"])
+        .arg(run)
+        .args(["--episodes", "2", "--out"])
+        .arg(&out)
+        .output()
+        .unwrap();
+    let r = ok(r, "battle eval");
+    let line = String::from_utf8_lossy(&r.stdout);
+    assert!(line.contains("task=point-reach"), "{line}");
+    let e = summary(&out);
+    assert_eq!(e["eval"]["episodes"], 2);
+}
