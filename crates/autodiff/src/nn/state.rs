@@ -262,8 +262,11 @@ impl StateDict {
         if format != Some(FORMAT) {
             return Err(corrupt(format!("format {format:?}, expected `{FORMAT}`")));
         }
-        let named: Vec<(&str, &Tensor<f32>)> =
+        // In name order, as `save` hashed them: the file's order (by data offset) is ambiguous
+        // where empty tensors share an offset.
+        let mut named: Vec<(&str, &Tensor<f32>)> =
             tensors.iter().map(|(n, t)| (n.as_str(), t)).collect();
+        named.sort_by(|a, b| a.0.cmp(b.0));
         let expected = format!("{:016x}", checksum(&named, state));
         if sum != Some(expected.as_str()) {
             return Err(corrupt(format!(
@@ -309,6 +312,25 @@ mod tests {
     use crate::nn::optim::AdamConfig;
     use crate::{Mlp, MlpConfig};
     use rand::SeedableRng;
+
+    #[test]
+    fn empty_tensors_round_trip() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("e.safetensors");
+        let mut s = StateDict::new();
+        for name in ["b.obs", "b.act", "a", "b.reward", "c"] {
+            let dims: &[usize] = if name.len() == 1 { &[2] } else { &[0, 3] };
+            let n = dims.iter().product();
+            s.put_slice(name, &vec![1.5; n], dims).unwrap();
+        }
+        s.save(&path).unwrap();
+        let mut back = StateDict::load(&path).unwrap();
+        assert_eq!(
+            back.take_tensor("b.act", &[0, 3]).unwrap().data(),
+            &[] as &[f32]
+        );
+        assert_eq!(back.take_tensor("c", &[2]).unwrap().data(), &[1.5, 1.5]);
+    }
 
     #[test]
     fn round_trip_scopes_params_adam_and_exact_floats() {
