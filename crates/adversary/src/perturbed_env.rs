@@ -47,6 +47,11 @@ impl<'a, E: Env, A: Attack + Send + ?Sized> Perturbed<'a, E, A> {
         &self.env
     }
 
+    /// The attack (e.g. to checkpoint it between steps; changing it changes the perturbations).
+    pub fn attack_mut(&mut self) -> &mut A {
+        self.attack
+    }
+
     /// Writes s̃ = s + δ(s) into `obs`, which holds s.
     fn perturb(&mut self, obs: &mut [f32]) {
         self.clean.copy_from_slice(obs);

@@ -70,9 +70,11 @@ fn random(below: u64) -> u64 {
 
 fn robust(out: &Path, adversary: &str, extra: &[&str]) -> Command {
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_battle"));
-    cmd.args(["robust-train", "--task", "point-reach", "--steps", "600"])
-        .args(["--adversary", adversary])
-        .args(["--set", &format!("agent_phase={PHASE}")])
+    cmd.args(["robust-train", "--task", "point-reach", "--steps", "600"]);
+    if !adversary.is_empty() {
+        cmd.args(["--adversary", adversary]);
+    }
+    cmd.args(["--set", &format!("agent_phase={PHASE}")])
         .args(["--set", &format!("attacker_phase={PHASE}")])
         .arg("--out")
         .arg(out);
@@ -110,9 +112,10 @@ fn stopped(out: Output, what: &str) {
     );
 }
 
-/// The uninterrupted BATTLE run every comparison uses (made once per test process).
-fn reference() -> &'static Path {
-    static DIR: OnceLock<PathBuf> = OnceLock::new();
+/// The uninterrupted BATTLE run every comparison uses (made once per test process), with its
+/// `victim.json` as written; the one in the dir is normalised ([`normalise_victim_record`]).
+fn reference() -> &'static (PathBuf, serde_json::Value) {
+    static DIR: OnceLock<(PathBuf, serde_json::Value)> = OnceLock::new();
     DIR.get_or_init(|| {
         let dir = tempfile::tempdir().unwrap().keep();
         let full = dir.join("full");
@@ -121,7 +124,10 @@ fn reference() -> &'static Path {
             robust(&full, "battle", &[&every]).output().unwrap(),
             "full run",
         );
-        full
+        let path = full.join("victim/victim.json");
+        let record = serde_json::from_str(&std::fs::read_to_string(path).unwrap()).unwrap();
+        normalise_victim_record(&full);
+        (full, record)
     })
 }
 
@@ -137,28 +143,21 @@ fn normalise_victim_record(run: &Path) {
     std::fs::write(&path, serde_json::to_string_pretty(&v).unwrap()).unwrap();
 }
 
+/// The runs are the same ([`common::assert_same_run`]) but for `victim.json`'s command, wall time
+/// and config text and `config.toml`'s periods; `expected`'s record is normalised already.
 fn assert_same_run(expected: &Path, got: &Path, what: &str) {
-    let copy = expected.with_file_name(format!(
-        "{}-{}",
-        expected.file_name().unwrap().to_string_lossy(),
-        random(1 << 40)
-    ));
-    copy_dir(expected, &copy);
-    normalise_victim_record(&copy);
     normalise_victim_record(got);
     let allowed = common::Allowed {
-        summary_keys: &[],
+        summary_keys: &["victim"],
         config_lines: &["every ="],
     };
-    common::assert_same_run(&copy, got, what, allowed);
-}
-
-fn copy_dir(from: &Path, to: &Path) {
-    for (name, path) in common::every_file(from) {
-        let target = to.join(name);
-        std::fs::create_dir_all(target.parent().unwrap()).unwrap();
-        std::fs::copy(path, target).unwrap();
-    }
+    common::assert_same_run(expected, got, what, allowed);
+    let victim = |d: &Path| summary(d)["victim"].as_str().unwrap().to_owned();
+    assert_eq!(
+        victim(got),
+        got.join("victim").display().to_string(),
+        "{what}"
+    );
 }
 
 fn summary(run: &Path) -> serde_json::Value {
@@ -188,9 +187,11 @@ type Snapshot = (
 
 fn snapshot(run: &Path) -> Snapshot {
     let ckpt = run.join("checkpoint.safetensors");
-    let state = autodiff::StateDict::load(&ckpt).unwrap();
-    let loop_state: serde_json::Value = state.value("robust").unwrap();
-    let slot = loop_state["slot"][0].as_u64().unwrap() as usize;
+    // The state dict's values: the metadata `state` is its format, checksum and JSON, a line each.
+    let (_, meta) = autodiff::load_safetensors::<f32>(&ckpt).unwrap();
+    let json = meta["state"].splitn(3, '\n').nth(2).unwrap();
+    let values: serde_json::Value = serde_json::from_str(json).unwrap();
+    let slot = values["robust"]["slot"][0].as_u64().unwrap() as usize;
     let agent = run
         .join(battle::robust::AGENT_SLOTS[slot])
         .join("agent.safetensors");
@@ -261,7 +262,7 @@ fn alternation_moves_only_the_phase_learner() {
     assert_eq!(steps, [(1, 200, 0), (3, 400, 200), (5, 600, 400)]);
     assert!(run.join("robust.png").is_file() && run.join("robust.svg").is_file());
     // Resumed at each boundary, the run is the uninterrupted one.
-    assert_same_run(reference(), &run, "resumed at every phase boundary");
+    assert_same_run(&reference().0, &run, "resumed at every phase boundary");
     for slot in battle::robust::AGENT_SLOTS {
         assert!(!run.join(slot).exists(), "{slot} removed at the end");
     }
@@ -348,7 +349,7 @@ fn resume_inside(kind: &str) {
         "{what}: {}",
         stderr(&out)
     );
-    assert_same_run(reference(), &run, &what);
+    assert_same_run(&reference().0, &run, &what);
 }
 
 #[test]
@@ -368,6 +369,7 @@ fn a_pa_ad_run_resumes_bit_for_bit() {
     let every = format!("checkpoint.every={EVERY}");
     let full = dir.path().join("full");
     ok(robust(&full, "pa-ad", &[&every]).output().unwrap(), "full");
+    normalise_victim_record(&full);
     let cut = dir.path().join("cut");
     let exit_at = 1 + random(TOTAL - 1);
     let mut cmd = robust(&cut, "pa-ad", &[&every]);
@@ -409,7 +411,7 @@ fn bad_input_is_refused_before_anything_is_written() {
     ];
     for (i, (sets, message)) in cases.iter().enumerate() {
         let out = dir.path().join(format!("bad-{i}"));
-        let r = robust(&out, "battle", sets).output().unwrap();
+        let r = robust(&out, "", sets).output().unwrap();
         assert!(!r.status.success(), "{sets:?} was accepted");
         assert!(stderr(&r).contains(message), "{sets:?}: {}", stderr(&r));
         assert!(!out.exists(), "{sets:?}: the run dir was created");
@@ -418,12 +420,9 @@ fn bad_input_is_refused_before_anything_is_written() {
 
 #[test]
 fn the_robust_agent_is_a_victim_for_battle_eval() {
-    let run = reference();
+    let (run, record) = reference();
     let s = summary(run);
     assert_eq!(s["adversary"], "battle");
-    let record: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(run.join("victim/victim.json")).unwrap())
-            .unwrap();
     assert_eq!(record["task"], "point-reach");
     assert!(
         record["config"]

@@ -217,7 +217,8 @@ struct Robust<'c> {
     trainer: SacTrainer,
     pebble: Pebble,
     teacher: Box<dyn Teacher>,
-    agent_env: TaskEnv,
+    /// The agent's environment (out of its place while an agent phase runs).
+    agent_env: Option<TaskEnv>,
     attack_env: TaskEnv,
     eval_env: TaskEnv,
     state: LoopState,
@@ -265,7 +266,7 @@ pub fn run(
         trainer,
         pebble,
         teacher,
-        agent_env,
+        agent_env: Some(agent_env),
         attack_env,
         eval_env,
         state: LoopState {
@@ -301,7 +302,7 @@ pub fn run(
                 .join(AGENT_SLOTS.get(slot).context("an unknown agent slot")?);
             let mut sac = sac.clone();
             sac.resume_from = Some(dir.clone());
-            r.trainer = SacTrainer::open(&r.agent_env, &sac, config.seed)
+            r.trainer = SacTrainer::open(&r.eval_env, &sac, config.seed)
                 .with_context(|| format!("loading the agent from `{}`", dir.display()))?;
             anyhow::ensure!(
                 r.trainer.step() == agent_step,
@@ -491,24 +492,37 @@ impl Robust<'_> {
         ]
     }
 
-    /// The agent learns against the frozen `attack` until the phase is over.
+    /// The agent learns against the frozen `attack` until the phase is over. One
+    /// [`Perturbed`] serves the whole phase: an attack's deterministic perturbation may draw
+    /// from its generator (PA-AD's), which restarts at each reset, so an episode is replayed
+    /// exactly on resume.
     fn agent_phase(
         &mut self,
         steps: &mut StepLoop,
         victim: &GaussianActor<f32>,
         attack: &mut (dyn Attack + Send),
     ) -> Result<()> {
+        let mut env = self
+            .agent_env
+            .take()
+            .context("the agent's environment is in use")?;
+        let result = self.agent_pieces(steps, victim, &mut Perturbed::new(&mut env, attack));
+        self.agent_env = Some(env);
+        result
+    }
+
+    fn agent_pieces<'a>(
+        &mut self,
+        steps: &mut StepLoop,
+        victim: &GaussianActor<f32>,
+        env: &mut Perturbed<'_, &mut TaskEnv, dyn Attack + Send + 'a>,
+    ) -> Result<()> {
         while !self.phase_over() {
             let g = self.global_step();
             let until = self.piece_end(steps.next_stop(g) - g);
-            {
-                let mut env = Perturbed::new(&mut self.agent_env, &mut *attack);
-                self.trainer
-                    .run_until(&mut env, until, &mut |_| {})
-                    .with_context(|| {
-                        format!("training the agent (step {})", self.trainer.step())
-                    })?;
-            }
+            self.trainer
+                .run_until(env, until, &mut |_| {})
+                .with_context(|| format!("training the agent (step {})", self.trainer.step()))?;
             let g = self.global_step();
             let scalars = steps.row_due(g).then(|| {
                 let mut s = self.pebble.take_scalars();
@@ -519,7 +533,7 @@ impl Robust<'_> {
             let labels = self.labels();
             steps.after_piece(g, labels, &status, scalars, |state| {
                 self.save_parts(state, victim)?;
-                let mut hooks = self.hooks(victim, &mut *attack)?;
+                let mut hooks = self.hooks(victim, env.attack_mut())?;
                 self.carry.load(|s| hooks.load_state(s))?;
                 state.scoped("hooks.", |s| hooks.save_state(s))
             })?;
@@ -667,10 +681,7 @@ impl Robust<'_> {
         let attacker_steps = self.pebble.step();
         let count = |k| self.phases.iter().filter(|p| p.kind == k).count();
         let (agent_phases, attacker_phases) = (count(PhaseKind::Agent), count(PhaseKind::Attacker));
-        let (od, ad) = (
-            self.agent_env.observation_dim(),
-            self.agent_env.action_dim(),
-        );
+        let (od, ad) = (self.eval_env.observation_dim(), self.eval_env.action_dim());
         let (agent, _) = self.trainer.finish();
         let dir = self.run.path().join("victim");
         save_agent(&agent, &dir, &config.task).context("saving the robust agent")?;
