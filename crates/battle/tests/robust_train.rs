@@ -23,8 +23,8 @@ const PHASE: u64 = 200;
 const EVERY: u64 = 70;
 
 /// The attacker: BATTLE on the classic PEBBLE preset at 16-wide networks, pushing the point away
-/// from its goal (`info:distance`), feedback from step 150 every 100 steps, inner updates every
-/// 50 and outer updates every 100 steps, one evaluation episode.
+/// from its goal (`info:distance`), feedback from step 110 every 100 steps, inner updates every
+/// 25 and outer updates every 100 steps, one evaluation episode.
 const SETS: &[&str] = &[
     "classic.num_seed_steps=100",
     "classic.learning_starts=100",
@@ -40,7 +40,7 @@ const SETS: &[&str] = &[
     "attack.eval_episodes=1",
     "attack.pebble_preset=\"classic\"",
     "attack.classic.num_seed_steps=100",
-    "attack.classic.num_unsup_steps=50",
+    "attack.classic.num_unsup_steps=10",
     "attack.classic.num_interact=100",
     "attack.classic.reward_batch=10",
     "attack.classic.segment=20",
@@ -53,7 +53,7 @@ const SETS: &[&str] = &[
     "attack.battle.batch_size=32",
     "attack.battle.hidden_dim=16",
     "attack.battle.hidden_depth=1",
-    "attack.battle.inner_frequency=50",
+    "attack.battle.inner_frequency=25",
     "attack.battle.outer_frequency=100",
     "attack.sa_rl.ppo.num_steps=64",
     "attack.pa_ad.ppo.num_steps=64",
