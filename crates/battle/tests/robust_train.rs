@@ -363,24 +363,52 @@ fn a_run_stopped_inside_an_attacker_phase_resumes_bit_for_bit() {
 }
 
 #[test]
-fn a_pa_ad_run_resumes_bit_for_bit() {
-    // PA-AD holds a copy of its victim: it is rebuilt on the agent at every phase.
+fn pa_ad_and_sa_rl_runs_resume_bit_for_bit() {
+    // PA-AD holds a copy of its victim and draws from its generator in deterministic mode: it is
+    // rebuilt on the agent at every phase; SA-RL's PPO rollout is carried across phases.
+    for adversary in ["pa-ad", "sa-rl"] {
+        let dir = tempfile::tempdir().unwrap();
+        let every = format!("checkpoint.every={EVERY}");
+        let full = dir.path().join("full");
+        ok(
+            robust(&full, adversary, &[&every]).output().unwrap(),
+            "full",
+        );
+        normalise_victim_record(&full);
+        let cut = dir.path().join("cut");
+        let exit_at = 1 + random(TOTAL - 1);
+        let what = format!("{adversary}, stopped at {exit_at}");
+        let mut cmd = robust(&cut, adversary, &[&every]);
+        stopped(
+            cmd.env("BATTLE_TEST_EXIT_AT_STEP", exit_at.to_string())
+                .output()
+                .unwrap(),
+            &what,
+        );
+        ok(resume(&cut, None), &what);
+        assert_same_run(&full, &cut, &what);
+        assert_eq!(summary(&cut)["adversary"], adversary);
+    }
+}
+
+#[test]
+fn a_sigterm_stops_the_run_with_a_checkpoint_and_resume_finishes_it() {
     let dir = tempfile::tempdir().unwrap();
+    let run = dir.path().join("term");
+    let at = 1 + random(TOTAL - 1);
     let every = format!("checkpoint.every={EVERY}");
-    let full = dir.path().join("full");
-    ok(robust(&full, "pa-ad", &[&every]).output().unwrap(), "full");
-    normalise_victim_record(&full);
-    let cut = dir.path().join("cut");
-    let exit_at = 1 + random(TOTAL - 1);
-    let mut cmd = robust(&cut, "pa-ad", &[&every]);
-    stopped(
-        cmd.env("BATTLE_TEST_EXIT_AT_STEP", exit_at.to_string())
-            .output()
-            .unwrap(),
-        &format!("stopped at {exit_at}"),
+    let out = robust(&run, "battle", &[&every])
+        .env("BATTLE_TEST_RAISE", format!("TERM@{at}"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(75), "TERM@{at}: {}", stderr(&out));
+    assert!(
+        stderr(&out).contains("battle robust-train --resume"),
+        "{}",
+        stderr(&out)
     );
-    ok(resume(&cut, None), "resumed");
-    assert_same_run(&full, &cut, &format!("pa-ad, stopped at {exit_at}"));
+    ok(resume(&run, None), "resumed");
+    assert_same_run(&reference().0, &run, &format!("SIGTERM at step {at}"));
 }
 
 #[test]
@@ -445,4 +473,23 @@ fn the_robust_agent_is_a_victim_for_battle_eval() {
     assert!(line.contains("task=point-reach"), "{line}");
     let e = summary(&out);
     assert_eq!(e["eval"]["episodes"], 2);
+    // And `battle attack` trains an attack on it (the attack section's settings, 300 steps).
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_battle"));
+    cmd.args([
+        "attack",
+        "--task",
+        "point-reach",
+        "--steps",
+        "300",
+        "--victim",
+    ])
+    .arg(run.join("victim"))
+    .arg("--out")
+    .arg(dir.path().join("attack"));
+    for set in SETS.iter().filter_map(|s| s.strip_prefix("attack.")) {
+        cmd.args(["--set", set]);
+    }
+    let r = ok(cmd.output().unwrap(), "battle attack on the robust agent");
+    let line = String::from_utf8_lossy(&r.stdout);
+    assert!(line.contains("battle attack: task=point-reach"), "{line}");
 }
