@@ -327,8 +327,8 @@ fn resume_inside(kind: &str) {
     // Checkpoints (multiples of EVERY) strictly inside phases of this kind.
     let checkpoints: Vec<u64> = (1..TOTAL / EVERY + 1)
         .map(|k| k * EVERY)
-        .filter(|&c| c < TOTAL && c % PHASE != 0)
-        .filter(|&c| ((c / PHASE) % 2 == 0) == (kind == "agent"))
+        .filter(|&c| c < TOTAL && !c.is_multiple_of(PHASE))
+        .filter(|&c| (c / PHASE).is_multiple_of(2) == (kind == "agent"))
         .collect();
     let from = checkpoints[random(checkpoints.len() as u64) as usize];
     let exit_at = from + random(EVERY.min(PHASE - from % PHASE));

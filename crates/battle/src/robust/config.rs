@@ -46,6 +46,9 @@ pub struct Phase {
     pub end: u64,
 }
 
+/// The index of the attacker's seed in the run seed's `Init` stream.
+const ATTACKER_SEED_INDEX: u64 = 0x4154_4c41;
+
 /// The victim path the attack section sees: the agent being trained is the victim.
 pub const AGENT_VICTIM: &str = "(the robust-train agent)";
 
@@ -77,9 +80,10 @@ pub struct RobustConfig {
     pub sac: SacTrainConfig,
     /// The agent's SAC on classic tasks (`battle train-victim`'s `classic` section).
     pub classic: ClassicSac,
-    /// The attacker: a `battle attack` config whose `task`, `seed`, `method`, `steps` and
-    /// `victim` robust-train sets (they may only repeat its values), and whose `checkpoint` and
-    /// `telemetry` sections are robust-train's own.
+    /// The attacker: a `battle attack` config whose `task`, `seed` (derived from the run's,
+    /// [`RobustConfig::attacker_seed`]), `method`, `steps` and `victim` robust-train sets (they
+    /// may only repeat its values), and whose `checkpoint` and `telemetry` sections are
+    /// robust-train's own.
     pub attack: AttackConfig,
     /// Resumable checkpoints (`battle robust-train --resume RUN_DIR`), every this many steps of
     /// the run (agent and attacker steps together).
@@ -185,12 +189,18 @@ impl RobustConfig {
         sac
     }
 
+    /// The attacker's seed, derived from `seed` (the agent's): the two learners' SAC networks and
+    /// generators stay unrelated (the same seed would give π_θ the agent's initial weights).
+    pub fn attacker_seed(&self) -> u64 {
+        rl_core::derive_seed(self.seed, rl_core::Stream::Init, ATTACKER_SEED_INDEX)
+    }
+
     /// The attack config the attacker phases run: the `attack` section with the task, seed,
     /// method, steps and budget robust-train sets.
     pub fn attack_config(&self) -> AttackConfig {
         let mut a = self.attack.clone();
         a.task.clone_from(&self.task);
-        a.seed = self.seed;
+        a.seed = self.attacker_seed();
         a.method = self.adversary;
         a.steps = self.attacker_steps();
         a.victim = PathBuf::from(AGENT_VICTIM);

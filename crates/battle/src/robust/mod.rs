@@ -64,7 +64,7 @@ use envs::{Env, EnvOptions, RescaleAction};
 use pbrl::{Pebble, Teacher, TeacherSpec};
 use rl_core::{ActMode, SacTrainer, evaluate, save_agent};
 use serde::{Deserialize, Serialize};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::Instant;
 
 /// The two slots of the agent's SAC checkpoint (see the [module docs](self)).
@@ -141,6 +141,14 @@ pub struct RobustSummary {
 /// left by an earlier run is removed: the new run starts from step 0.
 pub fn start(args: &CommonArgs) -> Result<(RobustConfig, RunDir)> {
     let mut config: RobustConfig = crate::resolve_config(args)?;
+    // A `file:` teacher's path is made absolute, as `battle attack` and `battle pbrl` do.
+    if let Ok(TeacherSpec::File(path)) = TeacherSpec::parse(&config.attack.teacher)
+        && path.is_relative()
+    {
+        let path = std::path::absolute(&path)
+            .with_context(|| format!("resolving the labels path `{}`", path.display()))?;
+        config.attack.teacher = format!("file:{}", path.display());
+    }
     config.validate()?;
     config.fill_attack_section();
     let run = RunDir::create(&args.out, args.force)?;
@@ -774,9 +782,4 @@ fn write_plot(run: &RunDir, rows: &[RobustRow]) -> Result<()> {
     run.write_atomic("robust.png", &fig.to_png(900, 500)?)?;
     run.write_atomic("robust.svg", fig.to_svg(900, 500)?.as_bytes())?;
     Ok(())
-}
-
-/// The dir of the victim a `battle robust-train` run saves.
-pub fn victim_dir(run: &Path) -> PathBuf {
-    run.join("victim")
 }
