@@ -69,13 +69,20 @@ fn assert_same_run(expected: &Path, got: &Path, what: &str) {
     common::assert_same_run(expected, got, what, common::Allowed::default());
 }
 
-/// An uninterrupted run, then one exited at a random step and resumed (twice for `twice`).
-fn exit_and_resume_matches_an_uninterrupted_run(method: &str, twice: bool) {
+/// A temporary dir with a tiny drawer-open victim and an uninterrupted run of `method` in
+/// `full/`: (dir, victim, full).
+fn victim_and_full_run(method: &str) -> (tempfile::TempDir, PathBuf, PathBuf) {
     let dir = tempfile::tempdir().unwrap();
     let victim = dir.path().join("victim");
     common::tiny_victim(&victim, "drawer-open");
     let full = dir.path().join("full");
     ok(attack(&victim, &full, method).output().unwrap(), "full run");
+    (dir, victim, full)
+}
+
+/// An uninterrupted run, then one exited at a random step and resumed (twice for `twice`).
+fn exit_and_resume_matches_an_uninterrupted_run(method: &str, twice: bool) {
+    let (dir, victim, full) = victim_and_full_run(method);
     let cut = dir.path().join("cut");
     let first = 1 + random(STEPS - 1);
     let second = first + 1 + random(STEPS - first);
@@ -229,11 +236,7 @@ fn sigkill_then_resume(victim: Option<PathBuf>, method: &str) {
 /// the run there with its checkpoint written and exit status 75; the resumed run continues from
 /// that very step to the uninterrupted run's result.
 fn signal_at_a_random_step_then_resume(method: &str, signal: &str) {
-    let dir = tempfile::tempdir().unwrap();
-    let victim = dir.path().join("victim");
-    common::tiny_victim(&victim, "drawer-open");
-    let full = dir.path().join("full");
-    ok(attack(&victim, &full, method).output().unwrap(), "full run");
+    let (dir, victim, full) = victim_and_full_run(method);
     let cut = dir.path().join("cut");
     let k = 1 + random(STEPS - 1);
     let what = format!("{method}: SIG{signal} at step {k}");
