@@ -94,6 +94,29 @@ fn wait_for_arrays(out: &Path) {
     }
 }
 
+/// Lets the requeued `task` start at once (a requeued job waits two minutes before it may start
+/// again): once it is pending, its start time is set to now.
+fn start_now(task: &str) {
+    let t0 = Instant::now();
+    loop {
+        let state = run(Command::new("squeue").args(["-h", "-j", task, "-o", "%T"]));
+        if state.trim() == "PENDING"
+            && Command::new("scontrol")
+                .args(["update", &format!("JobId={task}"), "StartTime=now"])
+                .status()
+                .is_ok_and(|s| s.success())
+        {
+            return;
+        }
+        assert!(
+            t0.elapsed() < LIMIT,
+            "{task} not pending again: `{}`",
+            state.trim()
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+}
+
 /// The cluster's `MaxArraySize`.
 fn max_array_size() -> usize {
     run(Command::new("scontrol").args(["show", "config"]))
@@ -279,25 +302,7 @@ fn interrupted_task_resumes_and_ends_identical(how: Interrupt) {
             run(Command::new("scancel").args(["--batch", "--signal=USR1", &task]))
         }
     };
-    // A requeued job waits two minutes before it may start again: let it start now.
-    let t1 = Instant::now();
-    loop {
-        let state = run(Command::new("squeue").args(["-h", "-j", &task, "-o", "%T"]));
-        if state.trim() == "PENDING"
-            && Command::new("scontrol")
-                .args(["update", &format!("JobId={task}"), "StartTime=now"])
-                .status()
-                .is_ok_and(|s| s.success())
-        {
-            break;
-        }
-        assert!(
-            t1.elapsed() < LIMIT,
-            "{task} not pending again: `{}`",
-            state.trim()
-        );
-        std::thread::sleep(Duration::from_millis(200));
-    }
+    start_now(&task);
     wait_for_arrays(Path::new(&slurm));
 
     let id = run_dir.file_name().unwrap().to_str().unwrap();
@@ -337,4 +342,113 @@ fn a_task_requeued_after_its_first_checkpoint_resumes_and_ends_identical() {
 #[test]
 fn a_task_signalled_before_its_time_limit_requeues_itself_and_ends_identical() {
     interrupted_task_resumes_and_ends_identical(Interrupt::TimeLimitSignal);
+}
+
+/// A tiny `train-victim` config for `assets/victims/train.sh` (`CONFIG=`).
+const TINY_VICTIM: &str = "steps = 4000
+seed = 0
+eval_episodes = 2
+select_every = 1000
+select_episodes = 2
+checkpoint_every = 500
+
+[sac]
+num_seed_steps = 500
+learning_starts = 500
+eval_frequency = 0
+
+[sac.sac]
+hidden_dim = 32
+batch_size = 64
+";
+
+/// `assets/victims/train.sh`'s environment for a run into `dir`.
+fn zoo_env(cmd: &mut Command, dir: &Path, battle: &str) {
+    cmd.env("RUNS", dir.join("runs"))
+        .env("ASSETS", dir.join("assets"))
+        .env("BATTLE", battle)
+        .env("CONFIG", dir.parent().unwrap().join("tiny.toml"));
+}
+
+/// The victim zoo as a Slurm array (`assets/victims/train.sbatch`, one task per victim, one of
+/// them requeued after its first checkpoint) ships the victims `train.sh` trains here, byte for
+/// byte.
+#[test]
+fn the_victim_zoo_as_a_slurm_array_ships_the_victims_train_sh_ships_here() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    if !slurm_available() {
+        return;
+    }
+    let d = Dirs::new();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).parent().unwrap();
+    std::fs::write(d.root.join("tiny.toml"), TINY_VICTIM).unwrap();
+    let tasks = ["drawer-open", "faucet-open"];
+    let (local, slurm) = (d.root.join("local"), d.root.join("slurm"));
+    let mut here = Command::new("bash");
+    here.current_dir(root)
+        .arg("assets/victims/train.sh")
+        .args(tasks);
+    zoo_env(&mut here, &local, &d.battle);
+    run(&mut here);
+
+    let mut sbatch = Command::new("sbatch");
+    sbatch
+        .current_dir(root)
+        .arg("--parsable")
+        .arg("--array=0-1")
+        .arg(format!("--output={}/%A_%a.out", d.root.display()))
+        .arg("assets/victims/train.sbatch")
+        .args(tasks);
+    zoo_env(&mut sbatch, &slurm, &d.battle);
+    let job = run(&mut sbatch).trim().to_owned();
+    // Task 1 requeued after its first checkpoint (if it is still running then).
+    let state = slurm.join("runs/victims/faucet-open/checkpoint/train-victim.json");
+    let t0 = Instant::now();
+    while !state.is_file() {
+        assert!(t0.elapsed() < LIMIT, "no checkpoint after {LIMIT:?}");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let task = format!("{job}_1");
+    let requeued = Command::new("scontrol")
+        .args(["requeue", &task])
+        .status()
+        .unwrap()
+        .success();
+    if requeued {
+        start_now(&task);
+    }
+    let t2 = Instant::now();
+    loop {
+        let queued = run(Command::new("squeue").args(["-h", "-r", "-j", &job, "-o", "%i"]));
+        if queued.trim().is_empty() {
+            break;
+        }
+        assert!(t2.elapsed() < LIMIT, "array {job} still queued:\n{queued}");
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    let out = std::fs::read_to_string(d.root.join(format!("{job}_1.out"))).unwrap();
+    if requeued {
+        assert!(out.contains("(restart 1)"), "{out}");
+        let log = std::fs::read_to_string(slurm.join("runs/victims/faucet-open.log")).unwrap();
+        assert!(log.contains("resuming from step"), "{log}");
+    }
+    for t in tasks {
+        for f in ["actor.safetensors"] {
+            let (a, b) = (
+                std::fs::read(local.join("assets").join(t).join(f)).unwrap(),
+                std::fs::read(slurm.join("assets").join(t).join(f)).unwrap(),
+            );
+            assert!(
+                a == b,
+                "{t}: {f} differs between train.sh here and the Slurm array"
+            );
+        }
+        let (a, b) = (
+            read_json(&local.join("assets").join(t).join("victim.json")),
+            read_json(&slurm.join("assets").join(t).join("victim.json")),
+        );
+        for key in ["eval", "steps", "updates", "selection", "selected_step"] {
+            assert_eq!(a[key], b[key], "{t}: victim.json `{key}` differs");
+        }
+    }
 }
