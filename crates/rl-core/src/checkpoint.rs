@@ -4,6 +4,12 @@
 //! (`agent.safetensors`) beside a small JSON description (`agent.json`: algorithm, task,
 //! dimensions, config). Both are written atomically (temporary file + rename).
 //!
+//! The layout has one owner, [`SacAgent::save_state`] / [`SacAgent::load_state`] (the state a
+//! resumable loop such as PEBBLE's embeds under its own prefix); [`save_agent`] and
+//! [`load_agent`] only split that state across the two files and put it back together: the
+//! tensors go to `agent.safetensors` under the same names, the values `rng` and `updates` to
+//! `agent.json`. The files are those of every earlier version, byte for byte.
+//!
 //! Loading checks the recorded dimensions against the environment's spaces and every tensor's
 //! shape against what the configuration needs, and fails with a typed [`RlError`] naming the
 //! mismatch; a truncated or corrupt file is an error, never a panic.
@@ -13,7 +19,7 @@ use crate::sac::{SacAgent, SacConfig};
 use crate::seeding::RngState;
 use autodiff::{Adam, ParamStore, StateDict, Tensor, load_safetensors, save_safetensors};
 use serde::{Deserialize, Serialize};
-use std::collections::{BTreeMap, HashMap};
+use std::collections::BTreeMap;
 use std::io::Write;
 use std::path::{Path, PathBuf};
 
@@ -55,7 +61,9 @@ pub struct AgentMetadata {
 }
 
 /// Writes `agent` (trained on `task`) into the directory `dir` (created if needed) as
-/// `agent.safetensors` + `agent.json`.
+/// `agent.safetensors` + `agent.json`: the state of [`SacAgent::save_state`] (the one owner of
+/// the layout), its tensors into the safetensors file and its two values (`rng`, `updates`) into
+/// the JSON description beside the dimensions and the config.
 pub fn save_agent(agent: &SacAgent, dir: impl AsRef<Path>, task: &str) -> Result<()> {
     let dir = dir.as_ref();
     std::fs::create_dir_all(dir).map_err(|source| RlError::Io {
@@ -70,29 +78,19 @@ pub fn save_agent(agent: &SacAgent, dir: impl AsRef<Path>, task: &str) -> Result
             value: f64::NAN,
         });
     }
-    let optim_states: Vec<Vec<(String, Tensor<f32>)>> = optimisers(agent)
-        .iter()
-        .zip(OPTIM_PREFIXES)
-        .map(|(o, prefix)| {
-            o.state()
-                .into_iter()
-                .map(|(n, t)| (format!("{prefix}{n}"), t))
-                .collect()
-        })
-        .collect();
-    let mut tensors: Vec<(&str, &Tensor<f32>)> = Vec::new();
-    for store in agent.param_stores() {
-        tensors.extend(store.iter().map(|p| (p.name(), &p.value)));
-    }
-    for state in &optim_states {
-        tensors.extend(state.iter().map(|(n, t)| (n.as_str(), t)));
-    }
+    let mut state = StateDict::new();
+    agent.save_state(&mut state)?;
+    let value_error = |e| RlError::checkpoint(&path, e);
+    let rng: RngState = state.value("rng").map_err(value_error)?;
+    let updates: u64 = state.value("updates").map_err(value_error)?;
+    let tensors = state.into_tensors();
+    let named: Vec<(&str, &Tensor<f32>)> = tensors.iter().map(|(n, t)| (n.as_str(), t)).collect();
     let meta: BTreeMap<String, String> = [
         ("format".to_string(), AGENT_FORMAT.to_string()),
-        ("updates".to_string(), agent.updates.to_string()),
+        ("updates".to_string(), updates.to_string()),
     ]
     .into();
-    save_safetensors(&path, &tensors, &meta).map_err(|e| RlError::checkpoint(&path, e))?;
+    save_safetensors(&path, &named, &meta).map_err(|e| RlError::checkpoint(&path, e))?;
     let json = AgentMetadata {
         format: AGENT_FORMAT.into(),
         algo: "sac".into(),
@@ -100,8 +98,8 @@ pub fn save_agent(agent: &SacAgent, dir: impl AsRef<Path>, task: &str) -> Result
         obs_dim: agent.obs_dim,
         act_dim: agent.act_dim,
         config: agent.config.clone(),
-        updates: agent.updates,
-        rng: RngState::of(&agent.rng),
+        updates,
+        rng,
     };
     write_json_atomic(&dir.join(AGENT_JSON), &json)
 }
@@ -123,7 +121,8 @@ pub fn read_agent_metadata(dir: impl AsRef<Path>) -> Result<AgentMetadata> {
 }
 
 /// Loads the agent saved in `dir` for an environment with `obs_dim`-dimensional observations
-/// and `act_dim`-dimensional actions (pass `env.observation_dim()`, `env.action_dim()`).
+/// and `act_dim`-dimensional actions (pass `env.observation_dim()`, `env.action_dim()`): the two
+/// files are put back together into the state [`SacAgent::load_state`] reads.
 ///
 /// Fails with [`RlError::TaskMismatch`] if the checkpoint records other dimensions,
 /// [`RlError::CheckpointShape`] if a tensor does not have the shape the dimensions and config
@@ -167,57 +166,50 @@ pub fn load_agent(dir: impl AsRef<Path>, obs_dim: usize, act_dim: usize) -> Resu
             file_meta.get("updates")
         )));
     }
-    let by_name: HashMap<&str, &Tensor<f32>> =
-        tensors.iter().map(|(n, t)| (n.as_str(), t)).collect();
-    // Every parameter first (all-or-nothing: nothing is written before every shape is checked).
-    let stores = agent.param_stores_mut();
-    let mut found = Vec::new();
-    for store in &stores {
-        for p in store.iter() {
-            let t = *by_name
-                .get(p.name())
-                .ok_or_else(|| RlError::CheckpointFormat {
-                    path: path.clone(),
-                    reason: format!("missing tensor `{}`", p.name()),
-                })?;
-            if t.dims() != p.value.dims() {
-                return Err(RlError::CheckpointShape {
-                    path: path.clone(),
-                    tensor: p.name().to_string(),
-                    expected: p.value.dims().to_vec(),
-                    found: t.dims().to_vec(),
-                    spaces: spaces.clone(),
-                });
-            }
-            found.push(t);
-        }
-    }
-    let mut found = found.into_iter();
-    for store in stores {
-        for p in store.iter_mut() {
-            p.value
-                .data_mut()
-                .copy_from_slice(found.next().expect("counted above").data());
-        }
-    }
-    for (optim, prefix) in agent.optimisers_mut().into_iter().zip(OPTIM_PREFIXES) {
-        let state: Vec<(String, Tensor<f32>)> = tensors
-            .iter()
-            .filter_map(|(n, t)| n.strip_prefix(prefix).map(|s| (s.to_string(), t.clone())))
-            .collect();
-        optim
-            .load_state(&state)
-            .map_err(|e| RlError::checkpoint(&path, e))?;
-    }
-    agent.rng = meta
-        .rng
-        .restore()
-        .ok_or_else(|| format_error("unreadable generator state `rng`".into()))?;
-    agent.updates = meta.updates;
-    if !agent.all_finite() {
-        return Err(format_error("non-finite parameter values".into()));
-    }
+    let checkpoint_error = |e| RlError::checkpoint(&path, e);
+    let mut state = StateDict::from_tensors(&path, tensors).map_err(checkpoint_error)?;
+    state
+        .put_value("rng", &meta.rng)
+        .map_err(checkpoint_error)?;
+    state
+        .put_value("updates", &meta.updates)
+        .map_err(checkpoint_error)?;
+    agent
+        .load_state(&mut state)
+        .map_err(|e| typed_tensor_error(e, &spaces))?;
     Ok(agent)
+}
+
+/// A missing or misshapen tensor reported by a `load_state` (an [`RlError::Checkpoint`] wrapping
+/// the tensor library's error) as the typed error of the directory loaders:
+/// [`RlError::CheckpointFormat`] naming the missing tensor, [`RlError::CheckpointShape`] with the
+/// task's `spaces`. Other errors pass unchanged.
+pub(crate) fn typed_tensor_error(e: RlError, spaces: &str) -> RlError {
+    let RlError::Checkpoint { path, source } = e else {
+        return e;
+    };
+    match *source {
+        autodiff::Error::MissingTensor { name, .. } => RlError::CheckpointFormat {
+            path,
+            reason: format!("missing tensor `{name}`"),
+        },
+        autodiff::Error::TensorShape {
+            name,
+            found,
+            expected,
+            ..
+        } => RlError::CheckpointShape {
+            path,
+            tensor: name,
+            expected,
+            found,
+            spaces: spaces.to_string(),
+        },
+        source => RlError::Checkpoint {
+            path,
+            source: Box::new(source),
+        },
+    }
 }
 
 impl SacAgent {

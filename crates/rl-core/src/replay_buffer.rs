@@ -339,44 +339,33 @@ impl ReplayBuffer {
         Ok(())
     }
 
-    /// Writes the stored rows and (len, position, capacity, dims) to a safetensors file, atomically.
+    /// Writes the stored rows and (len, position, capacity, dims) to a safetensors file,
+    /// atomically: the state of [`ReplayBuffer::save_state`], its tensors under the same names and
+    /// its `rows` value as the header's metadata.
     pub fn save(&self, path: impl AsRef<Path>) -> Result<()> {
         let path = path.as_ref();
-        let (n, od, ad) = (self.len, self.obs_dim, self.act_dim);
-        let tensor = |v: &[f32], cols: usize| {
-            let dims: &[usize] = if cols == 0 { &[n] } else { &[n, cols] };
-            Tensor::from_slice(v, dims).map_err(|e| RlError::checkpoint(path, e))
-        };
-        let obs = tensor(&self.obs[..n * od], od)?;
-        let act = tensor(&self.act[..n * ad], ad)?;
-        let next_obs = tensor(&self.next_obs[..n * od], od)?;
-        let reward = tensor(&self.reward[..n], 0)?;
-        let not_done = tensor(&self.not_done[..n], 0)?;
-        let not_done_no_max = tensor(&self.not_done_no_max[..n], 0)?;
+        let mut state = StateDict::new();
+        self.save_state(&mut state)?;
         let meta: BTreeMap<String, String> = [
             ("format", "rl-core replay buffer v1".to_string()),
-            ("len", n.to_string()),
+            ("len", self.len.to_string()),
             ("position", self.pos.to_string()),
             ("capacity", self.capacity.to_string()),
-            ("obs_dim", od.to_string()),
-            ("act_dim", ad.to_string()),
+            ("obs_dim", self.obs_dim.to_string()),
+            ("act_dim", self.act_dim.to_string()),
         ]
         .into_iter()
         .map(|(k, v)| (k.to_string(), v))
         .collect();
-        let tensors = [
-            ("obs", &obs),
-            ("action", &act),
-            ("reward", &reward),
-            ("next_obs", &next_obs),
-            ("not_done", &not_done),
-            ("not_done_no_max", &not_done_no_max),
-        ];
-        save_safetensors(path, &tensors, &meta).map_err(|e| RlError::checkpoint(path, e))
+        let tensors = state.into_tensors();
+        let named: Vec<(&str, &Tensor<f32>)> =
+            tensors.iter().map(|(n, t)| (n.as_str(), t)).collect();
+        save_safetensors(path, &named, &meta).map_err(|e| RlError::checkpoint(path, e))
     }
 
     /// Reads a buffer written by [`save`](Self::save), checking it holds `obs_dim`/`act_dim`
-    /// transitions; a wrong dimension, an inconsistent header or a corrupt file is an error.
+    /// transitions; a wrong dimension, an inconsistent header or a corrupt file is an error. The
+    /// file is read back into the state [`ReplayBuffer::load_state`] restores.
     pub fn load(path: impl AsRef<Path>, obs_dim: usize, act_dim: usize) -> Result<ReplayBuffer> {
         let path = path.as_ref();
         let (tensors, meta) =
@@ -410,39 +399,13 @@ impl ReplayBuffer {
             )));
         }
         let mut buf = ReplayBuffer::new(capacity, obs_dim, act_dim)?;
-        let expected: [(&str, Vec<usize>); 6] = [
-            ("obs", vec![len, obs_dim]),
-            ("action", vec![len, act_dim]),
-            ("reward", vec![len]),
-            ("next_obs", vec![len, obs_dim]),
-            ("not_done", vec![len]),
-            ("not_done_no_max", vec![len]),
-        ];
-        for (name, dims) in expected {
-            let Some((_, t)) = tensors.iter().find(|(n, _)| n == name) else {
-                return Err(format(format!("missing tensor `{name}`")));
-            };
-            if t.dims() != dims.as_slice() {
-                return Err(RlError::CheckpointShape {
-                    path: path.to_path_buf(),
-                    tensor: name.to_string(),
-                    expected: dims,
-                    found: t.dims().to_vec(),
-                    spaces: spaces.clone(),
-                });
-            }
-            let dst = match name {
-                "obs" => &mut buf.obs,
-                "action" => &mut buf.act,
-                "reward" => &mut buf.reward,
-                "next_obs" => &mut buf.next_obs,
-                "not_done" => &mut buf.not_done,
-                _ => &mut buf.not_done_no_max,
-            };
-            dst[..t.numel()].copy_from_slice(t.data());
-        }
-        buf.len = len;
-        buf.pos = pos;
+        let checkpoint_error = |e| RlError::checkpoint(path, e);
+        let mut state = StateDict::from_tensors(path, tensors).map_err(checkpoint_error)?;
+        state
+            .put_value("rows", &[len, pos, capacity])
+            .map_err(checkpoint_error)?;
+        buf.load_state(&mut state)
+            .map_err(|e| crate::checkpoint::typed_tensor_error(e, &spaces))?;
         Ok(buf)
     }
 }
