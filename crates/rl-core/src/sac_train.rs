@@ -1,5 +1,7 @@
 //! The SAC training loop of pytorch_sac's `train.py` (the victim's training in RAT Table 5), as a
-//! plain loop in [`SacTrainer::run_until`] with [`train_sac`] around it, resumable bit for bit.
+//! steppable trainer — [`SacTrainer::open`] (fresh or resumed), [`SacTrainer::run_until`] a step,
+//! [`SacTrainer::finish`] — with [`train_sac`] around it, resumable bit for bit. PEBBLE's loop
+//! (`pbrl::Pebble`) has the same shape.
 //!
 //! Per step, in the official order: at an episode boundary evaluate (every `eval_frequency`
 //! steps) and reset; choose the action (uniform for the first `num_seed_steps`, else a sample of
@@ -7,11 +9,13 @@
 //!
 //! Everything random derives from the run seed ([`crate::seeding`]): training episode k resets the
 //! environment with `derive_seed(seed, Episode, k)`, so resuming needs no environment generator
-//! state: the trainer re-resets the current episode and replays its stored actions.
+//! state: the trainer re-resets the current episode and replays its stored actions
+//! ([`OpenEpisode::replay`]).
 
 use crate::checkpoint::{load_agent, read_json, save_agent, write_json_atomic};
 use crate::error::{Result, RlError};
 use crate::evaluate::{EvalStats, evaluate};
+use crate::open_episode::OpenEpisode;
 use crate::policy::{ActMode, Policy};
 use crate::replay_buffer::{ReplayBatch, ReplayBuffer};
 use crate::sac::{SacAgent, SacConfig, UpdateStats};
@@ -355,7 +359,8 @@ impl SacTrainer {
     }
 
     /// Trains until `until` environment steps are done (at most `num_train_steps`), calling
-    /// `progress` after every finished episode and every evaluation.
+    /// `progress` after every finished episode and every evaluation, and writing a checkpoint
+    /// into `checkpoint_dir` at every multiple of `checkpoint_every`.
     pub fn run_until(
         &mut self,
         env: &mut dyn Env,
@@ -367,107 +372,12 @@ impl SacTrainer {
         if !self.env_synced && self.step < until {
             self.sync_env(env)?;
         }
-        let c = &self.config;
         while self.step < until {
-            if self.done {
-                // ALGO LOGIC: evaluate at an episode boundary, then start the next episode.
-                if c.eval_frequency > 0 && self.step > 0 && self.step >= self.next_eval {
-                    let seed = derive_seed(self.seed, Stream::EvalEpisode, self.step);
-                    let stats = evaluate(
-                        env,
-                        &mut self.agent,
-                        c.num_eval_episodes,
-                        ActMode::Deterministic,
-                        seed,
-                    )?;
-                    while self.next_eval <= self.step {
-                        self.next_eval += c.eval_frequency;
-                    }
-                    progress(&TrainProgress {
-                        step: self.step,
-                        episodes: self.report.episode_returns.len() as u64,
-                        episode: None,
-                        update: self.report.last_update,
-                        eval: Some(&stats),
-                        wall_s: self.started.elapsed().as_secs_f64(),
-                    });
-                    self.report.evaluations.push(EvalRecord {
-                        step: self.step,
-                        stats,
-                    });
-                }
-                let episode_seed = derive_seed(self.seed, Stream::Episode, self.episodes_started);
-                env.reset(Some(episode_seed), &mut self.obs, &mut self.info)?;
-                self.episodes_started += 1;
-                (self.done, self.episode_step, self.episode_return) = (false, 0, 0.0);
-            }
-            // Sample an action for data collection: uniform seed steps, then π(·|s).
-            if self.step < c.num_seed_steps {
-                env.action_space()
-                    .sample(&mut self.act_rng, &mut self.action)?;
-            } else {
-                self.agent.act(
-                    &self.obs,
-                    ActMode::Sample,
-                    &mut self.act_rng,
-                    &mut self.action,
-                );
-            }
-            // One update per step, before the environment step (as `train.py` orders them).
-            if self.step >= c.learning_starts {
-                self.buffer
-                    .sample_into(&mut self.sampler_rng, &mut self.batch)?;
-                self.report.last_update = Some(self.agent.update(&self.batch, self.step)?);
-                if let Some(r) = &mut self.regulariser {
-                    r.after_update(&mut self.agent)?;
-                }
-                if self.agent.updates().is_multiple_of(PARAM_CHECK_PERIOD)
-                    && !self.agent.all_finite()
-                {
-                    return Err(RlError::NonFinite {
-                        what: "parameters",
-                        update: self.agent.updates(),
-                        value: f64::NAN,
-                    });
-                }
-            }
-            let s = env.step(&self.action, &mut self.next_obs, &mut self.info)?;
-            if !s.reward.is_finite() {
-                return Err(RlError::NonFinite {
-                    what: "environment reward",
-                    update: self.agent.updates(),
-                    value: s.reward,
-                });
-            }
-            self.episode_return += s.reward;
-            // Time-limit truncation still bootstraps (not_done_no_max = 1): "allow infinite bootstrap".
-            self.buffer.add(
-                &self.obs,
-                &self.action,
-                s.reward as f32,
-                &self.next_obs,
-                s.terminated,
-                s.truncated,
-            )?;
-            // CRUCIAL step easy to overlook: the next observation becomes the current one.
-            std::mem::swap(&mut self.obs, &mut self.next_obs);
-            self.episode_step += 1;
-            self.step += 1;
-            if s.done() {
-                self.done = true;
-                self.report.episode_returns.push(self.episode_return);
-                progress(&TrainProgress {
-                    step: self.step,
-                    episodes: self.report.episode_returns.len() as u64,
-                    episode: Some((self.episode_return, self.episode_step)),
-                    update: self.report.last_update,
-                    eval: None,
-                    wall_s: self.started.elapsed().as_secs_f64(),
-                });
-            }
-            if c.checkpoint_every > 0
-                && self.step.is_multiple_of(c.checkpoint_every)
-                && let Some(dir) = &c.checkpoint_dir
+            self.one_step(env, progress)?;
+            let every = self.config.checkpoint_every;
+            if every > 0
+                && self.step.is_multiple_of(every)
+                && let Some(dir) = &self.config.checkpoint_dir
             {
                 self.save(dir)?;
             }
@@ -475,49 +385,166 @@ impl SacTrainer {
         Ok(())
     }
 
-    /// Brings the environment to the trainer's state: nothing to do between episodes; inside one,
-    /// reset it with the episode's seed and replay the episode's stored actions (checking that the
-    /// observations come out identical).
-    fn sync_env(&mut self, env: &mut dyn Env) -> Result<()> {
+    /// One step of `train.py`'s loop: at an episode boundary evaluate (when due) and reset, then
+    /// choose the action, update once, step the environment and store the transition.
+    fn one_step(
+        &mut self,
+        env: &mut dyn Env,
+        progress: &mut dyn FnMut(&TrainProgress),
+    ) -> Result<()> {
         if self.done {
-            self.env_synced = true;
+            // ALGO LOGIC: evaluate at an episode boundary, then start the next episode.
+            self.evaluate_if_due(env, progress)?;
+            let episode_seed = derive_seed(self.seed, Stream::Episode, self.episodes_started);
+            env.reset(Some(episode_seed), &mut self.obs, &mut self.info)?;
+            self.episodes_started += 1;
+            (self.done, self.episode_step, self.episode_return) = (false, 0, 0.0);
+        }
+        // Sample an action for data collection: uniform seed steps, then π(·|s).
+        if self.step < self.config.num_seed_steps {
+            env.action_space()
+                .sample(&mut self.act_rng, &mut self.action)?;
+        } else {
+            self.agent.act(
+                &self.obs,
+                ActMode::Sample,
+                &mut self.act_rng,
+                &mut self.action,
+            );
+        }
+        // One update per step, before the environment step (as `train.py` orders them).
+        if self.step >= self.config.learning_starts {
+            self.update()?;
+        }
+        self.env_step(env, progress)
+    }
+
+    /// The periodic deterministic evaluation (`eval_frequency`), at the first episode boundary
+    /// at or after the step it is due.
+    fn evaluate_if_due(
+        &mut self,
+        env: &mut dyn Env,
+        progress: &mut dyn FnMut(&TrainProgress),
+    ) -> Result<()> {
+        let c = &self.config;
+        if c.eval_frequency == 0 || self.step == 0 || self.step < self.next_eval {
             return Ok(());
         }
-        let n = self.episode_step as usize;
-        if n > self.buffer.len() {
-            return Err(RlError::config(
-                "replay_buffer_capacity",
-                format!(
-                    "{} is smaller than the episode to resume ({n} steps)",
-                    self.buffer.capacity()
-                ),
-            ));
+        let seed = derive_seed(self.seed, Stream::EvalEpisode, self.step);
+        let stats = evaluate(
+            env,
+            &mut self.agent,
+            c.num_eval_episodes,
+            ActMode::Deterministic,
+            seed,
+        )?;
+        while self.next_eval <= self.step {
+            self.next_eval += c.eval_frequency;
         }
-        let episode_seed = derive_seed(self.seed, Stream::Episode, self.episodes_started - 1);
-        env.reset(Some(episode_seed), &mut self.obs, &mut self.info)?;
-        let cap = self.buffer.capacity();
-        for k in 0..n {
-            let row = (self.buffer.position() + cap - n + k) % cap;
-            let (obs, act, _, next_obs, _, _) = self.buffer.row(row);
-            let mismatch = obs != self.obs.as_slice();
-            self.action.copy_from_slice(act);
-            env.step(&self.action, &mut self.obs, &mut self.info)?;
-            if mismatch || next_obs != self.obs.as_slice() {
-                return Err(RlError::config(
-                    "env",
-                    format!(
-                        "replaying step {k} of the current episode gave other observations: the environment is not deterministic in its reset seed"
-                    ),
-                ));
-            }
+        progress(&TrainProgress {
+            step: self.step,
+            episodes: self.report.episode_returns.len() as u64,
+            episode: None,
+            update: self.report.last_update,
+            eval: Some(&stats),
+            wall_s: self.started.elapsed().as_secs_f64(),
+        });
+        self.report.evaluations.push(EvalRecord {
+            step: self.step,
+            stats,
+        });
+        Ok(())
+    }
+
+    /// One SAC update (eqs. (3)–(4)) on a replay batch, then the warm start's behaviour cloning
+    /// if it asked for it; every `PARAM_CHECK_PERIOD` updates all parameters are checked.
+    fn update(&mut self) -> Result<()> {
+        self.buffer
+            .sample_into(&mut self.sampler_rng, &mut self.batch)?;
+        self.report.last_update = Some(self.agent.update(&self.batch, self.step)?);
+        if let Some(r) = &mut self.regulariser {
+            r.after_update(&mut self.agent)?;
+        }
+        if self.agent.updates().is_multiple_of(PARAM_CHECK_PERIOD) && !self.agent.all_finite() {
+            return Err(RlError::NonFinite {
+                what: "parameters",
+                update: self.agent.updates(),
+                value: f64::NAN,
+            });
+        }
+        Ok(())
+    }
+
+    /// Steps the environment with the chosen action, stores the transition and closes the
+    /// episode when it ends.
+    fn env_step(
+        &mut self,
+        env: &mut dyn Env,
+        progress: &mut dyn FnMut(&TrainProgress),
+    ) -> Result<()> {
+        let s = env.step(&self.action, &mut self.next_obs, &mut self.info)?;
+        if !s.reward.is_finite() {
+            return Err(RlError::NonFinite {
+                what: "environment reward",
+                update: self.agent.updates(),
+                value: s.reward,
+            });
+        }
+        self.episode_return += s.reward;
+        // Time-limit truncation still bootstraps (not_done_no_max = 1): "allow infinite bootstrap".
+        self.buffer.add(
+            &self.obs,
+            &self.action,
+            s.reward as f32,
+            &self.next_obs,
+            s.terminated,
+            s.truncated,
+        )?;
+        // CRUCIAL step easy to overlook: the next observation becomes the current one.
+        std::mem::swap(&mut self.obs, &mut self.next_obs);
+        self.episode_step += 1;
+        self.step += 1;
+        if s.done() {
+            self.done = true;
+            self.report.episode_returns.push(self.episode_return);
+            progress(&TrainProgress {
+                step: self.step,
+                episodes: self.report.episode_returns.len() as u64,
+                episode: Some((self.episode_return, self.episode_step)),
+                update: self.report.last_update,
+                eval: None,
+                wall_s: self.started.elapsed().as_secs_f64(),
+            });
+        }
+        Ok(())
+    }
+
+    /// Brings the environment to the trainer's state: nothing to do between episodes; inside one,
+    /// [`OpenEpisode::replay`].
+    fn sync_env(&mut self, env: &mut dyn Env) -> Result<()> {
+        if !self.done {
+            let open = OpenEpisode {
+                seed: self.seed,
+                index: self.episodes_started - 1,
+                len: self.episode_step as usize,
+            };
+            open.replay(
+                env,
+                &self.buffer,
+                "replay_buffer_capacity",
+                &mut self.obs,
+                &mut self.info,
+            )?;
         }
         self.env_synced = true;
         Ok(())
     }
 
-    /// Writes the full training state into `dir`: the agent (`agent.safetensors`, `agent.json`),
-    /// the replay buffer (`replay.safetensors`) and the loop state (`trainer.json`, written last),
-    /// each atomically.
+    /// Writes the full training state into `dir`, each part as the state its owner writes and
+    /// each file atomically: the agent ([`save_agent`]: `agent.safetensors`, `agent.json`), the
+    /// replay buffer ([`ReplayBuffer::save`]: `replay.safetensors`), the warm start's online
+    /// behaviour cloning (a [`autodiff::StateDict`] file, `warm_start.safetensors`) and the loop
+    /// state (`trainer.json`, written last).
     pub fn save(&self, dir: impl AsRef<Path>) -> Result<()> {
         let dir = dir.as_ref();
         save_agent(&self.agent, dir, &self.config.task)?;
@@ -529,7 +556,12 @@ impl SacTrainer {
                 .and_then(|()| state.save(&path))
                 .map_err(|e| RlError::checkpoint(&path, e))?;
         }
-        let state = LoopState {
+        write_json_atomic(&dir.join(TRAINER_JSON), &self.loop_state())
+    }
+
+    /// The loop's state besides the agent, the buffer and the regulariser.
+    fn loop_state(&self) -> LoopState {
+        LoopState {
             format: TRAINER_FORMAT.into(),
             seed: self.seed,
             config: self.config.clone(),
@@ -544,8 +576,7 @@ impl SacTrainer {
             report: self.report(),
             warm_start_rows: self.warm_start_rows,
             online_bc: self.regulariser.is_some(),
-        };
-        write_json_atomic(&dir.join(TRAINER_JSON), &state)
+        }
     }
 
     /// Restores a run saved by [`save`](Self::save) for `env` (checked against the saved
@@ -581,22 +612,12 @@ impl SacTrainer {
                 buffer.len()
             )));
         }
-        let rng = |s: &RngState, what: &str| {
-            s.restore()
-                .ok_or_else(|| format_error(format!("unreadable `{what}`")))
-        };
+        let online_bc = state.online_bc;
         let mut t = SacTrainer::new(env, state.config.clone(), state.seed)?;
-        t.agent = agent;
-        t.buffer = buffer;
-        t.act_rng = rng(&state.act_rng, "act_rng")?;
-        t.sampler_rng = rng(&state.sampler_rng, "sampler_rng")?;
-        (t.step, t.episodes_started, t.done) = (state.step, state.episodes_started, state.done);
-        (t.episode_step, t.episode_return, t.next_eval) =
-            (state.episode_step, state.episode_return, state.next_eval);
-        t.wall_before = state.report.wall_s;
-        t.report = state.report;
-        t.warm_start_rows = state.warm_start_rows;
-        if state.online_bc {
+        (t.agent, t.buffer) = (agent, buffer);
+        t.restore_loop_state(state)
+            .map_err(|reason| format_error(reason.into()))?;
+        if online_bc {
             let path = dir.join(WARM_START_TENSORS);
             let mut dict =
                 autodiff::StateDict::load(&path).map_err(|e| RlError::checkpoint(&path, e))?;
@@ -605,6 +626,24 @@ impl SacTrainer {
             t.regulariser = Some(Box::new(r));
         }
         Ok(t)
+    }
+
+    /// Sets the loop's counters, generators and report from `state` (the inverse of
+    /// [`loop_state`](Self::loop_state)); the error names an unreadable generator.
+    fn restore_loop_state(&mut self, state: LoopState) -> std::result::Result<(), &'static str> {
+        self.act_rng = state.act_rng.restore().ok_or("unreadable `act_rng`")?;
+        self.sampler_rng = state
+            .sampler_rng
+            .restore()
+            .ok_or("unreadable `sampler_rng`")?;
+        (self.step, self.episodes_started, self.done) =
+            (state.step, state.episodes_started, state.done);
+        (self.episode_step, self.episode_return, self.next_eval) =
+            (state.episode_step, state.episode_return, state.next_eval);
+        self.wall_before = state.report.wall_s;
+        self.report = state.report;
+        self.warm_start_rows = state.warm_start_rows;
+        Ok(())
     }
 }
 
