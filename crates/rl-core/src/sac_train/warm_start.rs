@@ -229,6 +229,66 @@ impl SacTrainer {
         config: &WarmStartConfig,
         progress: &mut dyn FnMut(&WarmStartRound),
     ) -> Result<WarmStartReport> {
+        self.check_warm_start(env, config)?;
+        let mut demo = Demonstrations::new(self.seed, self.agent.obs_dim, self.agent.act_dim);
+        let mut bc_rng = stream_rng(self.seed, Stream::Demo, 1);
+        let mut bc = BehaviourCloning::new(&self.agent, config);
+        let mut report = WarmStartReport {
+            rounds: Vec::new(),
+            env_steps: 0,
+            critic_loss: None,
+        };
+        for round in 0..=config.dagger_rounds {
+            // 1. Round 0: the noisy expert; later rounds: DAgger with the cloned actor.
+            let episodes = if round == 0 {
+                config.demo_episodes
+            } else {
+                config.dagger_episodes
+            };
+            let (mut successes, mut return_sum) = (0usize, 0.0f64);
+            for _ in 0..episodes {
+                let noise = (round == 0).then_some(config.demo_noise);
+                let (success, ret, steps) = self.labelled_episode(env, expert, noise, &mut demo)?;
+                successes += usize::from(success);
+                return_sum += ret;
+                report.env_steps += steps;
+            }
+            // 2. Behaviour cloning on every label so far.
+            let mut bc_loss = f64::NAN;
+            for _ in 0..config.bc_updates {
+                bc_loss = bc.step(&mut self.agent, &demo.labels, &mut bc_rng)?;
+            }
+            let record = WarmStartRound {
+                round,
+                success_rate: successes as f64 / episodes.max(1) as f64,
+                return_mean: return_sum / episodes.max(1) as f64,
+                bc_loss,
+                labels: demo.labels.act.len() / self.agent.act_dim,
+            };
+            progress(&record);
+            report.rounds.push(record);
+        }
+        // 3. Critic warm-up.
+        report.critic_loss = self.warm_up_critic(config.critic_updates)?;
+        if config.online_bc_every > 0 {
+            let online = WarmStartConfig {
+                bc_lr: config.online_bc_lr,
+                ..config.clone()
+            };
+            self.regulariser = Some(Box::new(Regulariser {
+                bc: BehaviourCloning::new(&self.agent, &online),
+                labels: demo.labels,
+                rng: stream_rng(self.seed, Stream::Demo, 2),
+                every: config.online_bc_every,
+                updates: 0,
+            }));
+        }
+        self.warm_start_rows = report.env_steps;
+        Ok(report)
+    }
+
+    /// The warm start's preconditions: a valid config, a fresh trainer, the agent's spaces.
+    fn check_warm_start(&self, env: &dyn Env, config: &WarmStartConfig) -> Result<()> {
         config.validate()?;
         if !self.is_fresh() {
             return Err(RlError::config(
@@ -247,102 +307,92 @@ impl SacTrainer {
                 ),
             ));
         }
-        let mut noise_rng = stream_rng(self.seed, Stream::Demo, 0);
-        let mut bc_rng = stream_rng(self.seed, Stream::Demo, 1);
-        let mut labels = Labels {
-            obs: Vec::new(),
-            act: Vec::new(),
-        };
-        let mut bc = BehaviourCloning::new(&self.agent, config);
-        let mut report = WarmStartReport {
-            rounds: Vec::new(),
-            env_steps: 0,
-            critic_loss: None,
-        };
-        let (mut obs, mut next_obs) = (vec![0.0f32; od], vec![0.0f32; od]);
-        let mut action = vec![0.0f32; ad];
-        let mut info = Info::new();
-        let mut episode = 0u64;
-        for round in 0..=config.dagger_rounds {
-            let episodes = if round == 0 {
-                config.demo_episodes
-            } else {
-                config.dagger_episodes
-            };
-            let (mut successes, mut return_sum) = (0usize, 0.0f64);
-            for _ in 0..episodes {
-                env.reset(
-                    Some(derive_seed(self.seed, Stream::Demo, episode)),
-                    &mut obs,
-                    &mut info,
-                )?;
-                episode += 1;
-                let mut success = false;
-                loop {
-                    let label = expert(&obs);
-                    if label.len() != ad {
-                        return Err(RlError::Dimension {
-                            what: "warm start: expert action",
-                            expected: ad,
-                            got: label.len(),
-                        });
-                    }
-                    if round == 0 {
-                        for (a, &l) in action.iter_mut().zip(&label) {
-                            let n: f64 = StandardNormal.sample(&mut noise_rng);
-                            *a = (f64::from(l) + config.demo_noise * n).clamp(-1.0, 1.0) as f32;
-                        }
-                    } else {
-                        self.agent
-                            .act(&obs, ActMode::Deterministic, &mut noise_rng, &mut action);
-                    }
-                    labels.obs.extend_from_slice(&obs);
-                    labels.act.extend(label.iter().map(|&l| l.clamp(-1.0, 1.0)));
-                    let s = env.step(&action, &mut next_obs, &mut info)?;
-                    if !s.reward.is_finite() {
-                        return Err(RlError::NonFinite {
-                            what: "environment reward (warm start)",
-                            update: 0,
-                            value: s.reward,
-                        });
-                    }
-                    success |= info.get(Info::SUCCESS) == Some(1.0);
-                    return_sum += s.reward;
-                    self.buffer.add(
-                        &obs,
-                        &action,
-                        s.reward as f32,
-                        &next_obs,
-                        s.terminated,
-                        s.truncated,
-                    )?;
-                    report.env_steps += 1;
-                    std::mem::swap(&mut obs, &mut next_obs);
-                    if s.done() {
-                        break;
+        Ok(())
+    }
+
+    /// One episode driven by the expert with Gaussian noise of std `noise` (round 0) or, for
+    /// `None`, by the actor's deterministic action (DAgger); every state is labelled with the
+    /// expert's action and every transition stored in the replay buffer. Returns (success,
+    /// return, steps).
+    fn labelled_episode(
+        &mut self,
+        env: &mut dyn Env,
+        expert: &mut dyn FnMut(&[f32]) -> Vec<f32>,
+        noise: Option<f64>,
+        demo: &mut Demonstrations,
+    ) -> Result<(bool, f64, u64)> {
+        let ad = self.agent.act_dim;
+        let d = demo;
+        env.reset(
+            Some(derive_seed(self.seed, Stream::Demo, d.episode)),
+            &mut d.obs,
+            &mut d.info,
+        )?;
+        d.episode += 1;
+        let (mut success, mut ret, mut steps) = (false, 0.0f64, 0u64);
+        loop {
+            let label = expert(&d.obs);
+            if label.len() != ad {
+                return Err(RlError::Dimension {
+                    what: "warm start: expert action",
+                    expected: ad,
+                    got: label.len(),
+                });
+            }
+            match noise {
+                Some(sigma) => {
+                    for (a, &l) in d.action.iter_mut().zip(&label) {
+                        let n: f64 = StandardNormal.sample(&mut d.noise_rng);
+                        *a = (f64::from(l) + sigma * n).clamp(-1.0, 1.0) as f32;
                     }
                 }
-                successes += usize::from(success);
+                None => {
+                    self.agent.act(
+                        &d.obs,
+                        ActMode::Deterministic,
+                        &mut d.noise_rng,
+                        &mut d.action,
+                    );
+                }
             }
-            let mut bc_loss = f64::NAN;
-            for _ in 0..config.bc_updates {
-                bc_loss = bc.step(&mut self.agent, &labels, &mut bc_rng)?;
+            d.labels.obs.extend_from_slice(&d.obs);
+            d.labels
+                .act
+                .extend(label.iter().map(|&l| l.clamp(-1.0, 1.0)));
+            let s = env.step(&d.action, &mut d.next_obs, &mut d.info)?;
+            if !s.reward.is_finite() {
+                return Err(RlError::NonFinite {
+                    what: "environment reward (warm start)",
+                    update: 0,
+                    value: s.reward,
+                });
             }
-            let record = WarmStartRound {
-                round,
-                success_rate: successes as f64 / episodes.max(1) as f64,
-                return_mean: return_sum / episodes.max(1) as f64,
-                bc_loss,
-                labels: labels.act.len() / ad,
-            };
-            progress(&record);
-            report.rounds.push(record);
+            success |= d.info.get(Info::SUCCESS) == Some(1.0);
+            ret += s.reward;
+            self.buffer.add(
+                &d.obs,
+                &d.action,
+                s.reward as f32,
+                &d.next_obs,
+                s.terminated,
+                s.truncated,
+            )?;
+            steps += 1;
+            std::mem::swap(&mut d.obs, &mut d.next_obs);
+            if s.done() {
+                return Ok((success, ret, steps));
+            }
         }
-        // Critic warm-up: eq. (3) steps and the target EMA on its schedule, no actor steps.
-        for k in 1..=config.critic_updates as u64 {
+    }
+
+    /// Critic warm-up: `updates` eq. (3) steps with the target EMA on its schedule, no actor
+    /// steps; returns the last critic loss.
+    fn warm_up_critic(&mut self, updates: usize) -> Result<Option<f64>> {
+        let mut critic_loss = None;
+        for k in 1..=updates as u64 {
             self.buffer
                 .sample_into(&mut self.sampler_rng, &mut self.batch)?;
-            report.critic_loss = Some(f64::from(self.agent.update_critic(&self.batch)?));
+            critic_loss = Some(f64::from(self.agent.update_critic(&self.batch)?));
             if k.is_multiple_of(self.agent.config.critic_target_update_frequency) {
                 self.agent.soft_update_targets();
             }
@@ -354,21 +404,36 @@ impl SacTrainer {
                 value: f64::NAN,
             });
         }
-        if config.online_bc_every > 0 {
-            let online = WarmStartConfig {
-                bc_lr: config.online_bc_lr,
-                ..config.clone()
-            };
-            self.regulariser = Some(Box::new(Regulariser {
-                bc: BehaviourCloning::new(&self.agent, &online),
-                labels,
-                rng: stream_rng(self.seed, Stream::Demo, 2),
-                every: config.online_bc_every,
-                updates: 0,
-            }));
+        Ok(critic_loss)
+    }
+}
+
+/// The rounds' collection state: the expert labels so far, the episode counter, the noise
+/// generator and the step buffers.
+struct Demonstrations {
+    labels: Labels,
+    episode: u64,
+    noise_rng: ChaCha8Rng,
+    obs: Vec<f32>,
+    next_obs: Vec<f32>,
+    action: Vec<f32>,
+    info: Info,
+}
+
+impl Demonstrations {
+    fn new(seed: u64, obs_dim: usize, act_dim: usize) -> Self {
+        Demonstrations {
+            labels: Labels {
+                obs: Vec::new(),
+                act: Vec::new(),
+            },
+            episode: 0,
+            noise_rng: stream_rng(seed, Stream::Demo, 0),
+            obs: vec![0.0; obs_dim],
+            next_obs: vec![0.0; obs_dim],
+            action: vec![0.0; act_dim],
+            info: Info::new(),
         }
-        self.warm_start_rows = report.env_steps;
-        Ok(report)
     }
 }
 
