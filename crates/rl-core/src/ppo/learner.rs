@@ -1,6 +1,6 @@
 //! [`PpoLearner`]: the networks, their optimisers and one PPO update on a rollout.
 
-use autodiff::{Adam, AdamConfig, Mlp, MlpScratch, StateDict, Tape, clip_grad_norm_stores};
+use autodiff::{Adam, AdamConfig, Mlp, MlpScratch, StateDict, Tape, Var, clip_grad_norm_stores};
 use envs::{BoxSpace, RunningMeanStd};
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
@@ -11,7 +11,7 @@ use super::{CRITIC_OUT_GAIN, CRITIC_PREFIX, PpoAgent, PpoConfig, ValueOptimizer}
 use super::{clipped_surrogate_loss, clipped_value_loss};
 use crate::error::RlError;
 use crate::gaussian_policy::{GaussianPolicy, layer_init_mlp};
-use crate::rollout_buffer::{Minibatches, RolloutBuffer};
+use crate::rollout_buffer::{Minibatch, Minibatches, RolloutBuffer};
 use crate::seeding::{RngState, Stream, stream_rng};
 
 /// Prefixes of the policy-mean, policy-log-σ and critic Adam states in a [`StateDict`].
@@ -306,12 +306,6 @@ impl PpoLearner {
         let n = buffer.len();
         let mb_size = (n / config.num_minibatches).max(1);
         let n_minibatches = n.div_ceil(mb_size);
-        let clip = config.clip_coef as f32;
-        let v_clip = config.clip_vloss.then_some(config.vf_clip_coef as f32);
-        let v_coef = match config.value_optimizer {
-            ValueOptimizer::Separate => 1.0,
-            ValueOptimizer::Shared => config.vf_coef as f32,
-        };
         let mut stats = PpoStats {
             learning_rate: mean_opt.lr(),
             explained_variance: explained_variance(buffer.values(), buffer.returns()),
@@ -322,88 +316,19 @@ impl PpoLearner {
             minibatches.shuffle(n, rng);
             for k in 0..n_minibatches {
                 let mb = minibatches.gather(buffer, k, mb_size);
-                let m = mb.len();
                 normalize_advantages(mb.advantages, config.norm_adv, mb_advantages);
                 tape.reset();
                 let t: &Tape<f32> = tape;
-                let obs = t.constant_slice(mb.obs, &[m, od]);
-                let actions = t.constant_slice(mb.actions, &[m, ad]);
-                let (new_log_prob, entropy) = policy.log_prob_and_entropy(t, obs, actions);
-                let log_ratio = new_log_prob - t.constant_slice(mb.log_probs, &[m]);
-                let ratio = log_ratio.exp();
-                {
-                    // no-grad diagnostics; approx-KL from http://joschu.net/blog/kl-approx.html
-                    let (lr, r) = (log_ratio.data(), ratio.data());
-                    let mean = |f: &dyn Fn(f64, f64) -> f64| {
-                        lr.iter()
-                            .zip(r.iter())
-                            .map(|(&l, &r)| f(f64::from(l), f64::from(r)))
-                            .sum::<f64>()
-                            / m as f64
-                    };
-                    stats.old_approx_kl = mean(&|l, _| -l);
-                    stats.approx_kl = mean(&|l, r| (r - 1.0) - l);
-                    let c = f64::from(clip);
-                    sum_clip += mean(&|_, r| f64::from(u8::from((r - 1.0).abs() > c)));
-                }
-                let pg_loss =
-                    clipped_surrogate_loss(ratio, t.constant_slice(mb_advantages, &[m]), clip);
-                let new_value = value.forward(t, obs).reshape(&[m]);
-                let v_loss = clipped_value_loss(
-                    new_value,
-                    t.constant_slice(mb.values, &[m]),
-                    t.constant_slice(mb.returns, &[m]),
-                    mb.value_mask,
-                    v_clip,
-                );
-                // [PPO] eq. (9): L^CLIP − c_ent·S[π] + c_V·L^VF
-                let loss = pg_loss - entropy * config.ent_coef as f32 + v_loss * v_coef;
-                let loss_value = loss.item();
-                if !loss_value.is_finite() {
-                    let (pg, vl) = (pg_loss.item(), v_loss.item());
-                    let (what, value) = match (pg.is_finite(), vl.is_finite()) {
-                        (false, _) => ("PPO policy loss", pg),
-                        (_, false) => ("PPO value loss", vl),
-                        _ => ("PPO loss", loss_value),
-                    };
-                    return Err(RlError::NonFinite {
-                        what,
-                        update: *updates as u64 + 1,
-                        value: f64::from(value),
-                    });
-                }
-                sum_pg += f64::from(pg_loss.item());
-                sum_v += f64::from(v_loss.item());
-                stats.entropy = f64::from(entropy.item());
-                loss.backward();
-                t.write_param_grads(policy.mean_net_mut().params_mut());
-                t.write_param_grads(policy.log_std_mut());
-                t.write_param_grads(value.params_mut());
-                if let Some(max_norm) = config.max_grad_norm {
-                    let (mean_net, log_std) = policy.nets_mut();
-                    match config.value_optimizer {
-                        ValueOptimizer::Shared => {
-                            clip_grad_norm_stores(
-                                &mut [mean_net, log_std, value.params_mut()],
-                                max_norm,
-                            );
-                        }
-                        ValueOptimizer::Separate => {
-                            clip_grad_norm_stores(&mut [mean_net, log_std], max_norm);
-                            clip_grad_norm_stores(&mut [value.params_mut()], max_norm);
-                        }
-                    }
-                }
-                let optimizer = |what| move |source| RlError::Optimizer { what, source };
-                mean_opt
-                    .step(policy.mean_net_mut().params_mut())
-                    .map_err(optimizer("policy mean"))?;
-                log_std_opt
-                    .step(policy.log_std_mut())
-                    .map_err(optimizer("policy log-std"))?;
-                value_opt
-                    .step(value.params_mut())
-                    .map_err(optimizer("critic"))?;
+                let l = MinibatchLoss::new(t, policy, value, &mb, mb_advantages, config);
+                stats.old_approx_kl = l.old_approx_kl;
+                stats.approx_kl = l.approx_kl;
+                sum_clip += l.clip_fraction;
+                l.check_finite(*updates as u64 + 1)?;
+                sum_pg += f64::from(l.pg_loss.item());
+                sum_v += f64::from(l.v_loss.item());
+                stats.entropy = f64::from(l.entropy.item());
+                l.loss.backward();
+                apply_gradients(t, policy, value, [mean_opt, log_std_opt, value_opt], config)?;
                 stats.minibatch_steps += 1;
             }
             stats.epochs = epoch + 1;
@@ -543,6 +468,140 @@ impl PpoLearner {
 }
 
 /// The first non-finite parameter value of the policy or the critic (NaN if none is).
+/// One minibatch's loss on the tape, with the no-grad diagnostics of its probability ratios.
+struct MinibatchLoss<'t> {
+    /// \[PPO\] eq. (9): L^CLIP − c_ent·S\[π\] + c_V·L^VF.
+    loss: Var<'t, f32>,
+    pg_loss: Var<'t, f32>,
+    v_loss: Var<'t, f32>,
+    entropy: Var<'t, f32>,
+    /// mean(−log r).
+    old_approx_kl: f64,
+    /// mean((r − 1) − log r).
+    approx_kl: f64,
+    /// Fraction of rows with |r − 1| > ε.
+    clip_fraction: f64,
+}
+
+impl<'t> MinibatchLoss<'t> {
+    /// Builds the loss of `mb` (advantages already normalised into `advantages`) on `t`.
+    fn new(
+        t: &'t Tape<f32>,
+        policy: &GaussianPolicy,
+        value: &Mlp<f32>,
+        mb: &Minibatch<'_>,
+        advantages: &[f32],
+        config: &PpoConfig,
+    ) -> Self {
+        let (m, od, ad) = (mb.len(), policy.obs_dim(), policy.act_dim());
+        let clip = config.clip_coef as f32;
+        let obs = t.constant_slice(mb.obs, &[m, od]);
+        let actions = t.constant_slice(mb.actions, &[m, ad]);
+        let (new_log_prob, entropy) = policy.log_prob_and_entropy(t, obs, actions);
+        let log_ratio = new_log_prob - t.constant_slice(mb.log_probs, &[m]);
+        let ratio = log_ratio.exp();
+        let (old_approx_kl, approx_kl, clip_fraction) = {
+            // no-grad diagnostics (the tape's data is borrowed only in this block); approx-KL
+            // from http://joschu.net/blog/kl-approx.html
+            let (lr, r) = (log_ratio.data(), ratio.data());
+            let mean = |f: &dyn Fn(f64, f64) -> f64| {
+                lr.iter()
+                    .zip(r.iter())
+                    .map(|(&l, &r)| f(f64::from(l), f64::from(r)))
+                    .sum::<f64>()
+                    / m as f64
+            };
+            let c = f64::from(clip);
+            (
+                mean(&|l, _| -l),
+                mean(&|l, r| (r - 1.0) - l),
+                mean(&|_, r| f64::from(u8::from((r - 1.0).abs() > c))),
+            )
+        };
+        let pg_loss = clipped_surrogate_loss(ratio, t.constant_slice(advantages, &[m]), clip);
+        let new_value = value.forward(t, obs).reshape(&[m]);
+        let v_loss = clipped_value_loss(
+            new_value,
+            t.constant_slice(mb.values, &[m]),
+            t.constant_slice(mb.returns, &[m]),
+            mb.value_mask,
+            config.clip_vloss.then_some(config.vf_clip_coef as f32),
+        );
+        let v_coef = match config.value_optimizer {
+            ValueOptimizer::Separate => 1.0,
+            ValueOptimizer::Shared => config.vf_coef as f32,
+        };
+        // [PPO] eq. (9): L^CLIP − c_ent·S[π] + c_V·L^VF
+        let loss = pg_loss - entropy * config.ent_coef as f32 + v_loss * v_coef;
+        MinibatchLoss {
+            loss,
+            pg_loss,
+            v_loss,
+            entropy,
+            old_approx_kl,
+            approx_kl,
+            clip_fraction,
+        }
+    }
+
+    /// A NaN/∞ loss is an [`RlError::NonFinite`] naming the first non-finite part (`update` is
+    /// the number of the update that failed).
+    fn check_finite(&self, update: u64) -> Result<(), RlError> {
+        let loss_value = self.loss.item();
+        if loss_value.is_finite() {
+            return Ok(());
+        }
+        let (pg, vl) = (self.pg_loss.item(), self.v_loss.item());
+        let (what, value) = match (pg.is_finite(), vl.is_finite()) {
+            (false, _) => ("PPO policy loss", pg),
+            (_, false) => ("PPO value loss", vl),
+            _ => ("PPO loss", loss_value),
+        };
+        Err(RlError::NonFinite {
+            what,
+            update,
+            value: f64::from(value),
+        })
+    }
+}
+
+/// After `backward`: the gradients into the parameters, their norm clipped (`max_grad_norm`,
+/// jointly or per optimiser group), one Adam step each for the policy mean, log σ and critic.
+fn apply_gradients(
+    t: &Tape<f32>,
+    policy: &mut GaussianPolicy,
+    value: &mut Mlp<f32>,
+    [mean_opt, log_std_opt, value_opt]: [&mut Adam<f32>; 3],
+    config: &PpoConfig,
+) -> Result<(), RlError> {
+    t.write_param_grads(policy.mean_net_mut().params_mut());
+    t.write_param_grads(policy.log_std_mut());
+    t.write_param_grads(value.params_mut());
+    if let Some(max_norm) = config.max_grad_norm {
+        let (mean_net, log_std) = policy.nets_mut();
+        match config.value_optimizer {
+            ValueOptimizer::Shared => {
+                clip_grad_norm_stores(&mut [mean_net, log_std, value.params_mut()], max_norm);
+            }
+            ValueOptimizer::Separate => {
+                clip_grad_norm_stores(&mut [mean_net, log_std], max_norm);
+                clip_grad_norm_stores(&mut [value.params_mut()], max_norm);
+            }
+        }
+    }
+    let optimizer = |what| move |source| RlError::Optimizer { what, source };
+    mean_opt
+        .step(policy.mean_net_mut().params_mut())
+        .map_err(optimizer("policy mean"))?;
+    log_std_opt
+        .step(policy.log_std_mut())
+        .map_err(optimizer("policy log-std"))?;
+    value_opt
+        .step(value.params_mut())
+        .map_err(optimizer("critic"))?;
+    Ok(())
+}
+
 fn first_non_finite(policy: &GaussianPolicy, value: &Mlp<f32>) -> f64 {
     policy
         .mean_net()
