@@ -1,14 +1,16 @@
 //! [`train_ppo`]: CleanRL's env loop around a [`PpoLearner`], with the observation and reward
-//! normalisers.
+//! normalisers, as the steppable [`PpoTrainer`].
 
 use std::time::Instant;
 
-use envs::{Env, Info, RunningMeanStd};
+use envs::{BoxSpace, Env, Info, RunningMeanStd};
 use serde::{Deserialize, Serialize};
+
+use rand_chacha::ChaCha8Rng;
 
 use super::{NORM_EPS, PpoAgent, PpoConfig, PpoLearner, PpoStats};
 use crate::error::RlError;
-use crate::rollout_buffer::StepEnd;
+use crate::rollout_buffer::{RolloutBuffer, StepEnd};
 use crate::seeding::{Stream, derive_seed, stream_rng};
 
 // TRY NOT TO MODIFY: observation and reward normalisation of the env loop.
@@ -164,118 +166,222 @@ pub fn train_ppo(
     seed: u64,
     progress: &mut dyn FnMut(&PpoProgress),
 ) -> Result<(PpoAgent, PpoReport), RlError> {
-    config.validate()?;
-    if total_steps == 0 {
-        return Err(RlError::config("total_steps", "must be ≥ 1"));
-    }
-    let start = Instant::now();
-    let (od, ad) = (env.observation_dim(), env.action_dim());
-    let action_space = env.action_space().clone();
-    let mut learner = PpoLearner::new(od, ad, config, seed)?;
-    let mut buffer = learner.new_buffer();
-    let mut obs_rms = if config.norm_obs {
-        Some(RunningMeanStd::with_prior(
-            od,
-            RunningMeanStd::GYMNASIUM_PRIOR_COUNT,
-        )?)
-    } else {
-        None
-    };
-    let mut reward_scaler = RewardScaler::new(config)?;
-    let mut rng = stream_rng(seed, Stream::Act, 0);
-    let num_iterations = total_steps.div_ceil(config.num_steps);
+    let mut trainer = PpoTrainer::new(env, config, total_steps, seed)?;
+    trainer.run_until(env, total_steps, progress)?;
+    Ok(trainer.finish())
+}
 
-    let (mut raw, mut obs, mut next_obs) = (vec![0.0; od], vec![0.0; od], vec![0.0; od]);
-    let (mut action, mut env_action) = (vec![0.0; ad], vec![0.0; ad]);
-    let mut info = Info::new();
-    let mut episodes: Vec<PpoEpisode> = Vec::new();
-    let (mut ep_return, mut ep_len, mut global_step) = (0.0_f64, 0_usize, 0_usize);
-    let mut final_stats = PpoStats::default();
-    let episode_seed = |k: usize| Some(derive_seed(seed, Stream::Episode, k as u64));
-    env.reset(episode_seed(0), &mut raw, &mut info)?;
-    observe(&mut obs_rms, config.obs_clip, &raw, &mut obs)?;
+/// [`train_ppo`] as a steppable trainer, the shape of [`crate::SacTrainer`]: [`new`](Self::new),
+/// [`run_until`](Self::run_until) a step (in whole iterations), [`finish`](Self::finish). It has
+/// no checkpoints: nothing in the workspace resumes a PPO victim's training.
+pub struct PpoTrainer {
+    config: PpoConfig,
+    seed: u64,
+    learner: PpoLearner,
+    action_space: BoxSpace,
+    buffer: RolloutBuffer,
+    obs_rms: Option<RunningMeanStd>,
+    reward_scaler: RewardScaler,
+    rng: ChaCha8Rng,
+    num_iterations: usize,
+    iteration: usize,
+    /// The environment has been reset for the first episode.
+    started: bool,
+    raw: Vec<f32>,
+    obs: Vec<f32>,
+    next_obs: Vec<f32>,
+    action: Vec<f32>,
+    env_action: Vec<f32>,
+    info: Info,
+    episodes: Vec<PpoEpisode>,
+    ep_return: f64,
+    ep_len: usize,
+    global_step: usize,
+    final_stats: PpoStats,
+    start: Instant,
+}
 
-    for iteration in 1..=num_iterations {
-        // Annealing the rate if instructed to do so.
-        if config.anneal_lr {
-            learner.set_lr_fraction(1.0 - (iteration - 1) as f64 / num_iterations as f64);
+impl PpoTrainer {
+    /// A fresh run of ⌈total_steps / num_steps⌉ iterations on environments shaped as `env`.
+    pub fn new(
+        env: &dyn Env,
+        config: &PpoConfig,
+        total_steps: usize,
+        seed: u64,
+    ) -> Result<Self, RlError> {
+        config.validate()?;
+        if total_steps == 0 {
+            return Err(RlError::config("total_steps", "must be ≥ 1"));
         }
-        buffer.clear();
-        let first_episode = episodes.len();
-        for _ in 0..config.num_steps {
-            global_step += 1;
+        let (od, ad) = (env.observation_dim(), env.action_dim());
+        let learner = PpoLearner::new(od, ad, config, seed)?;
+        let obs_rms = if config.norm_obs {
+            Some(RunningMeanStd::with_prior(
+                od,
+                RunningMeanStd::GYMNASIUM_PRIOR_COUNT,
+            )?)
+        } else {
+            None
+        };
+        Ok(PpoTrainer {
+            buffer: learner.new_buffer(),
+            learner,
+            action_space: env.action_space().clone(),
+            obs_rms,
+            reward_scaler: RewardScaler::new(config)?,
+            rng: stream_rng(seed, Stream::Act, 0),
+            num_iterations: total_steps.div_ceil(config.num_steps),
+            iteration: 0,
+            started: false,
+            raw: vec![0.0; od],
+            obs: vec![0.0; od],
+            next_obs: vec![0.0; od],
+            action: vec![0.0; ad],
+            env_action: vec![0.0; ad],
+            info: Info::new(),
+            episodes: Vec::new(),
+            ep_return: 0.0,
+            ep_len: 0,
+            global_step: 0,
+            final_stats: PpoStats::default(),
+            start: Instant::now(),
+            config: config.clone(),
+            seed,
+        })
+    }
+
+    /// Env steps taken.
+    pub fn step(&self) -> usize {
+        self.global_step
+    }
+
+    /// Runs whole iterations (rollout + update) until at least `until` env steps are taken or
+    /// the run's iterations are done, calling `progress` after each.
+    pub fn run_until(
+        &mut self,
+        env: &mut dyn Env,
+        until: usize,
+        progress: &mut dyn FnMut(&PpoProgress),
+    ) -> Result<(), RlError> {
+        if !self.started {
+            env.reset(self.episode_seed(0), &mut self.raw, &mut self.info)?;
+            observe(
+                &mut self.obs_rms,
+                self.config.obs_clip,
+                &self.raw,
+                &mut self.obs,
+            )?;
+            self.started = true;
+        }
+        while self.global_step < until && self.iteration < self.num_iterations {
+            self.iteration += 1;
+            // Annealing the rate if instructed to do so.
+            if self.config.anneal_lr {
+                let done = (self.iteration - 1) as f64 / self.num_iterations as f64;
+                self.learner.set_lr_fraction(1.0 - done);
+            }
+            let first_episode = self.episodes.len();
+            self.collect_rollout(env)?;
+            self.learner.finish_rollout(&mut self.buffer, &self.obs);
+            self.final_stats = self.learner.update(&self.buffer)?;
+            progress(&self.iteration_progress(first_episode));
+        }
+        Ok(())
+    }
+
+    /// The agent (policy and frozen observation statistics) and the summary.
+    pub fn finish(self) -> (PpoAgent, PpoReport) {
+        let agent = self.learner.to_agent(self.obs_rms, &self.action_space);
+        let report = PpoReport {
+            global_steps: self.global_step,
+            iterations: self.iteration,
+            episodes: self.episodes,
+            final_stats: self.final_stats,
+            wall_seconds: self.start.elapsed().as_secs_f64(),
+        };
+        (agent, report)
+    }
+
+    fn episode_seed(&self, k: usize) -> Option<u64> {
+        Some(derive_seed(self.seed, Stream::Episode, k as u64))
+    }
+
+    /// `num_steps` transitions of the current policy into the rollout buffer.
+    fn collect_rollout(&mut self, env: &mut dyn Env) -> Result<(), RlError> {
+        let clip = self.config.obs_clip;
+        self.buffer.clear();
+        for _ in 0..self.config.num_steps {
+            self.global_step += 1;
             // ALGO LOGIC: action logic (unclipped sample, clipped copy for the env)
-            let (log_prob, value) = learner.sample_action(&obs, &mut rng, &mut action);
-            env_action.copy_from_slice(&action);
-            action_space.clip(&mut env_action)?;
-            let step = env.step(&env_action, &mut raw, &mut info)?;
+            let (log_prob, value) =
+                self.learner
+                    .sample_action(&self.obs, &mut self.rng, &mut self.action);
+            self.env_action.copy_from_slice(&self.action);
+            self.action_space.clip(&mut self.env_action)?;
+            let step = env.step(&self.env_action, &mut self.raw, &mut self.info)?;
             if !step.reward.is_finite() {
                 return Err(RlError::NonFinite {
                     what: "env reward",
-                    update: learner.num_updates() as u64,
+                    update: self.learner.num_updates() as u64,
                     value: step.reward,
                 });
             }
-            ep_return += step.reward;
-            ep_len += 1;
-            let reward = reward_scaler.scale(step.reward, step.done())?;
-            observe(&mut obs_rms, config.obs_clip, &raw, &mut next_obs)?;
+            self.ep_return += step.reward;
+            self.ep_len += 1;
+            let reward = self.reward_scaler.scale(step.reward, step.done())?;
+            observe(&mut self.obs_rms, clip, &self.raw, &mut self.next_obs)?;
             let end = if step.terminated {
                 StepEnd::Terminated
             } else if step.truncated {
                 StepEnd::Truncated {
-                    final_value: learner.value(&next_obs),
+                    final_value: self.learner.value(&self.next_obs),
                 }
             } else {
                 StepEnd::Continue
             };
-            buffer.push(&obs, &action, log_prob, reward, value, end);
+            self.buffer
+                .push(&self.obs, &self.action, log_prob, reward, value, end);
             if step.done() {
-                episodes.push(PpoEpisode {
-                    global_step,
-                    episode_return: ep_return,
-                    length: ep_len,
-                    success: info.get(Info::SUCCESS).map(|s| s > 0.5),
+                self.episodes.push(PpoEpisode {
+                    global_step: self.global_step,
+                    episode_return: self.ep_return,
+                    length: self.ep_len,
+                    success: self.info.get(Info::SUCCESS).map(|s| s > 0.5),
                 });
-                (ep_return, ep_len) = (0.0, 0);
-                env.reset(episode_seed(episodes.len()), &mut raw, &mut info)?;
-                observe(&mut obs_rms, config.obs_clip, &raw, &mut next_obs)?;
+                (self.ep_return, self.ep_len) = (0.0, 0);
+                let seed = self.episode_seed(self.episodes.len());
+                env.reset(seed, &mut self.raw, &mut self.info)?;
+                observe(&mut self.obs_rms, clip, &self.raw, &mut self.next_obs)?;
             }
             // CRUCIAL step easy to overlook
-            obs.copy_from_slice(&next_obs);
+            self.obs.copy_from_slice(&self.next_obs);
         }
-        learner.finish_rollout(&mut buffer, &obs);
-        final_stats = learner.update(&buffer)?;
+        Ok(())
+    }
 
-        let finished = &episodes[first_episode..];
+    /// The report of the iteration just run (its episodes start at `first_episode`).
+    fn iteration_progress(&self, first_episode: usize) -> PpoProgress {
+        let finished = &self.episodes[first_episode..];
         let k = finished.len() as f64;
         let mean_of = |f: &dyn Fn(&PpoEpisode) -> f64| {
             (!finished.is_empty()).then(|| finished.iter().map(f).sum::<f64>() / k)
         };
         let with_success: Vec<bool> = finished.iter().filter_map(|e| e.success).collect();
-        progress(&PpoProgress {
-            iteration,
-            num_iterations,
-            global_step,
+        PpoProgress {
+            iteration: self.iteration,
+            num_iterations: self.num_iterations,
+            global_step: self.global_step,
             episodes: finished.len(),
             mean_return: mean_of(&|e| e.episode_return),
             mean_length: mean_of(&|e| e.length as f64),
             success_rate: (!with_success.is_empty()).then(|| {
                 with_success.iter().filter(|&&s| s).count() as f64 / with_success.len() as f64
             }),
-            stats: final_stats.clone(),
-            steps_per_second: global_step as f64 / start.elapsed().as_secs_f64().max(1e-9),
-        });
+            stats: self.final_stats.clone(),
+            steps_per_second: self.global_step as f64
+                / self.start.elapsed().as_secs_f64().max(1e-9),
+        }
     }
-    let agent = learner.to_agent(obs_rms, &action_space);
-    let report = PpoReport {
-        global_steps: global_step,
-        iterations: num_iterations,
-        episodes,
-        final_stats,
-        wall_seconds: start.elapsed().as_secs_f64(),
-    };
-    Ok((agent, report))
 }
 
 #[cfg(test)]
