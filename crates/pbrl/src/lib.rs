@@ -33,6 +33,7 @@
 
 mod error;
 mod pebble;
+mod pebble_hooks;
 mod pebble_loop;
 mod preference;
 mod query;
@@ -45,7 +46,8 @@ pub use pebble::{
     FeedbackBudget, FeedbackRound, PebbleConfig, PebbleProgress, PebbleReport, PebbleStats,
     RewardTracePoint, reward_correlation, reward_trace, run_pebble,
 };
-pub use pebble_loop::{Pebble, PebbleHooks, PlainPebble, Transition};
+pub use pebble_hooks::{PebbleHooks, PlainPebble, Transition};
+pub use pebble_loop::Pebble;
 pub use preference::{
     Answer, LabelCounts, PreferenceBuffer, Query, QueryBatch, SegmentStarts, StoredPair,
     TrajectoryStore,

@@ -4,7 +4,8 @@
 //! whole replay buffer after each reward update, a critic reset after pre-training, and SAC on r̂.
 
 use crate::error::{PbrlError, Result};
-use crate::pebble_loop::{Pebble, PlainPebble};
+use crate::pebble_hooks::PlainPebble;
+use crate::pebble_loop::Pebble;
 use crate::preference::{LabelCounts, SegmentStarts};
 use crate::query::QuerySelection;
 use crate::reward_model::{RewardEnsemble, RewardModelConfig, RewardTrainStats};

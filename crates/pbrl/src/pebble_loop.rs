@@ -18,97 +18,21 @@
 
 use crate::error::{PbrlError, Result};
 use crate::pebble::{FeedbackBudget, FeedbackRound, PebbleConfig, PebbleProgress};
+use crate::pebble_hooks::{PebbleHooks, Transition};
 use crate::preference::{Answer, PreferenceBuffer, TrajectoryStore};
 use crate::query::{QuerySelection, select_queries};
 use crate::reward_model::RewardEnsemble;
 use crate::state_entropy::{IntrinsicRewardStats, state_entropy_reward};
 use crate::teacher::{Teacher, TeacherContext};
-use envs::{Env, Info, Step};
+use envs::{Env, Info};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use rl_core::{
-    ActMode, EvalStats, Policy, ReplayBatch, ReplayBuffer, RngState, SacAgent, ScalarLog, Stream,
-    derive_seed, stream_rng,
+    EvalStats, OpenEpisode, ReplayBatch, ReplayBuffer, RlError, RngState, SacAgent, ScalarLog,
+    Stream, derive_seed, stream_rng,
 };
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
-
-/// What a loop built on [`Pebble`] changes. Every method has PEBBLE's behaviour as its default.
-pub trait PebbleHooks {
-    /// A new episode starts (after the reset); `rng` is the loop's action stream (BATTLE draws
-    /// its switch step h ~ U(0, H) here).
-    fn episode_start(&mut self, _rng: &mut ChaCha8Rng) {}
-
-    /// The action for `obs` at step `episode_step` of the episode, after the seed steps.
-    fn act(
-        &mut self,
-        agent: &mut SacAgent,
-        obs: &[f32],
-        _episode_step: usize,
-        rng: &mut ChaCha8Rng,
-        action: &mut [f32],
-    ) {
-        agent.act(obs, ActMode::Sample, rng, action);
-    }
-
-    /// The reward the teacher scores for a transition (stored with the trajectories the queries
-    /// are cut from).
-    fn teacher_reward(&mut self, step: &Step, _info: &Info) -> f64 {
-        step.reward
-    }
-
-    /// A transition was taken: `obs`, `action`, the teacher's reward, r̂ψ(obs, action) as stored
-    /// in the replay buffer, `next_obs` and the step's end flags (on-policy attackers such as
-    /// SA-RL collect their rollouts here).
-    fn transition(&mut self, _t: &Transition<'_>) {}
-
-    /// Learning besides π_θ, called after π_θ's update at every step past the first feedback.
-    fn after_update(
-        &mut self,
-        _step: u64,
-        _agent: &SacAgent,
-        _replay: &ReplayBuffer,
-    ) -> Result<()> {
-        Ok(())
-    }
-
-    /// An evaluation at an episode boundary (and at the end): by default `episodes`
-    /// deterministic episodes of π_θ on the environment's reward.
-    fn evaluate(
-        &mut self,
-        env: &mut dyn Env,
-        agent: &mut SacAgent,
-        episodes: usize,
-        seed: u64,
-    ) -> Result<EvalStats> {
-        Ok(rl_core::evaluate(
-            env,
-            agent,
-            episodes,
-            ActMode::Deterministic,
-            seed,
-        )?)
-    }
-}
-
-/// One environment step as [`PebbleHooks::transition`] sees it.
-#[derive(Clone, Copy, Debug)]
-pub struct Transition<'a> {
-    /// The loop's step (before this transition: 0 for the first).
-    pub step: u64,
-    /// s.
-    pub obs: &'a [f32],
-    /// a.
-    pub action: &'a [f32],
-    /// The teacher's reward ([`PebbleHooks::teacher_reward`]).
-    pub teacher_reward: f64,
-    /// r̂ψ(s, a), the ensemble mean at the time of the step.
-    pub learned_reward: f32,
-    /// s'.
-    pub next_obs: &'a [f32],
-    /// The environment's end flags.
-    pub end: Step,
-}
 
 /// The loop's scalars, as [`Pebble::save_state`] writes them.
 #[derive(Serialize, Deserialize)]
@@ -127,12 +51,6 @@ struct LoopState {
     ent_stats: IntrinsicRewardStats,
     obs: Vec<f32>,
 }
-
-/// Plain PEBBLE: every hook at its default.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct PlainPebble;
-
-impl PebbleHooks for PlainPebble {}
 
 /// The PEBBLE loop's whole state (see the [module docs](self)).
 pub struct Pebble {
@@ -339,7 +257,8 @@ impl Pebble {
         Ok(e)
     }
 
-    /// One environment step with the learning scheduled before it.
+    /// One environment step with the learning scheduled before it: at an episode boundary close
+    /// the last episode (and evaluate when due) and reset, choose the action, learn, step.
     fn one_step<E: Env, T: Teacher + ?Sized, H: PebbleHooks + ?Sized>(
         &mut self,
         env: &mut E,
@@ -347,24 +266,8 @@ impl Pebble {
         hooks: &mut H,
         progress: &mut dyn FnMut(&PebbleProgress),
     ) -> Result<()> {
-        let step = self.step;
         if self.done {
-            if step > 0 && self.ep_len > 0 {
-                progress(&PebbleProgress::Episode {
-                    step,
-                    true_return: self.ep_return,
-                });
-                if self.last10.len() == 10 {
-                    self.last10.pop_front();
-                }
-                self.last10.push_back((self.ep_return, self.ep_len));
-                if step >= self.next_eval {
-                    self.evaluate(env, hooks, progress)?;
-                    while self.next_eval <= step {
-                        self.next_eval += self.config.eval_frequency;
-                    }
-                }
-            }
+            self.close_episode(env, hooks, progress)?;
             env.reset(
                 Some(derive_seed(self.seed, Stream::Episode, self.episode)),
                 &mut self.obs,
@@ -376,7 +279,7 @@ impl Pebble {
             hooks.episode_start(&mut self.act_rng);
         }
         // --- action (Alg. 1: uniform seed steps, then the behaviour policy) ---
-        if step < self.config.num_seed_steps {
+        if self.step < self.config.num_seed_steps {
             let space = env.action_space();
             for ((a, lo), hi) in self.action.iter_mut().zip(space.low()).zip(space.high()) {
                 *a = self.act_rng.random_range(*lo..=*hi);
@@ -390,33 +293,60 @@ impl Pebble {
                 &mut self.action,
             );
         }
-        // --- learning ---
-        let first_fb = self.config.first_feedback_step();
-        if step == first_fb {
-            // First feedback: uniform queries, relabel, reset the critic, `reset_update` updates.
-            let m = self
-                .config
-                .reward_batch
-                .min(self.config.max_feedback as usize)
-                .max(1);
-            self.feedback(teacher, step, QuerySelection::Uniform, m, progress)?;
-            self.agent.reset_critic();
-            for i in 0..self.config.reset_update {
-                self.replay
-                    .sample_into(&mut self.sampler, &mut self.batch)?;
-                // Gated on the loop index, as `update_after_reset`.
-                let u = self.agent.update(&self.batch, i as u64)?;
-                self.scalars.record_sac(&u);
+        self.learn(teacher, hooks, progress)?;
+        self.env_step(env, hooks)
+    }
+
+    /// The episode that just ended (if any): reported, kept among the last 10 (B-Pref's margin),
+    /// followed by the periodic evaluation when it is due.
+    fn close_episode<E: Env, H: PebbleHooks + ?Sized>(
+        &mut self,
+        env: &mut E,
+        hooks: &mut H,
+        progress: &mut dyn FnMut(&PebbleProgress),
+    ) -> Result<()> {
+        let step = self.step;
+        if step == 0 || self.ep_len == 0 {
+            return Ok(());
+        }
+        progress(&PebbleProgress::Episode {
+            step,
+            true_return: self.ep_return,
+        });
+        if self.last10.len() == 10 {
+            self.last10.pop_front();
+        }
+        self.last10.push_back((self.ep_return, self.ep_len));
+        if step >= self.next_eval {
+            self.evaluate(env, hooks, progress)?;
+            while self.next_eval <= step {
+                self.next_eval += self.config.eval_frequency;
             }
-            self.interact = 0;
+        }
+        Ok(())
+    }
+
+    /// The learning scheduled before this step's environment step: the first feedback round
+    /// (with the critic reset), later rounds every `num_interact` steps and one SAC update on r̂ψ
+    /// per step after it, or, between the seed steps and the first feedback, unsupervised
+    /// pre-training on the state entropy.
+    fn learn<T: Teacher + ?Sized, H: PebbleHooks + ?Sized>(
+        &mut self,
+        teacher: &mut T,
+        hooks: &mut H,
+        progress: &mut dyn FnMut(&PebbleProgress),
+    ) -> Result<()> {
+        let step = self.step;
+        let c = &self.config;
+        let first_fb = c.first_feedback_step();
+        if step == first_fb {
+            self.first_feedback(teacher, progress)
         } else if step > first_fb {
-            if self.total_fb < self.config.max_feedback && self.interact >= self.config.num_interact
-            {
-                let m = self
-                    .config
+            if self.total_fb < c.max_feedback && self.interact >= c.num_interact {
+                let m = c
                     .reward_batch
-                    .min((self.config.max_feedback - self.total_fb) as usize);
-                let selection = self.config.feed_type;
+                    .min((c.max_feedback - self.total_fb) as usize);
+                let selection = c.feed_type;
                 self.feedback(teacher, step, selection, m, progress)?;
                 self.interact = 0;
             }
@@ -424,8 +354,8 @@ impl Pebble {
                 .sample_into(&mut self.sampler, &mut self.batch)?;
             let u = self.agent.update(&self.batch, step)?;
             self.scalars.record_sac(&u);
-            hooks.after_update(step, &self.agent, &self.replay)?;
-        } else if step > self.config.num_seed_steps {
+            hooks.after_update(step, &self.agent, &self.replay)
+        } else if step > c.num_seed_steps {
             // Unsupervised pre-training: SAC on the k-NN state entropy ([PEBBLE] §4.1).
             self.replay
                 .sample_into(&mut self.sampler, &mut self.batch)?;
@@ -435,14 +365,50 @@ impl Pebble {
                 self.replay.observations(),
                 self.replay.len(),
                 self.obs.len(),
-                self.config.top_k,
+                c.top_k,
                 &mut self.ent_stats,
             );
             self.batch.reward.copy_from_slice(&r);
             let u = self.agent.update(&self.batch, step)?;
             self.scalars.record_sac(&u);
+            Ok(())
+        } else {
+            Ok(())
         }
-        // --- environment ---
+    }
+
+    /// First feedback: uniform queries, relabel, reset the critic, `reset_update` updates.
+    fn first_feedback<T: Teacher + ?Sized>(
+        &mut self,
+        teacher: &mut T,
+        progress: &mut dyn FnMut(&PebbleProgress),
+    ) -> Result<()> {
+        let m = self
+            .config
+            .reward_batch
+            .min(self.config.max_feedback as usize)
+            .max(1);
+        self.feedback(teacher, self.step, QuerySelection::Uniform, m, progress)?;
+        self.agent.reset_critic();
+        for i in 0..self.config.reset_update {
+            self.replay
+                .sample_into(&mut self.sampler, &mut self.batch)?;
+            // Gated on the loop index, as `update_after_reset`.
+            let u = self.agent.update(&self.batch, i as u64)?;
+            self.scalars.record_sac(&u);
+        }
+        self.interact = 0;
+        Ok(())
+    }
+
+    /// Steps the environment with the chosen action and stores the transition: with the
+    /// teacher's reward in the trajectory store, with r̂ψ(s, a) in the replay buffer.
+    fn env_step<E: Env, H: PebbleHooks + ?Sized>(
+        &mut self,
+        env: &mut E,
+        hooks: &mut H,
+    ) -> Result<()> {
+        let step = self.step;
         let s = env.step(&self.action, &mut self.next_obs, &mut self.info)?;
         let teacher_reward = hooks.teacher_reward(&s, &self.info);
         let r_hat = self.ensemble.reward(&self.obs, &self.action);
@@ -583,42 +549,42 @@ impl Pebble {
         Ok(())
     }
 
-    /// Replays the open episode (see [`Pebble::load_state`]).
+    /// Replays the open episode (see [`Pebble::load_state`]) with [`OpenEpisode::replay`],
+    /// which must end in the saved observation.
     fn sync_env<E: Env>(&mut self, env: &mut E) -> Result<()> {
         self.env_synced = true;
         if self.done {
             return Ok(());
         }
         let n = self.ep_len;
-        let cap = self.replay.capacity();
-        if self.episode == 0 || n > self.replay.len() {
+        if self.episode == 0 {
             return Err(PbrlError::config(
                 "replay_capacity",
-                format!("{cap} is smaller than the episode to resume ({n} steps)"),
+                format!(
+                    "{} is smaller than the episode to resume ({n} steps)",
+                    self.replay.capacity()
+                ),
             ));
         }
         let saved_obs = std::mem::take(&mut self.obs);
         self.obs = vec![0.0; saved_obs.len()];
-        env.reset(
-            Some(derive_seed(self.seed, Stream::Episode, self.episode - 1)),
+        let open = OpenEpisode {
+            seed: self.seed,
+            index: self.episode - 1,
+            len: n,
+        };
+        open.replay(
+            env,
+            &self.replay,
+            "replay_capacity",
             &mut self.obs,
             &mut self.info,
-        )?;
-        for k in 0..n {
-            let row = (self.replay.position() + cap - n + k) % cap;
-            let (obs, act, _, next_obs, _, _) = self.replay.row(row);
-            let mismatch = obs != self.obs.as_slice();
-            self.action.copy_from_slice(act);
-            env.step(&self.action, &mut self.obs, &mut self.info)?;
-            if mismatch || next_obs != self.obs.as_slice() {
-                return Err(PbrlError::config(
-                    "env",
-                    format!(
-                        "replaying step {k} of the open episode gave other observations: the environment is not deterministic in its reset seed"
-                    ),
-                ));
-            }
-        }
+        )
+        .map_err(|e| match e {
+            RlError::Config { key, reason } => PbrlError::Config { key, reason },
+            RlError::Env(e) => PbrlError::Env(Box::new(e)),
+            e => e.into(),
+        })?;
         if self.obs != saved_obs {
             return Err(PbrlError::config(
                 "env",
