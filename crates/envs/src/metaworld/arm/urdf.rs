@@ -25,6 +25,64 @@ impl ArmModel {
         let robot = urdf_rs::read_from_string(urdf).map_err(|e| ArmError::Urdf {
             reason: e.to_string(),
         })?;
+        let tree = LinkTree::new(&robot)?;
+        let colours: HashMap<&str, [f32; 3]> = robot
+            .materials
+            .iter()
+            .filter_map(|m| m.color.as_ref().map(|c| (m.name.as_str(), rgb(c.rgba.0))))
+            .collect();
+        // The links in breadth-first order, each with its visuals and the joint attaching it.
+        let mut links = Vec::with_capacity(tree.order.len());
+        let mut joints = Vec::new();
+        for &old in &tree.order {
+            let src = &robot.links[old];
+            let mut link = Link {
+                name: src.name.clone(),
+                parent: None,
+                origin: nalgebra::Isometry3::identity(),
+                joint: None,
+                visuals: link_visuals(src, &colours)?,
+            };
+            if let Some(ji) = tree.parent_joint[old] {
+                let j = &robot.joints[ji];
+                link.parent = Some(tree.new_index[tree.find(&j.parent.link)?]);
+                link.origin = urdf_origin(j.origin.xyz.0, j.origin.rpy.0);
+                attach_joint(j, &mut link, &mut joints)?;
+            }
+            links.push(link);
+        }
+        if joints.len() != DOF {
+            return Err(ArmError::JointCount {
+                expected: DOF,
+                got: joints.len(),
+            });
+        }
+        let hand = tree.new_index[tree.find(hand)?];
+        let dof_links = dof_links(&links, &joints, hand)?;
+        Ok(Self {
+            links,
+            joints,
+            hand,
+            dof_links,
+        })
+    }
+}
+
+/// The URDF's links as a tree: names to indices, the joint attaching each link, and the
+/// breadth-first order from the single root (parents before children).
+struct LinkTree<'r> {
+    link_index: HashMap<&'r str, usize>,
+    /// `parent_joint[child]` = index of the joint attaching it.
+    parent_joint: Vec<Option<usize>>,
+    /// URDF link indices, breadth-first from the root.
+    order: Vec<usize>,
+    /// `new_index[urdf index]` = position in `order`.
+    new_index: Vec<usize>,
+}
+
+impl<'r> LinkTree<'r> {
+    /// Checks unique names, known links, one parent per link, one root and no cycles.
+    fn new(robot: &'r urdf_rs::Robot) -> Result<Self, ArmError> {
         let link_index: HashMap<&str, usize> = robot
             .links
             .iter()
@@ -36,159 +94,152 @@ impl ArmModel {
                 reason: "two links share a name".into(),
             });
         }
-        let find = |name: &str| {
-            link_index
-                .get(name)
-                .copied()
-                .ok_or_else(|| ArmError::UnknownLink { name: name.into() })
+        let mut tree = LinkTree {
+            link_index,
+            parent_joint: vec![None; robot.links.len()],
+            order: Vec::new(),
+            new_index: vec![usize::MAX; robot.links.len()],
         };
-        // parent_joint[child] = index of the joint attaching it.
-        let mut parent_joint: Vec<Option<usize>> = vec![None; robot.links.len()];
         for (ji, joint) in robot.joints.iter().enumerate() {
-            let child = find(&joint.child.link)?;
-            find(&joint.parent.link)?;
-            if parent_joint[child].replace(ji).is_some() {
+            let child = tree.find(&joint.child.link)?;
+            tree.find(&joint.parent.link)?;
+            if tree.parent_joint[child].replace(ji).is_some() {
                 return Err(ArmError::Urdf {
                     reason: format!("link `{}` has two parent joints", joint.child.link),
                 });
             }
         }
         let roots: Vec<usize> = (0..robot.links.len())
-            .filter(|&i| parent_joint[i].is_none())
+            .filter(|&i| tree.parent_joint[i].is_none())
             .collect();
         if roots.len() != 1 {
             return Err(ArmError::Urdf {
                 reason: format!("expected one root link, found {}", roots.len()),
             });
         }
-        let colours: HashMap<&str, [f32; 3]> = robot
-            .materials
-            .iter()
-            .filter_map(|m| m.color.as_ref().map(|c| (m.name.as_str(), rgb(c.rgba.0))))
-            .collect();
-
         // Breadth-first from the root: parents before children.
-        let mut order = vec![roots[0]];
-        let mut new_index = vec![usize::MAX; robot.links.len()];
-        new_index[roots[0]] = 0;
+        tree.order.push(roots[0]);
+        tree.new_index[roots[0]] = 0;
         let mut head = 0;
-        while head < order.len() {
-            let parent = order[head];
+        while head < tree.order.len() {
+            let parent = tree.order[head];
             head += 1;
             for joint in &robot.joints {
-                if find(&joint.parent.link)? == parent {
-                    let child = find(&joint.child.link)?;
-                    new_index[child] = order.len();
-                    order.push(child);
+                if tree.find(&joint.parent.link)? == parent {
+                    let child = tree.find(&joint.child.link)?;
+                    tree.new_index[child] = tree.order.len();
+                    tree.order.push(child);
                 }
             }
         }
-        if order.len() != robot.links.len() {
+        if tree.order.len() != robot.links.len() {
             return Err(ArmError::Urdf {
                 reason: "the joints form a cycle".into(),
             });
         }
-
-        let mut links = Vec::with_capacity(order.len());
-        let mut joints = Vec::new();
-        for &old in &order {
-            let src = &robot.links[old];
-            let visuals = src
-                .visual
-                .iter()
-                .map(|v| {
-                    let colour = v.material.as_ref().map_or(DEFAULT_COLOUR, |m| {
-                        m.color.as_ref().map_or_else(
-                            || {
-                                colours
-                                    .get(m.name.as_str())
-                                    .copied()
-                                    .unwrap_or(DEFAULT_COLOUR)
-                            },
-                            |c| rgb(c.rgba.0),
-                        )
-                    });
-                    Ok(LinkVisual {
-                        origin: urdf_origin(v.origin.xyz.0, v.origin.rpy.0),
-                        geometry: geometry(&src.name, &v.geometry)?,
-                        colour,
-                    })
-                })
-                .collect::<Result<Vec<_>, ArmError>>()?;
-            let mut link = Link {
-                name: src.name.clone(),
-                parent: None,
-                origin: nalgebra::Isometry3::identity(),
-                joint: None,
-                visuals,
-            };
-            if let Some(ji) = parent_joint[old] {
-                let j = &robot.joints[ji];
-                link.parent = Some(new_index[find(&j.parent.link)?]);
-                link.origin = urdf_origin(j.origin.xyz.0, j.origin.rpy.0);
-                match j.joint_type {
-                    JointType::Fixed => {}
-                    JointType::Revolute => {
-                        let axis = Vector3::from(j.axis.xyz.0);
-                        let (lower, upper) = (j.limit.lower, j.limit.upper);
-                        if !(axis.norm() > 1e-9 && axis.iter().all(|v| v.is_finite())) {
-                            return Err(ArmError::Urdf {
-                                reason: format!("joint `{}` has a zero axis", j.name),
-                            });
-                        }
-                        if !(lower.is_finite() && upper.is_finite() && lower <= upper) {
-                            return Err(ArmError::JointLimits {
-                                joint: j.name.clone(),
-                                lower,
-                                upper,
-                            });
-                        }
-                        link.joint = Some((joints.len(), Unit::new_normalize(axis)));
-                        joints.push(JointLimits {
-                            name: j.name.clone(),
-                            lower,
-                            upper,
-                        });
-                    }
-                    ref other => {
-                        return Err(ArmError::UnsupportedJoint {
-                            joint: j.name.clone(),
-                            kind: format!("{other:?}").to_lowercase(),
-                        });
-                    }
-                }
-            }
-            links.push(link);
-        }
-        if joints.len() != DOF {
-            return Err(ArmError::JointCount {
-                expected: DOF,
-                got: joints.len(),
-            });
-        }
-        let hand = new_index[find(hand)?];
-        // Every revolute joint must move the hand: walk up from the hand.
-        let mut dof_links = [usize::MAX; DOF];
-        let mut at = Some(hand);
-        while let Some(i) = at {
-            if let Some((dof, _)) = links[i].joint {
-                dof_links[dof] = i;
-            }
-            at = links[i].parent;
-        }
-        if let Some(dof) = dof_links.iter().position(|&l| l == usize::MAX) {
-            return Err(ArmError::JointOffChain {
-                joint: joints[dof].name.clone(),
-                hand: hand_name(&links, hand),
-            });
-        }
-        Ok(Self {
-            links,
-            joints,
-            hand,
-            dof_links,
-        })
+        Ok(tree)
     }
+
+    /// The URDF index of link `name`.
+    fn find(&self, name: &str) -> Result<usize, ArmError> {
+        self.link_index
+            .get(name)
+            .copied()
+            .ok_or_else(|| ArmError::UnknownLink { name: name.into() })
+    }
+}
+
+/// The visuals of `src`, each coloured by its own material, else by the named material of
+/// `colours`, else [`DEFAULT_COLOUR`].
+fn link_visuals(
+    src: &urdf_rs::Link,
+    colours: &HashMap<&str, [f32; 3]>,
+) -> Result<Vec<LinkVisual>, ArmError> {
+    src.visual
+        .iter()
+        .map(|v| {
+            let colour = v.material.as_ref().map_or(DEFAULT_COLOUR, |m| {
+                m.color.as_ref().map_or_else(
+                    || {
+                        colours
+                            .get(m.name.as_str())
+                            .copied()
+                            .unwrap_or(DEFAULT_COLOUR)
+                    },
+                    |c| rgb(c.rgba.0),
+                )
+            });
+            Ok(LinkVisual {
+                origin: urdf_origin(v.origin.xyz.0, v.origin.rpy.0),
+                geometry: geometry(&src.name, &v.geometry)?,
+                colour,
+            })
+        })
+        .collect()
+}
+
+/// Sets `link`'s joint from the URDF joint `j` attaching it: nothing for `fixed`; for
+/// `revolute`, the next degree of freedom with its axis and limits (checked); any other kind
+/// is refused.
+fn attach_joint(
+    j: &urdf_rs::Joint,
+    link: &mut Link,
+    joints: &mut Vec<JointLimits>,
+) -> Result<(), ArmError> {
+    match j.joint_type {
+        JointType::Fixed => Ok(()),
+        JointType::Revolute => {
+            let axis = Vector3::from(j.axis.xyz.0);
+            let (lower, upper) = (j.limit.lower, j.limit.upper);
+            if !(axis.norm() > 1e-9 && axis.iter().all(|v| v.is_finite())) {
+                return Err(ArmError::Urdf {
+                    reason: format!("joint `{}` has a zero axis", j.name),
+                });
+            }
+            if !(lower.is_finite() && upper.is_finite() && lower <= upper) {
+                return Err(ArmError::JointLimits {
+                    joint: j.name.clone(),
+                    lower,
+                    upper,
+                });
+            }
+            link.joint = Some((joints.len(), Unit::new_normalize(axis)));
+            joints.push(JointLimits {
+                name: j.name.clone(),
+                lower,
+                upper,
+            });
+            Ok(())
+        }
+        ref other => Err(ArmError::UnsupportedJoint {
+            joint: j.name.clone(),
+            kind: format!("{other:?}").to_lowercase(),
+        }),
+    }
+}
+
+/// The link of every degree of freedom, walking up from the hand: every revolute joint must
+/// move the hand.
+fn dof_links(
+    links: &[Link],
+    joints: &[JointLimits],
+    hand: usize,
+) -> Result<[usize; DOF], ArmError> {
+    let mut dof_links = [usize::MAX; DOF];
+    let mut at = Some(hand);
+    while let Some(i) = at {
+        if let Some((dof, _)) = links[i].joint {
+            dof_links[dof] = i;
+        }
+        at = links[i].parent;
+    }
+    if let Some(dof) = dof_links.iter().position(|&l| l == usize::MAX) {
+        return Err(ArmError::JointOffChain {
+            joint: joints[dof].name.clone(),
+            hand: hand_name(links, hand),
+        });
+    }
+    Ok(dof_links)
 }
 
 fn hand_name(links: &[Link], hand: usize) -> String {
