@@ -293,12 +293,11 @@ pub fn run(config: &PbrlConfig, run: &RunDir, resume: bool) -> Result<PbrlSummar
         config.seed,
     )?;
     let config_value = serde_json::to_value(config).context("serialising the config")?;
-    let total = pebble_config.num_train_steps;
     let (mut steps, _) = StepLoop::open(
         "pbrl",
         run,
         config_value,
-        total,
+        pebble_config.num_train_steps,
         config.checkpoint.every,
         &config.telemetry,
         resume,
@@ -309,46 +308,73 @@ pub fn run(config: &PbrlConfig, run: &RunDir, resume: bool) -> Result<PbrlSummar
     )?;
     let mut log = MetricsLog::default();
     if resume {
-        // The metrics files as the checkpointed run left them (a killed run may have written more).
-        let past = past_events(&pebble);
-        for p in &past {
-            log.record(p, run);
-        }
-        if past.is_empty() {
-            run.write_atomic(METRICS_CSV, metrics::to_csv(&[]).as_bytes())?;
-            run.write_atomic(METRICS_JSONL, b"")?;
-        }
+        restore_metrics(&mut log, &pebble, run)?;
     }
     let mut on_progress = |p: &PebbleProgress| {
-        match p {
-            PebbleProgress::Feedback(r) => eprintln!(
-                "pbrl: step {} round {}: {} labels, reward accuracy {:.3} in {} epochs ({:.0} s)",
-                r.step,
-                r.round,
-                r.counts.stored(),
-                r.train.accuracy,
-                r.train.epochs,
-                t0.elapsed().as_secs_f64()
-            ),
-            PebbleProgress::Eval { step, mean_return } => eprintln!(
-                "pbrl: step {step}: eval return {mean_return:.1} ({:.0} s)",
-                t0.elapsed().as_secs_f64()
-            ),
-            PebbleProgress::Episode { .. } => {}
-        }
+        print_progress(p, t0);
         log.record(p, run);
     };
-    // `pbrl::run_pebble` in pieces (the pieces give the same run as one call).
+    train_in_pieces(
+        &mut pebble,
+        &mut env,
+        &mut *teacher,
+        &mut steps,
+        &mut on_progress,
+    )?;
+    pebble
+        .final_evaluation(&mut env, &mut PlainPebble, &mut on_progress)
+        .context("training with PEBBLE (the final evaluation)")?;
+    log.finish().context("writing the metrics")?;
+    write_outputs(config, run, pebble, &mut env, t0)
+}
+
+/// The metrics files as the checkpointed run left them (a killed run may have written more).
+fn restore_metrics(log: &mut MetricsLog, pebble: &pbrl::Pebble, run: &RunDir) -> Result<()> {
+    let past = past_events(pebble);
+    for p in &past {
+        log.record(p, run);
+    }
+    if past.is_empty() {
+        run.write_atomic(METRICS_CSV, metrics::to_csv(&[]).as_bytes())?;
+        run.write_atomic(METRICS_JSONL, b"")?;
+    }
+    Ok(())
+}
+
+/// The stderr line of a feedback round or an evaluation.
+fn print_progress(p: &PebbleProgress, t0: Instant) {
+    match p {
+        PebbleProgress::Feedback(r) => eprintln!(
+            "pbrl: step {} round {}: {} labels, reward accuracy {:.3} in {} epochs ({:.0} s)",
+            r.step,
+            r.round,
+            r.counts.stored(),
+            r.train.accuracy,
+            r.train.epochs,
+            t0.elapsed().as_secs_f64()
+        ),
+        PebbleProgress::Eval { step, mean_return } => eprintln!(
+            "pbrl: step {step}: eval return {mean_return:.1} ({:.0} s)",
+            t0.elapsed().as_secs_f64()
+        ),
+        PebbleProgress::Episode { .. } => {}
+    }
+}
+
+/// `pbrl::run_pebble` in pieces (the pieces give the same run as one call), with the telemetry
+/// rows and checkpoints due after each.
+fn train_in_pieces(
+    pebble: &mut pbrl::Pebble,
+    env: &mut RescaleAction<Box<dyn Env>>,
+    teacher: &mut dyn pbrl::Teacher,
+    steps: &mut StepLoop,
+    on_progress: &mut dyn FnMut(&PebbleProgress),
+) -> Result<()> {
+    let total = pebble.config().num_train_steps;
     while pebble.step() < total {
         let until = steps.next_stop(pebble.step());
         pebble
-            .run_until(
-                &mut env,
-                &mut *teacher,
-                &mut PlainPebble,
-                until,
-                &mut on_progress,
-            )
+            .run_until(env, teacher, &mut PlainPebble, until, on_progress)
             .with_context(|| format!("training with PEBBLE (step {})", pebble.step()))?;
         let (step, labels) = (pebble.step(), pebble.preferences().counts().stored());
         let scalars = steps.row_due(step).then(|| pebble.take_scalars());
@@ -361,16 +387,25 @@ pub fn run(config: &PbrlConfig, run: &RunDir, resume: bool) -> Result<PbrlSummar
         )?;
     }
     steps.finish();
-    pebble
-        .final_evaluation(&mut env, &mut PlainPebble, &mut on_progress)
-        .context("training with PEBBLE (the final evaluation)")?;
-    log.finish().context("writing the metrics")?;
+    Ok(())
+}
+
+/// After training: the reward trace along one evaluation episode, the final evaluation's
+/// episodes again (so `eval` equals the last metrics row), the agent and the reward model saved,
+/// the trace plotted; returns the summary.
+fn write_outputs(
+    config: &PbrlConfig,
+    run: &RunDir,
+    pebble: pbrl::Pebble,
+    env: &mut RescaleAction<Box<dyn Env>>,
+    t0: Instant,
+) -> Result<PbrlSummary> {
     let steps = pebble.step();
     let label_counts = pebble.preferences().counts();
     let feedback_rounds = pebble.rounds().len();
     let (mut agent, mut reward_model) = pebble.into_parts();
     let reward_trace = pbrl::reward_trace(
-        &mut env,
+        env,
         &mut agent,
         &mut reward_model,
         derive_seed(config.seed, Stream::EvalEpisode, u64::MAX),
@@ -380,7 +415,7 @@ pub fn run(config: &PbrlConfig, run: &RunDir, resume: bool) -> Result<PbrlSummar
     let reward_correlation = pbrl::reward_correlation(&reward_trace);
     // The same episodes as the final evaluation, so `eval` equals its last metrics row.
     let eval = evaluate(
-        &mut env,
+        env,
         &mut agent,
         config.eval_episodes,
         ActMode::Deterministic,
@@ -406,12 +441,7 @@ pub fn run(config: &PbrlConfig, run: &RunDir, resume: bool) -> Result<PbrlSummar
         labels_used: label_counts.stored(),
         label_counts,
         feedback_rounds,
-        eval: EvalSummary {
-            episodes: eval.episodes,
-            return_mean: eval.return_mean,
-            return_std: eval.return_std,
-            success_rate: eval.success_rate,
-        },
+        eval: EvalSummary::of(&eval),
         reward_correlation,
         reward_alignment: alignment,
         checkpoint: agent_dir.display().to_string(),
