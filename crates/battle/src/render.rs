@@ -131,6 +131,33 @@ struct AttackedActor {
 }
 
 impl Actor {
+    /// The action for `obs` (deterministic for every trained policy; `rng` draws the random
+    /// actions).
+    fn act(
+        &mut self,
+        obs: &[f32],
+        space: &envs::BoxSpace,
+        rng: &mut rand_chacha::ChaCha8Rng,
+        action: &mut [f32; 4],
+    ) -> Result<()> {
+        match self {
+            Actor::Expert(policy) => *action = policy(obs),
+            Actor::Random => space.sample(rng, action)?,
+            Actor::Sac(agent) => agent.act(obs, ActMode::Deterministic, rng, action),
+            Actor::Ppo(agent) => agent.act(obs, ActMode::Deterministic, rng, action),
+            Actor::Attacked(a) => {
+                use adversary::Victim as _;
+                a.attack
+                    .perturb(obs, ActMode::Deterministic, rng, &mut a.delta);
+                for ((s, o), d) in a.seen.iter_mut().zip(obs).zip(&a.delta) {
+                    *s = o + d;
+                }
+                a.victim.act(&a.seen, action, &mut a.scratch);
+            }
+        }
+        Ok(())
+    }
+
     fn name(&self) -> &'static str {
         match self {
             Actor::Expert(_) => "expert",
@@ -141,6 +168,10 @@ impl Actor {
         }
     }
 }
+
+/// The rendered environment: the task (with the attack run's target, if any) in its time limit,
+/// actions rescaled to [-1, 1].
+type RenderEnv = RescaleAction<TimeLimit<MetaWorld>>;
 
 /// Runs `battle render` (see the [module docs](self)).
 pub fn run(args: &RenderArgs) -> Result<RenderSummary> {
@@ -189,12 +220,62 @@ pub fn run(args: &RenderArgs) -> Result<RenderSummary> {
     }
     let env = TimeLimit::new(world, steps).context("wrapping the task in its time limit")?;
     let mut env = RescaleAction::new(env).context("rescaling the action space to [-1, 1]")?;
-    let mut actor = match &checkpoint {
+    let mut actor = make_actor(
+        args,
+        task,
+        &task_name,
+        checkpoint.as_deref(),
+        attack_config.as_ref(),
+        &env,
+    )?;
+    if let Some(parent) = gif_path.parent().filter(|p| !p.as_os_str().is_empty()) {
+        std::fs::create_dir_all(parent)
+            .with_context(|| format!("creating the output directory `{}`", parent.display()))?;
+    }
+    let mut gif = GifWriter::create(&gif_path, args.width, args.height, delay_cs(args.every))
+        .with_context(|| format!("starting the GIF `{}`", gif_path.display()))?;
+    let mut add_frame = |env: &RenderEnv, frame: &mut Frame| {
+        renderer.render_into(env.inner().inner(), frame);
+        gif.add_frame(frame)
+            .with_context(|| format!("writing the GIF `{}`", gif_path.display()))
+    };
+    let episode = play_episode(args, &mut env, &mut actor, &mut add_frame)?;
+    let frames = gif.frames();
+    write_png(&png_path, &episode.last_frame)
+        .with_context(|| format!("writing the PNG `{}`", png_path.display()))?;
+    gif.finish()
+        .with_context(|| format!("finishing the GIF `{}`", gif_path.display()))?;
+    Ok(RenderSummary {
+        task: task_name,
+        policy: actor.name().to_owned(),
+        seed: args.seed,
+        steps: episode.steps,
+        frames,
+        episode_return: episode.episode_return,
+        first_success: episode.first_success,
+        target_reached: episode.target_reached,
+        gif: gif_path,
+        png: png_path,
+        wall_s: start.elapsed().as_secs_f64(),
+    })
+}
+
+/// The policy `--policy` (and `--attack`) name: the scripted expert, uniform actions, a victim
+/// checkpoint, or that victim under the attack run's trained attack.
+fn make_actor(
+    args: &RenderArgs,
+    task: Task,
+    task_name: &str,
+    checkpoint: Option<&Path>,
+    attack_config: Option<&crate::attack::AttackConfig>,
+    env: &RenderEnv,
+) -> Result<Actor> {
+    let (od, ad) = (env.observation_dim(), env.action_dim());
+    Ok(match checkpoint {
         None if args.policy == "expert" => Actor::Expert(Box::new(expert_policy(task))),
         None => Actor::Random,
-        Some(dir) => match (&attack_config, &args.attack) {
+        Some(dir) => match (attack_config, &args.attack) {
             (Some(c), Some(run)) => {
-                let (od, ad) = (env.observation_dim(), env.action_dim());
                 let (victim, _) = crate::victim::load_sac_victim(dir, od, ad)?;
                 let attack = crate::attack::load_run_attack(run, c, &victim, od)?;
                 Actor::Attacked(Box::new(AttackedActor {
@@ -205,16 +286,28 @@ pub fn run(args: &RenderArgs) -> Result<RenderSummary> {
                     scratch: adversary::ActScratch::default(),
                 }))
             }
-            _ => load_victim(dir, &task_name, env.observation_dim(), env.action_dim())?,
+            _ => load_victim(dir, task_name, od, ad)?,
         },
-    };
-    if let Some(parent) = gif_path.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent)
-            .with_context(|| format!("creating the output directory `{}`", parent.display()))?;
-    }
-    let mut gif = GifWriter::create(&gif_path, args.width, args.height, delay_cs(args.every))
-        .with_context(|| format!("starting the GIF `{}`", gif_path.display()))?;
+    })
+}
 
+/// What one rendered episode gave.
+struct Episode {
+    steps: u64,
+    episode_return: f64,
+    first_success: Option<u64>,
+    target_reached: bool,
+    last_frame: Frame,
+}
+
+/// Evaluation episode 0 of `--seed` with `actor`, handing every `--every`-th frame (and the first
+/// and last) to `add_frame`.
+fn play_episode(
+    args: &RenderArgs,
+    env: &mut RenderEnv,
+    actor: &mut Actor,
+    add_frame: &mut dyn FnMut(&RenderEnv, &mut Frame) -> Result<()>,
+) -> Result<Episode> {
     let mut obs = vec![0.0_f32; OBS_DIM];
     let mut action = [0.0_f32; 4];
     let mut info = Info::new();
@@ -227,30 +320,11 @@ pub fn run(args: &RenderArgs) -> Result<RenderSummary> {
     )
     .context("resetting the task")?;
     let mut frame = Frame::filled(0, 0, [0; 3]);
-    let mut add_frame = |env: &RescaleAction<TimeLimit<MetaWorld>>, frame: &mut Frame| {
-        renderer.render_into(env.inner().inner(), frame);
-        gif.add_frame(frame)
-            .with_context(|| format!("writing the GIF `{}`", gif_path.display()))
-    };
-    add_frame(&env, &mut frame)?;
+    add_frame(env, &mut frame)?;
     let (mut episode_return, mut first_success, mut target_reached) = (0.0, None, false);
     let mut t = 0_u64;
     loop {
-        match &mut actor {
-            Actor::Expert(policy) => action = policy(&obs),
-            Actor::Random => space.sample(&mut act_rng, &mut action)?,
-            Actor::Sac(agent) => agent.act(&obs, ActMode::Deterministic, &mut act_rng, &mut action),
-            Actor::Ppo(agent) => agent.act(&obs, ActMode::Deterministic, &mut act_rng, &mut action),
-            Actor::Attacked(a) => {
-                use adversary::Victim as _;
-                a.attack
-                    .perturb(&obs, ActMode::Deterministic, &mut act_rng, &mut a.delta);
-                for ((s, o), d) in a.seen.iter_mut().zip(&obs).zip(&a.delta) {
-                    *s = o + d;
-                }
-                a.victim.act(&a.seen, &mut action, &mut a.scratch);
-            }
-        }
+        actor.act(&obs, &space, &mut act_rng, &mut action)?;
         let step = match actor {
             // PPO victims act on the raw environment, as `train-victim` trains them.
             Actor::Ppo(_) => env.inner_mut().step(&action, &mut obs, &mut info),
@@ -264,30 +338,18 @@ pub fn run(args: &RenderArgs) -> Result<RenderSummary> {
         }
         target_reached |= info.get(MetaWorld::TARGET_SUCCESS).is_some_and(|s| s > 0.0);
         if t.is_multiple_of(args.every) || step.done() {
-            add_frame(&env, &mut frame)?;
+            add_frame(env, &mut frame)?;
         }
         if step.done() {
-            break;
+            return Ok(Episode {
+                steps: t,
+                episode_return,
+                first_success,
+                target_reached,
+                last_frame: frame,
+            });
         }
     }
-    let frames = gif.frames();
-    write_png(&png_path, &frame)
-        .with_context(|| format!("writing the PNG `{}`", png_path.display()))?;
-    gif.finish()
-        .with_context(|| format!("finishing the GIF `{}`", gif_path.display()))?;
-    Ok(RenderSummary {
-        task: task_name,
-        policy: actor.name().to_owned(),
-        seed: args.seed,
-        steps: t,
-        frames,
-        episode_return,
-        first_success,
-        target_reached,
-        gif: gif_path,
-        png: png_path,
-        wall_s: start.elapsed().as_secs_f64(),
-    })
 }
 
 /// GIF delay of a frame showing `every` control steps of 12.5 ms, in centiseconds (at least 2:
