@@ -200,16 +200,7 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
             .with_context(|| format!("training the attack (step {})", pebble.step()))?;
         let labels = pebble.preferences().counts().stored();
         let new = metrics_rows(&pebble, hooks.intention_evaluations()).split_off(rows.len());
-        for r in &new {
-            steps.println(&format!(
-                "attack: step {}: success {:.2}, teacher return {:.1}, labels {} ({:.0} s)",
-                r.step,
-                r.eval.success_rate,
-                r.eval.return_mean,
-                r.labels_used,
-                t0.elapsed().as_secs_f64()
-            ));
-        }
+        log_evaluations(&steps, &new, t0);
         rows.extend(new);
         crate::metrics::write_rows(run, &rows).context("writing the metrics")?;
         let status = match rows.last() {
@@ -242,30 +233,16 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
         .cloned()
         .context("the final evaluation left no evaluation of π_θ")?;
     drop(hooks);
-    let attack_dir = run.path().join("attack");
-    std::fs::create_dir_all(&attack_dir)
-        .with_context(|| format!("creating `{}`", attack_dir.display()))?;
-    attack.save(&attack_dir).context("saving the attack")?;
     let steps = pebble.step();
-    let (intention, mut reward_model) = pebble.into_parts();
-    save_agent(&intention, run.path().join(INTENTION_DIR), &config.task)
-        .context("saving the intention agent")?;
-    reward_model
-        .save(run.path().join(REWARD_MODEL_DIR))
-        .context("saving the reward model")?;
-    // Figure 9 along the attacked victim's episode: r̂ψ against what the teacher scores.
-    let (teacher_signal, _) = config.signals()?;
-    let mut attacked = crate::algorithm1::AttackedVictim::new(&victim, attack.as_mut());
-    let trace = pbrl::reward_trace(
+    let mut reward_model = save_models(config, run, attack.as_ref(), pebble)?;
+    let reward_correlation = write_attacked_trace(
+        config,
+        run,
         &mut env,
-        &mut attacked,
+        &victim,
+        attack.as_mut(),
         &mut reward_model,
-        rl_core::derive_seed(config.seed, rl_core::Stream::EvalEpisode, u64::MAX),
-        &mut |step, info| teacher_signal.value(step, info),
-    )
-    .context("tracing the learned reward along an attacked episode")?;
-    let reward_correlation = pbrl::reward_correlation(&trace);
-    crate::intention::trace::write(run, &trace, &config.task, reward_correlation)?;
+    )?;
     Ok(AttackSummary {
         task: config.task.clone(),
         method: config.method,
@@ -284,6 +261,66 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
         intention: config.intention,
         provenance: crate::provenance::Provenance::current(),
     })
+}
+
+/// The progress line of every evaluation a piece added.
+fn log_evaluations(steps: &StepLoop, new: &[AttackMetricsRow], t0: Instant) {
+    for r in new {
+        steps.println(&format!(
+            "attack: step {}: success {:.2}, teacher return {:.1}, labels {} ({:.0} s)",
+            r.step,
+            r.eval.success_rate,
+            r.eval.return_mean,
+            r.labels_used,
+            t0.elapsed().as_secs_f64()
+        ));
+    }
+}
+
+/// Saves the trained attack (`attack/`), π_θ (`intention/`) and r̂ψ (`reward_model/`); returns
+/// r̂ψ for the reward trace.
+fn save_models(
+    config: &AttackConfig,
+    run: &RunDir,
+    attack: &dyn Attack,
+    pebble: pbrl::Pebble,
+) -> Result<pbrl::RewardEnsemble> {
+    let attack_dir = run.path().join("attack");
+    std::fs::create_dir_all(&attack_dir)
+        .with_context(|| format!("creating `{}`", attack_dir.display()))?;
+    attack.save(&attack_dir).context("saving the attack")?;
+    let (intention, reward_model) = pebble.into_parts();
+    save_agent(&intention, run.path().join(INTENTION_DIR), &config.task)
+        .context("saving the intention agent")?;
+    reward_model
+        .save(run.path().join(REWARD_MODEL_DIR))
+        .context("saving the reward model")?;
+    Ok(reward_model)
+}
+
+/// Figure 9 along the attacked victim's episode: r̂ψ against what the teacher scores, written
+/// as the reward trace; returns their correlation.
+fn write_attacked_trace(
+    config: &AttackConfig,
+    run: &RunDir,
+    env: &mut RescaleAction<Box<dyn Env>>,
+    victim: &GaussianActor<f32>,
+    attack: &mut dyn Attack,
+    reward_model: &mut pbrl::RewardEnsemble,
+) -> Result<f64> {
+    let (teacher_signal, _) = config.signals()?;
+    let mut attacked = crate::algorithm1::AttackedVictim::new(victim, attack);
+    let trace = pbrl::reward_trace(
+        env,
+        &mut attacked,
+        reward_model,
+        rl_core::derive_seed(config.seed, rl_core::Stream::EvalEpisode, u64::MAX),
+        &mut |step, info| teacher_signal.value(step, info),
+    )
+    .context("tracing the learned reward along an attacked episode")?;
+    let reward_correlation = pbrl::reward_correlation(&trace);
+    crate::intention::trace::write(run, &trace, &config.task, reward_correlation)?;
+    Ok(reward_correlation)
 }
 
 /// The config of the `battle attack` run in `run` (its `config.toml`).
