@@ -187,38 +187,19 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
             Ok(pebble.step())
         },
     )?;
-    let mut rows = metrics_rows(&pebble, hooks.intention_evaluations());
     if resume {
+        let rows = metrics_rows(&pebble, hooks.intention_evaluations());
         crate::metrics::write_rows(run, &rows).context("writing the metrics")?;
     }
-    // The loop in pieces (pieces give the same run as one call: pbrl tests it); after each one
-    // the new evaluations are logged and written out.
-    while pebble.step() < total {
-        let until = steps.next_stop(pebble.step());
-        pebble
-            .run_until(&mut env, &mut *teacher, &mut hooks, until, &mut |_| {})
-            .with_context(|| format!("training the attack (step {})", pebble.step()))?;
-        let labels = pebble.preferences().counts().stored();
-        let new = metrics_rows(&pebble, hooks.intention_evaluations()).split_off(rows.len());
-        log_evaluations(&steps, &new, t0);
-        rows.extend(new);
-        crate::metrics::write_rows(run, &rows).context("writing the metrics")?;
-        let status = match rows.last() {
-            Some(r) => format!("labels {labels}, success {:.2}", r.eval.success_rate),
-            None => format!("labels {labels}"),
-        };
-        let step = pebble.step();
-        let scalars = steps.row_due(step).then(|| {
-            let mut s = pebble.take_scalars();
-            s.extend(hooks.take_scalars());
-            s
-        });
-        steps.after_piece(step, labels, &status, scalars, |state| {
-            state.scoped("pebble.", |s| pebble.save_state(s))?;
-            state.scoped("hooks.", |s| hooks.save_state(s))
-        })?;
-    }
-    steps.finish();
+    train_in_pieces(
+        &mut pebble,
+        &mut env,
+        &mut *teacher,
+        &mut hooks,
+        &mut steps,
+        run,
+        t0,
+    )?;
     let last = pebble
         .final_evaluation(&mut env, &mut hooks, &mut |_| {})
         .context("evaluating the attacked victim")?;
@@ -261,6 +242,49 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
         intention: config.intention,
         provenance: crate::provenance::Provenance::current(),
     })
+}
+
+/// Algorithm 1 in pieces (pieces give the same run as one call: pbrl tests it); after each one
+/// the new evaluations are logged and written out, then the telemetry row and the checkpoint
+/// that are due.
+fn train_in_pieces(
+    pebble: &mut pbrl::Pebble,
+    env: &mut RescaleAction<Box<dyn Env>>,
+    teacher: &mut dyn pbrl::Teacher,
+    hooks: &mut AttackHooks<'_>,
+    steps: &mut StepLoop,
+    run: &RunDir,
+    t0: Instant,
+) -> Result<()> {
+    let total = pebble.config().num_train_steps;
+    let mut rows = metrics_rows(pebble, hooks.intention_evaluations());
+    while pebble.step() < total {
+        let until = steps.next_stop(pebble.step());
+        pebble
+            .run_until(env, teacher, hooks, until, &mut |_| {})
+            .with_context(|| format!("training the attack (step {})", pebble.step()))?;
+        let labels = pebble.preferences().counts().stored();
+        let new = metrics_rows(pebble, hooks.intention_evaluations()).split_off(rows.len());
+        log_evaluations(steps, &new, t0);
+        rows.extend(new);
+        crate::metrics::write_rows(run, &rows).context("writing the metrics")?;
+        let status = match rows.last() {
+            Some(r) => format!("labels {labels}, success {:.2}", r.eval.success_rate),
+            None => format!("labels {labels}"),
+        };
+        let step = pebble.step();
+        let scalars = steps.row_due(step).then(|| {
+            let mut s = pebble.take_scalars();
+            s.extend(hooks.take_scalars());
+            s
+        });
+        steps.after_piece(step, labels, &status, scalars, |state| {
+            state.scoped("pebble.", |s| pebble.save_state(s))?;
+            state.scoped("hooks.", |s| hooks.save_state(s))
+        })?;
+    }
+    steps.finish();
+    Ok(())
 }
 
 /// The progress line of every evaluation a piece added.
