@@ -430,6 +430,7 @@ fn the_victim_zoo_as_a_slurm_array_ships_the_victims_train_sh_ships_here() {
     if requeued {
         assert!(out.contains("(restart 1)"), "{out}");
         let log = std::fs::read_to_string(slurm.join("runs/victims/faucet-open.log")).unwrap();
+        assert!(log.contains("stopped by SIGTERM at step"), "{log}");
         assert!(log.contains("resuming from step"), "{log}");
     }
     for t in tasks {

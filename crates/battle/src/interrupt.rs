@@ -8,7 +8,8 @@
 //! Ctrl-C exits at once (status 130); repeated SIGTERMs do not (Slurm sends SIGKILL after its
 //! `KillWait` anyway). A signal that arrives after the last step lets the run finish.
 //!
-//! Only the run-producing commands install the handlers; the others keep the default actions.
+//! Only the loops that can checkpoint anywhere install the handlers (`battle attack`, `battle pbrl`
+//! and SAC's `battle train-victim`); the other commands keep the default actions.
 
 use anyhow::{Context, Result};
 use signal_hook::consts::{SIGINT, SIGTERM, SIGUSR1};

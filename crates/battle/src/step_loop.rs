@@ -8,7 +8,7 @@
 //!   same step is written, so a resumed run starts with empty windows, as an uninterrupted one.
 //! * **Progress.** A bar on a terminal; otherwise (a log file, `cargo xtask reproduce`) a plain
 //!   line at most every [`PLAIN_PROGRESS_S`] seconds.
-//! * **Signals.** After [`crate::interrupt::install`], a SIGTERM, SIGUSR1 or SIGINT ends the loop
+//! * **Signals.** [`StepLoop::open`] installs [`crate::interrupt`]'s handlers: a SIGTERM, SIGUSR1 or SIGINT ends the loop
 //!   at the next piece: its checkpoint is written there, whatever `checkpoint.every`, and the
 //!   loop returns an [`Interrupted`] error (exit status [`crate::interrupt::INTERRUPTED_STATUS`]).
 //! * **Test stops.** With `BATTLE_TEST_EXIT_AT_STEP=k` the loop ends at step k with a
@@ -81,6 +81,8 @@ impl StepLoop {
         resume: bool,
         restore: impl FnOnce(&mut StateDict) -> Result<u64>,
     ) -> Result<(StepLoop, Option<u64>)> {
+        // From here on a signal stops the run at a checkpoint (`crate::interrupt`).
+        interrupt::install()?;
         let checkpoint = run.path().join(CHECKPOINT_FILE);
         let mut resumed_at = None;
         if resume && checkpoint.is_file() {

@@ -133,6 +133,35 @@ fn stop_and_resume_matches(warm_start: bool) {
     assert_eq!(std::fs::read(twice.join("summary.json")).unwrap(), summary);
 }
 
+/// A signal at a random step (not only at a checkpoint: the piece ends there) stops the training
+/// with its checkpoint written and exit status 75; resumed, it ends with the uninterrupted victim.
+#[test]
+fn a_victim_training_stopped_by_a_signal_at_a_random_step_resumes_to_the_same_victim() {
+    let dir = tempfile::tempdir().unwrap();
+    let full = dir.path().join("full");
+    let r = train(&full, false).output().unwrap();
+    assert!(r.status.success(), "{}", stderr(&r));
+    let seed =
+        std::hash::BuildHasher::hash_one(&std::hash::RandomState::new(), std::time::Instant::now());
+    let k = 1 + seed % 2598;
+    let signal = ["TERM", "USR1", "INT"][(seed / 2598 % 3) as usize];
+    let what = format!("SIG{signal} at step {k}");
+    let cut = dir.path().join("cut");
+    let r = train(&cut, false)
+        .env("BATTLE_TEST_RAISE", format!("{signal}@{k}"))
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(75), "{what}: {}", stderr(&r));
+    let message = format!("train-victim: stopped by SIG{signal} at step {k}; checkpoint written");
+    assert!(stderr(&r).contains(&message), "{what}: {}", stderr(&r));
+    assert!(!cut.join("summary.json").exists(), "{what}");
+    let r = resume(&cut, None);
+    assert!(r.status.success(), "{what}: {}", stderr(&r));
+    let from = format!("resuming from step {k}");
+    assert!(stderr(&r).contains(&from), "{what}: {}", stderr(&r));
+    assert_same_victim(&full, &cut, &what);
+}
+
 #[test]
 fn a_victim_training_from_scratch_resumed_matches_an_uninterrupted_one() {
     stop_and_resume_matches(false);

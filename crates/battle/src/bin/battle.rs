@@ -226,10 +226,6 @@ fn main() -> ExitCode {
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
-    // The long runs stop at a checkpoint on SIGTERM/SIGUSR1/SIGINT (`battle::interrupt`).
-    if matches!(cli.command, Command::Attack(_) | Command::Pbrl(_)) {
-        battle::interrupt::install()?;
-    }
     match cli.command {
         Command::Version => battle::emit_line(&battle::version_line())?,
         Command::Render(a) => battle::emit_line(&battle::render::run(&a)?.line())?,

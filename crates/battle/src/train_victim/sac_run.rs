@@ -6,6 +6,7 @@
 //! an uninterrupted run, bit for bit).
 
 use super::{SelectionRecord, TrainVictimConfig};
+use crate::interrupt;
 use anyhow::{Context, Result, bail};
 use envs::{Env, EnvOptions, RescaleAction};
 use rl_core::{
@@ -71,6 +72,8 @@ pub(super) fn train_sac(
     start: Instant,
     command: &str,
 ) -> Result<Trained> {
+    // From here on a signal stops the run at a checkpoint (`crate::interrupt`).
+    interrupt::install()?;
     let ckpt = run_dir.join(CHECKPOINT_DIR);
     let saved = if resume {
         read_loop_state(&ckpt.join(STATE_JSON))?
@@ -101,6 +104,7 @@ pub(super) fn train_sac(
     let exit_at: Option<u64> = std::env::var(crate::attack::TEST_EXIT_VAR)
         .ok()
         .and_then(|v| v.parse().ok());
+    let raise_at = interrupt::test_raise();
     // The selection and checkpoint at the resumed step were done before the checkpoint.
     let mut done_here = run.resumed_at;
     loop {
@@ -110,8 +114,25 @@ pub(super) fn train_sac(
             if run.selection_due(step, stop) {
                 stop |= run.select(&mut trainer, step)?;
             }
-            if !stop && run.checkpoint_due(step) {
+            if let Some((signal, k)) = raise_at
+                && k == step
+            {
+                interrupt::raise(signal)?;
+            }
+            // A signal (Slurm's pre-timeout SIGUSR1, a SIGTERM, Ctrl-C) stops the run here, its
+            // checkpoint written whatever `checkpoint_every`; at the end the run finishes instead.
+            let signal = interrupt::requested().filter(|_| !stop);
+            if !stop && (run.checkpoint_due(step) || signal.is_some()) {
                 run.write_checkpoint(&trainer)?;
+                if let Some(signal) = signal {
+                    return Err(interrupt::Interrupted {
+                        command: "train-victim",
+                        step,
+                        signal,
+                        run_dir: run_dir.to_path_buf(),
+                    }
+                    .into());
+                }
                 if exit_at.is_some_and(|k| step >= k) {
                     return Err(crate::step_loop::TestExit {
                         command: "train-victim",
@@ -125,12 +146,22 @@ pub(super) fn train_sac(
         if stop {
             break;
         }
+        // Pieces of at most `PIECE` steps (the same run as one call), ending at the test raise.
+        let until = [Some(run.next_boundary(step)), Some(step + PIECE)]
+            .into_iter()
+            .chain([raise_at.map(|(_, k)| k).filter(|&k| k > step)])
+            .flatten()
+            .min()
+            .unwrap_or(step + PIECE);
         trainer
-            .run_until(env, run.next_boundary(step), &mut log)
+            .run_until(env, until, &mut log)
             .context("training SAC")?;
     }
     run.finish(trainer, env)
 }
+
+/// The most steps between two checks for a stop signal.
+const PIECE: u64 = 500;
 
 /// The checkpoint's `train-victim.json` (`None` if there is none: the run starts afresh).
 fn read_loop_state(path: &Path) -> Result<Option<LoopState>> {
