@@ -434,16 +434,12 @@ fn the_victim_zoo_as_a_slurm_array_ships_the_victims_train_sh_ships_here() {
         assert!(log.contains("resuming from step"), "{log}");
     }
     for t in tasks {
-        for f in ["actor.safetensors"] {
-            let (a, b) = (
-                std::fs::read(local.join("assets").join(t).join(f)).unwrap(),
-                std::fs::read(slurm.join("assets").join(t).join(f)).unwrap(),
-            );
-            assert!(
-                a == b,
-                "{t}: {f} differs between train.sh here and the Slurm array"
-            );
-        }
+        let actor =
+            |dir: &Path| std::fs::read(dir.join("assets").join(t).join("actor.safetensors"));
+        assert!(
+            actor(&local).unwrap() == actor(&slurm).unwrap(),
+            "{t}: actor.safetensors differs between train.sh here and the Slurm array"
+        );
         let (a, b) = (
             read_json(&local.join("assets").join(t).join("victim.json")),
             read_json(&slurm.join("assets").join(t).join("victim.json")),
