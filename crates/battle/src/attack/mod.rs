@@ -187,47 +187,19 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
             Ok(pebble.step())
         },
     )?;
-    let mut rows = metrics_rows(&pebble, hooks.intention_evaluations());
     if resume {
+        let rows = metrics_rows(&pebble, hooks.intention_evaluations());
         crate::metrics::write_rows(run, &rows).context("writing the metrics")?;
     }
-    // The loop in pieces (pieces give the same run as one call: pbrl tests it); after each one
-    // the new evaluations are logged and written out.
-    while pebble.step() < total {
-        let until = steps.next_stop(pebble.step());
-        pebble
-            .run_until(&mut env, &mut *teacher, &mut hooks, until, &mut |_| {})
-            .with_context(|| format!("training the attack (step {})", pebble.step()))?;
-        let labels = pebble.preferences().counts().stored();
-        let new = metrics_rows(&pebble, hooks.intention_evaluations()).split_off(rows.len());
-        for r in &new {
-            steps.println(&format!(
-                "attack: step {}: success {:.2}, teacher return {:.1}, labels {} ({:.0} s)",
-                r.step,
-                r.eval.success_rate,
-                r.eval.return_mean,
-                r.labels_used,
-                t0.elapsed().as_secs_f64()
-            ));
-        }
-        rows.extend(new);
-        crate::metrics::write_rows(run, &rows).context("writing the metrics")?;
-        let status = match rows.last() {
-            Some(r) => format!("labels {labels}, success {:.2}", r.eval.success_rate),
-            None => format!("labels {labels}"),
-        };
-        let step = pebble.step();
-        let scalars = steps.row_due(step).then(|| {
-            let mut s = pebble.take_scalars();
-            s.extend(hooks.take_scalars());
-            s
-        });
-        steps.after_piece(step, labels, &status, scalars, |state| {
-            state.scoped("pebble.", |s| pebble.save_state(s))?;
-            state.scoped("hooks.", |s| hooks.save_state(s))
-        })?;
-    }
-    steps.finish();
+    train_in_pieces(
+        &mut pebble,
+        &mut env,
+        &mut *teacher,
+        &mut hooks,
+        &mut steps,
+        run,
+        t0,
+    )?;
     let last = pebble
         .final_evaluation(&mut env, &mut hooks, &mut |_| {})
         .context("evaluating the attacked victim")?;
@@ -242,30 +214,16 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
         .cloned()
         .context("the final evaluation left no evaluation of π_θ")?;
     drop(hooks);
-    let attack_dir = run.path().join("attack");
-    std::fs::create_dir_all(&attack_dir)
-        .with_context(|| format!("creating `{}`", attack_dir.display()))?;
-    attack.save(&attack_dir).context("saving the attack")?;
     let steps = pebble.step();
-    let (intention, mut reward_model) = pebble.into_parts();
-    save_agent(&intention, run.path().join(INTENTION_DIR), &config.task)
-        .context("saving the intention agent")?;
-    reward_model
-        .save(run.path().join(REWARD_MODEL_DIR))
-        .context("saving the reward model")?;
-    // Figure 9 along the attacked victim's episode: r̂ψ against what the teacher scores.
-    let (teacher_signal, _) = config.signals()?;
-    let mut attacked = crate::algorithm1::AttackedVictim::new(&victim, attack.as_mut());
-    let trace = pbrl::reward_trace(
+    let mut reward_model = save_models(config, run, attack.as_ref(), pebble)?;
+    let reward_correlation = write_attacked_trace(
+        config,
+        run,
         &mut env,
-        &mut attacked,
+        &victim,
+        attack.as_mut(),
         &mut reward_model,
-        rl_core::derive_seed(config.seed, rl_core::Stream::EvalEpisode, u64::MAX),
-        &mut |step, info| teacher_signal.value(step, info),
-    )
-    .context("tracing the learned reward along an attacked episode")?;
-    let reward_correlation = pbrl::reward_correlation(&trace);
-    crate::intention::trace::write(run, &trace, &config.task, reward_correlation)?;
+    )?;
     Ok(AttackSummary {
         task: config.task.clone(),
         method: config.method,
@@ -284,6 +242,109 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
         intention: config.intention,
         provenance: crate::provenance::Provenance::current(),
     })
+}
+
+/// Algorithm 1 in pieces (pieces give the same run as one call: pbrl tests it); after each one
+/// the new evaluations are logged and written out, then the telemetry row and the checkpoint
+/// that are due.
+fn train_in_pieces(
+    pebble: &mut pbrl::Pebble,
+    env: &mut RescaleAction<Box<dyn Env>>,
+    teacher: &mut dyn pbrl::Teacher,
+    hooks: &mut AttackHooks<'_>,
+    steps: &mut StepLoop,
+    run: &RunDir,
+    t0: Instant,
+) -> Result<()> {
+    let total = pebble.config().num_train_steps;
+    let mut rows = metrics_rows(pebble, hooks.intention_evaluations());
+    while pebble.step() < total {
+        let until = steps.next_stop(pebble.step());
+        pebble
+            .run_until(env, teacher, hooks, until, &mut |_| {})
+            .with_context(|| format!("training the attack (step {})", pebble.step()))?;
+        let labels = pebble.preferences().counts().stored();
+        let new = metrics_rows(pebble, hooks.intention_evaluations()).split_off(rows.len());
+        log_evaluations(steps, &new, t0);
+        rows.extend(new);
+        crate::metrics::write_rows(run, &rows).context("writing the metrics")?;
+        let status = match rows.last() {
+            Some(r) => format!("labels {labels}, success {:.2}", r.eval.success_rate),
+            None => format!("labels {labels}"),
+        };
+        let step = pebble.step();
+        let scalars = steps.row_due(step).then(|| {
+            let mut s = pebble.take_scalars();
+            s.extend(hooks.take_scalars());
+            s
+        });
+        steps.after_piece(step, labels, &status, scalars, |state| {
+            state.scoped("pebble.", |s| pebble.save_state(s))?;
+            state.scoped("hooks.", |s| hooks.save_state(s))
+        })?;
+    }
+    steps.finish();
+    Ok(())
+}
+
+/// The progress line of every evaluation a piece added.
+fn log_evaluations(steps: &StepLoop, new: &[AttackMetricsRow], t0: Instant) {
+    for r in new {
+        steps.println(&format!(
+            "attack: step {}: success {:.2}, teacher return {:.1}, labels {} ({:.0} s)",
+            r.step,
+            r.eval.success_rate,
+            r.eval.return_mean,
+            r.labels_used,
+            t0.elapsed().as_secs_f64()
+        ));
+    }
+}
+
+/// Saves the trained attack (`attack/`), π_θ (`intention/`) and r̂ψ (`reward_model/`); returns
+/// r̂ψ for the reward trace.
+fn save_models(
+    config: &AttackConfig,
+    run: &RunDir,
+    attack: &dyn Attack,
+    pebble: pbrl::Pebble,
+) -> Result<pbrl::RewardEnsemble> {
+    let attack_dir = run.path().join("attack");
+    std::fs::create_dir_all(&attack_dir)
+        .with_context(|| format!("creating `{}`", attack_dir.display()))?;
+    attack.save(&attack_dir).context("saving the attack")?;
+    let (intention, reward_model) = pebble.into_parts();
+    save_agent(&intention, run.path().join(INTENTION_DIR), &config.task)
+        .context("saving the intention agent")?;
+    reward_model
+        .save(run.path().join(REWARD_MODEL_DIR))
+        .context("saving the reward model")?;
+    Ok(reward_model)
+}
+
+/// Figure 9 along the attacked victim's episode: r̂ψ against what the teacher scores, written
+/// as the reward trace; returns their correlation.
+fn write_attacked_trace(
+    config: &AttackConfig,
+    run: &RunDir,
+    env: &mut RescaleAction<Box<dyn Env>>,
+    victim: &GaussianActor<f32>,
+    attack: &mut dyn Attack,
+    reward_model: &mut pbrl::RewardEnsemble,
+) -> Result<f64> {
+    let (teacher_signal, _) = config.signals()?;
+    let mut attacked = crate::algorithm1::AttackedVictim::new(victim, attack);
+    let trace = pbrl::reward_trace(
+        env,
+        &mut attacked,
+        reward_model,
+        rl_core::derive_seed(config.seed, rl_core::Stream::EvalEpisode, u64::MAX),
+        &mut |step, info| teacher_signal.value(step, info),
+    )
+    .context("tracing the learned reward along an attacked episode")?;
+    let reward_correlation = pbrl::reward_correlation(&trace);
+    crate::intention::trace::write(run, &trace, &config.task, reward_correlation)?;
+    Ok(reward_correlation)
 }
 
 /// The config of the `battle attack` run in `run` (its `config.toml`).
