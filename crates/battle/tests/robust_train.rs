@@ -117,7 +117,10 @@ fn stopped(out: Output, what: &str) {
 fn reference() -> &'static (PathBuf, serde_json::Value) {
     static DIR: OnceLock<(PathBuf, serde_json::Value)> = OnceLock::new();
     DIR.get_or_init(|| {
-        let dir = tempfile::tempdir().unwrap().keep();
+        // Shared by the tests of this process, so kept: under cargo's scratch dir for tests.
+        let dir = Path::new(env!("CARGO_TARGET_TMPDIR"))
+            .join(format!("robust-train-reference-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
         let full = dir.join("full");
         let every = format!("checkpoint.every={EVERY}");
         ok(
