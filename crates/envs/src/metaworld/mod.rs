@@ -50,6 +50,7 @@ pub mod arm;
 pub mod door;
 pub mod drawer;
 pub mod faucet;
+pub mod replay;
 pub mod reward_utils;
 pub mod visual;
 pub mod window;

@@ -46,6 +46,76 @@ pub fn write_png(path: impl AsRef<Path>, frame: &Frame) -> Result<PathBuf, Rende
     persist(tmp, path)
 }
 
+/// The name in the errors of the in-memory encoders.
+const IN_MEMORY: &str = "<in memory>";
+
+/// `frame` as the bytes of an 8-bit RGB PNG (what [`write_png`] writes), e.g. to serve it.
+pub fn encode_png(frame: &Frame) -> Result<Vec<u8>, RenderError> {
+    if frame.width() == 0 || frame.height() == 0 {
+        return Err(size_error("PNG", frame, "it has no pixels"));
+    }
+    let encode_err = |e: png::EncodingError| RenderError::Encode {
+        format: "PNG",
+        path: PathBuf::from(IN_MEMORY),
+        message: e.to_string(),
+    };
+    let mut out = Vec::new();
+    {
+        let mut encoder = png::Encoder::new(&mut out, frame.width(), frame.height());
+        encoder.set_color(png::ColorType::Rgb);
+        encoder.set_depth(png::BitDepth::Eight);
+        let mut writer = encoder.write_header().map_err(encode_err)?;
+        writer
+            .write_image_data(frame.pixels())
+            .map_err(encode_err)?;
+        writer.finish().map_err(encode_err)?;
+    }
+    Ok(out)
+}
+
+/// `frames` as the bytes of an animated GIF looping forever, each frame shown for `delay_cs`
+/// hundredths of a second (what [`GifWriter`] writes); the frames must share one size, and at
+/// least one is needed.
+pub fn encode_gif(frames: &[Frame], delay_cs: u16) -> Result<Vec<u8>, RenderError> {
+    let dest = PathBuf::from(IN_MEMORY);
+    let Some(first) = frames.first() else {
+        return Err(RenderError::Encode {
+            format: "GIF",
+            path: dest,
+            message: "no frames were added".into(),
+        });
+    };
+    let (width, height) = (first.width(), first.height());
+    let (Ok(w16), Ok(h16)) = (u16::try_from(width), u16::try_from(height)) else {
+        return Err(size_error("GIF", first, "a side exceeds 65535 pixels"));
+    };
+    if width == 0 || height == 0 {
+        return Err(size_error("GIF", first, "it has no pixels"));
+    }
+    let encode_err = encode_error(&dest);
+    let mut out = Vec::new();
+    {
+        let mut encoder = gif::Encoder::new(&mut out, w16, h16, &[]).map_err(&encode_err)?;
+        encoder
+            .set_repeat(gif::Repeat::Infinite)
+            .map_err(&encode_err)?;
+        for frame in frames {
+            if (frame.width(), frame.height()) != (width, height) {
+                return Err(RenderError::FrameSize {
+                    width,
+                    height,
+                    got_width: frame.width(),
+                    got_height: frame.height(),
+                });
+            }
+            let mut f = gif::Frame::from_rgb_speed(w16, h16, frame.pixels(), GIF_QUANT_SPEED);
+            f.delay = delay_cs;
+            encoder.write_frame(&f).map_err(&encode_err)?;
+        }
+    }
+    Ok(out)
+}
+
 /// Reads an 8-bit RGB or RGBA PNG (alpha dropped) into a [`Frame`].
 pub fn read_png(path: impl AsRef<Path>) -> Result<Frame, RenderError> {
     let path = path.as_ref();
@@ -290,4 +360,40 @@ fn persist(mut tmp: NamedTempFile, dest: &Path) -> Result<PathBuf, RenderError> 
             .map_err(io_error("sync", dir))?;
     }
     Ok(dest.to_path_buf())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn in_memory_encoders_give_the_files_bytes() {
+        let dir = tempfile::tempdir().unwrap();
+        let frames: Vec<Frame> = (0..3u8)
+            .map(|i| Frame::filled(8, 6, [10 * i, 200, 30]))
+            .collect();
+        let gif = dir.path().join("a.gif");
+        let mut w = GifWriter::create(&gif, 8, 6, 4).unwrap();
+        for f in &frames {
+            w.add_frame(f).unwrap();
+        }
+        w.finish().unwrap();
+        assert_eq!(
+            encode_gif(&frames, 4).unwrap(),
+            std::fs::read(&gif).unwrap()
+        );
+        let png = dir.path().join("a.png");
+        write_png(&png, &frames[1]).unwrap();
+        assert_eq!(
+            encode_png(&frames[1]).unwrap(),
+            std::fs::read(&png).unwrap()
+        );
+        assert!(encode_gif(&[], 4).is_err());
+        let mixed = [frames[0].clone(), Frame::filled(4, 4, [0; 3])];
+        assert!(matches!(
+            encode_gif(&mixed, 4),
+            Err(RenderError::FrameSize { .. })
+        ));
+        assert!(encode_png(&Frame::filled(0, 0, [0; 3])).is_err());
+    }
 }

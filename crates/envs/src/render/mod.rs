@@ -41,7 +41,7 @@ mod mesh;
 mod raster;
 
 pub use camera::Camera;
-pub use encode::{GifWriter, read_gif, read_png, write_png};
+pub use encode::{GifWriter, encode_gif, encode_png, read_gif, read_png, write_png};
 pub use error::RenderError;
 pub use frame::Frame;
 
