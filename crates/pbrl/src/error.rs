@@ -14,6 +14,23 @@ pub enum PbrlError {
         /// The underlying error.
         source: std::io::Error,
     },
+    /// A file teacher waiting for labels was asked to stop (a signal): the round is not done.
+    #[error(
+        "stopped by {reason} while waiting for labels ({answered}/{total} of round {round} answered in `{}`)",
+        .labels.display()
+    )]
+    LabelWaitStopped {
+        /// What asked it to stop, e.g. `SIGTERM`.
+        reason: String,
+        /// The round's queries answered so far.
+        answered: usize,
+        /// The round's queries.
+        total: usize,
+        /// The 0-based feedback round.
+        round: usize,
+        /// The labels file.
+        labels: PathBuf,
+    },
     /// A line of a labels file (JSONL `{"query_id": .., "label": 0|1|"equal"|"skip"}`) is malformed.
     #[error("{path}:{line}: malformed label: {reason}")]
     MalformedLabel {

@@ -62,7 +62,9 @@ pub use state_entropy::{
     pairwise_sq_distances, state_entropy_reward,
 };
 pub use teacher::{
-    BadLine, FileTeacher, LabelLine, MAX_LABELS_BYTES, NOISE_MODELS, ScriptedTeacher, Teacher,
-    TeacherConfig, TeacherContext, TeacherSpec, ThresholdSchedule, pending_path, query_digest,
-    read_labels, read_labels_lenient, run_id, write_labels, write_pending_queries,
+    BadLine, FileTeacher, LabelLine, MAX_LABELS_BYTES, MAX_PENDING_LINE_BYTES, NOISE_MODELS,
+    PendingQuery, PendingSegmentData, ScriptedTeacher, SilentWait, Teacher, TeacherConfig,
+    TeacherContext, TeacherSpec, ThresholdSchedule, WaitForLabels, WaitObserver, append_label,
+    pending_path, query_digest, read_labels, read_labels_lenient, read_pending_queries,
+    remove_label, run_id, write_labels, write_pending_queries,
 };

@@ -141,6 +141,7 @@ impl TrajectoryStore {
                 SegmentStarts::AsCoded => ep.len() - segment_len,
             };
             let s = rng.random_range(0..n_starts);
+            batch.starts[side].push(s);
             let (od, ad) = (self.obs_dim, self.act_dim);
             for t in s..s + segment_len {
                 batch.obs[side].extend_from_slice(&ep.obs[t * od..(t + 1) * od]);
@@ -176,6 +177,9 @@ pub struct QueryBatch {
     pub act: [Vec<f32>; 2],
     /// Teacher rewards of σ⁰ and σ¹.
     pub reward: [Vec<f64>; 2],
+    /// The episode step each segment of σ⁰ and σ¹ starts at, one per pair (empty where the
+    /// batch was built without them; shown to a person labelling, never learned from).
+    pub starts: [Vec<usize>; 2],
 }
 
 /// One pair of a [`QueryBatch`], borrowed.
@@ -189,6 +193,8 @@ pub struct Query<'a> {
     pub act: [&'a [f32]; 2],
     /// Teacher rewards `[T]` of σ⁰ and σ¹.
     pub reward: [&'a [f64]; 2],
+    /// The episode step each segment starts at, where the batch knows it.
+    pub start: [Option<usize>; 2],
 }
 
 impl QueryBatch {
@@ -202,6 +208,7 @@ impl QueryBatch {
             obs: [Vec::new(), Vec::new()],
             act: [Vec::new(), Vec::new()],
             reward: [Vec::new(), Vec::new()],
+            starts: [Vec::new(), Vec::new()],
         }
     }
 
@@ -227,6 +234,7 @@ impl QueryBatch {
             obs: [o(0), o(1)],
             act: [a(0), a(1)],
             reward: [r(0), r(1)],
+            start: [0, 1].map(|s| self.starts[s].get(i).copied()),
         }
     }
 
@@ -260,6 +268,11 @@ impl QueryBatch {
             self.obs[s].extend_from_slice(q.obs[s]);
             self.act[s].extend_from_slice(q.act[s]);
             self.reward[s].extend_from_slice(q.reward[s]);
+            // Starts are kept only while every pair of the batch has one.
+            match q.start[s] {
+                Some(start) if self.starts[s].len() == self.ids.len() => self.starts[s].push(start),
+                _ => self.starts[s].clear(),
+            }
         }
         self.ids.push(q.id);
     }

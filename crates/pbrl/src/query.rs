@@ -222,6 +222,7 @@ mod tests {
                 obs: [&[*x], &[*x]],
                 act: [&[0.0], &[0.0]],
                 reward: [&[0.0], &[0.0]],
+                start: [None, None],
             });
         }
         let mut d = PreferenceBuffer::new(10, 1, 1, 1).unwrap();

@@ -55,6 +55,8 @@ pub struct FileTeacher {
     warnings: Vec<String>,
     /// The digests of this run's pending queries (read from the file at the first round).
     pending: Option<HashMap<u64, String>>,
+    /// Whether (and how) a round waits for its labels.
+    wait: Option<WaitForLabels>,
 }
 
 impl FileTeacher {
@@ -75,6 +77,7 @@ impl FileTeacher {
             conflicts: HashSet::new(),
             warnings: Vec::new(),
             pending: None,
+            wait: None,
         })
     }
 
@@ -82,6 +85,16 @@ impl FileTeacher {
     /// labels with this `run_id` or none.
     pub fn with_run_id(mut self, run_id: impl Into<String>) -> FileTeacher {
         self.run_id = Some(run_id.into());
+        self
+    }
+
+    /// The same teacher waiting for labels: a round whose queries the file does not all answer
+    /// lists the open ones in the pending file (as without waiting), then reads the labels file
+    /// again every `wait.poll` until it answers them all, `wait.timeout` passes (the rest are
+    /// answered skip, with a warning) or `wait.observer` asks to stop (an error:
+    /// [`PbrlError::LabelWaitStopped`](crate::PbrlError::LabelWaitStopped)).
+    pub fn with_wait(mut self, wait: WaitForLabels) -> FileTeacher {
+        self.wait = Some(wait);
         self
     }
 
@@ -110,38 +123,16 @@ impl Teacher for FileTeacher {
     fn answer(
         &mut self,
         batch: &QueryBatch,
-        _ctx: &TeacherContext,
+        ctx: &TeacherContext,
         _rng: &mut ChaCha8Rng,
     ) -> Result<Vec<Answer>> {
-        let (lines, bad) = read_labels_lenient(&self.labels_path)?;
-        for b in bad {
-            if self
-                .reported
-                .insert((b.line, fnv1a(FNV_OFFSET, b.text.as_bytes())))
-            {
-                self.warn(format!(
-                    "{}:{}: skipped a malformed label: {}",
-                    self.labels_path.display(),
-                    b.line,
-                    b.reason
-                ));
-            }
-        }
-        let (mut own, mut any) = (HashMap::new(), HashMap::new());
-        for l in lines {
-            match &l.run_id {
-                None => any.insert(l.query_id, l.answer),
-                Some(r) if Some(r.as_str()) == self.run_id.as_deref() => {
-                    own.insert(l.query_id, l.answer)
-                }
-                Some(_) => None,
-            };
-        }
+        let (own, any) = self.read_answers()?;
         if let (Some(p), None) = (&self.pending_path, &self.pending) {
             self.pending = Some(pending_digests(p, self.run_id.as_deref())?);
         }
         let mut answers = Vec::with_capacity(batch.len());
-        let mut new_pending = Vec::new();
+        // Queries the file does not answer (indices), and those of them not listed yet.
+        let (mut open, mut new_pending) = (Vec::new(), Vec::new());
         for i in 0..batch.len() {
             let id = batch.ids[i];
             let digest = query_digest(batch, i);
@@ -168,7 +159,7 @@ impl Teacher for FileTeacher {
                 Some(a) => answers.push(*a),
                 None => {
                     answers.push(Answer::Skip);
-                    self.missing += 1;
+                    open.push(i);
                     if listed.is_none() {
                         new_pending.push(i);
                     }
@@ -176,13 +167,156 @@ impl Teacher for FileTeacher {
             }
         }
         if let (Some(p), false) = (&self.pending_path, new_pending.is_empty()) {
-            write_pending_queries(p, self.run_id.as_deref(), batch, &new_pending)?;
+            write_pending_queries(
+                p,
+                self.run_id.as_deref(),
+                Some(ctx.round),
+                batch,
+                &new_pending,
+            )?;
             let listed = self.pending.get_or_insert_default();
             for &i in &new_pending {
                 listed.insert(batch.ids[i], query_digest(batch, i));
             }
         }
+        if let (Some(wait), false) = (self.wait.clone(), open.is_empty()) {
+            self.wait_for(&wait, batch, ctx.round, &mut answers, &mut open)?;
+        }
+        self.missing += open.len() as u64;
         Ok(answers)
+    }
+}
+
+impl FileTeacher {
+    /// This run's answers in the labels file (its own lines, lines without `run_id`), with
+    /// newly seen malformed lines reported.
+    fn read_answers(&mut self) -> Result<(HashMap<u64, Answer>, HashMap<u64, Answer>)> {
+        let (lines, bad) = read_labels_lenient(&self.labels_path)?;
+        for b in bad {
+            if self
+                .reported
+                .insert((b.line, fnv1a(FNV_OFFSET, b.text.as_bytes())))
+            {
+                self.warn(format!(
+                    "{}:{}: skipped a malformed label: {}",
+                    self.labels_path.display(),
+                    b.line,
+                    b.reason
+                ));
+            }
+        }
+        let (mut own, mut any) = (HashMap::new(), HashMap::new());
+        for l in lines {
+            match &l.run_id {
+                None => any.insert(l.query_id, l.answer),
+                Some(r) if Some(r.as_str()) == self.run_id.as_deref() => {
+                    own.insert(l.query_id, l.answer)
+                }
+                Some(_) => None,
+            };
+        }
+        Ok((own, any))
+    }
+
+    /// Polls the labels file until it answers every query of `open` (indices into `batch`,
+    /// answered skip so far), the timeout passes or the observer asks to stop.
+    fn wait_for(
+        &mut self,
+        wait: &WaitForLabels,
+        batch: &QueryBatch,
+        round: usize,
+        answers: &mut [Answer],
+        open: &mut Vec<usize>,
+    ) -> Result<()> {
+        let total = batch.len();
+        let start = std::time::Instant::now();
+        let mut reported = usize::MAX;
+        loop {
+            let answered = total - open.len();
+            if answered != reported {
+                wait.observer.waiting(round, answered, total);
+                reported = answered;
+            }
+            if open.is_empty() {
+                break;
+            }
+            if let Some(reason) = wait.observer.stop_requested() {
+                return Err(crate::error::PbrlError::LabelWaitStopped {
+                    reason,
+                    answered,
+                    total,
+                    round,
+                    labels: self.labels_path.clone(),
+                });
+            }
+            if wait.timeout.is_some_and(|t| start.elapsed() >= t) {
+                self.warn(format!(
+                    "waited {:.0} s for the labels of round {round} in `{}`: {} of {total} \
+                     unanswered, answered skip",
+                    start.elapsed().as_secs_f64(),
+                    self.labels_path.display(),
+                    open.len()
+                ));
+                break;
+            }
+            std::thread::sleep(wait.poll);
+            let (own, any) = self.read_answers()?;
+            open.retain(|&i| {
+                let id = batch.ids[i];
+                match own.get(&id).or_else(|| any.get(&id)) {
+                    Some(a) => {
+                        answers[i] = *a;
+                        false
+                    }
+                    None => true,
+                }
+            });
+        }
+        wait.observer.done();
+        Ok(())
+    }
+}
+
+/// What a [`FileTeacher`] that waits for labels tells, and asks, its run while it waits.
+pub trait WaitObserver: Send + Sync {
+    /// Called when the wait starts and whenever the number of answered queries of the round
+    /// changes.
+    fn waiting(&self, round: usize, answered: usize, total: usize);
+    /// Checked at every poll: `Some(reason)` ends the wait with
+    /// [`PbrlError::LabelWaitStopped`](crate::PbrlError::LabelWaitStopped).
+    fn stop_requested(&self) -> Option<String>;
+    /// Called when the round's wait is over (answered or timed out).
+    fn done(&self) {}
+}
+
+/// An observer that reports nothing and never stops the wait.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct SilentWait;
+
+impl WaitObserver for SilentWait {
+    fn waiting(&self, _: usize, _: usize, _: usize) {}
+    fn stop_requested(&self) -> Option<String> {
+        None
+    }
+}
+
+/// How a [`FileTeacher`] waits for the labels of a round ([`FileTeacher::with_wait`]).
+#[derive(Clone)]
+pub struct WaitForLabels {
+    /// The longest wait per round (`None`: no limit); then the open queries are answered skip.
+    pub timeout: Option<std::time::Duration>,
+    /// How often the labels file is read again.
+    pub poll: std::time::Duration,
+    /// Told of the progress, asked whether to stop.
+    pub observer: std::sync::Arc<dyn WaitObserver>,
+}
+
+impl std::fmt::Debug for WaitForLabels {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("WaitForLabels")
+            .field("timeout", &self.timeout)
+            .field("poll", &self.poll)
+            .finish_non_exhaustive()
     }
 }
 
@@ -462,5 +596,104 @@ mod tests {
             )
             .unwrap_err();
         assert!(e.to_string().contains("is a FIFO"), "{e}");
+    }
+
+    /// A waiting teacher: answers arriving while it waits are used, the progress is reported,
+    /// a stop request ends the wait with an error, a timeout answers the rest skip.
+    #[test]
+    fn a_waiting_teacher_takes_labels_written_while_it_waits() {
+        use super::super::{WaitForLabels, WaitObserver, append_label};
+        use std::sync::{Arc, Mutex};
+        #[derive(Default)]
+        struct Log {
+            seen: Mutex<Vec<(usize, usize, usize)>>,
+            stop: Mutex<Option<String>>,
+        }
+        impl WaitObserver for Log {
+            fn waiting(&self, round: usize, answered: usize, total: usize) {
+                self.seen.lock().unwrap().push((round, answered, total));
+            }
+            fn stop_requested(&self) -> Option<String> {
+                self.stop.lock().unwrap().clone()
+            }
+        }
+        let dir = tempfile::tempdir().unwrap();
+        let labels = dir.path().join("labels.jsonl");
+        std::fs::write(&labels, "{\"query_id\": 1, \"label\": 0}\n").unwrap();
+        let pending = pending_path(&labels);
+        let log = Arc::new(Log::default());
+        let wait = |timeout| WaitForLabels {
+            timeout,
+            poll: std::time::Duration::from_millis(20),
+            observer: log.clone(),
+        };
+        let mut t = FileTeacher::new(&labels, Some(pending.clone()))
+            .unwrap()
+            .with_run_id("r")
+            .with_wait(wait(None));
+        let b = distinct_batch(3, 0.0);
+        let writer = {
+            let labels = labels.clone();
+            let pending = pending.clone();
+            std::thread::spawn(move || {
+                // The open queries are listed before the teacher waits.
+                let listed = || {
+                    std::fs::read_to_string(&pending)
+                        .map(|t| t.matches('\n').count())
+                        .unwrap_or(0)
+                };
+                while listed() < 2 {
+                    std::thread::sleep(std::time::Duration::from_millis(5));
+                }
+                for (q, a) in [(0, Answer::Prefer1), (2, Answer::Equal)] {
+                    std::thread::sleep(std::time::Duration::from_millis(60));
+                    let line = LabelLine {
+                        run_id: Some("r".into()),
+                        query_id: q,
+                        answer: a,
+                    };
+                    append_label(&labels, &line).unwrap();
+                }
+            })
+        };
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let ctx = TeacherContext {
+            round: 4,
+            margin: 0.0,
+        };
+        let a = t.answer(&b, &ctx, &mut rng).unwrap();
+        writer.join().unwrap();
+        assert_eq!(a, [Answer::Prefer1, Answer::Prefer0, Answer::Equal]);
+        assert_eq!(t.missing(), 0);
+        let seen = log.seen.lock().unwrap().clone();
+        assert_eq!(seen.first(), Some(&(4, 1, 3)));
+        assert_eq!(seen.last(), Some(&(4, 3, 3)));
+        let text = std::fs::read_to_string(&pending).unwrap();
+        assert!(text.lines().all(|l| l.ends_with(",\"round\":4}")), "{text}");
+        // A stop request ends the wait with an error naming the reason and the count.
+        let mut b2 = distinct_batch(5, 50.0);
+        b2.ids = vec![10, 11, 12, 13, 14];
+        *log.stop.lock().unwrap() = Some("SIGTERM".into());
+        match t.answer(&b2, &ctx, &mut rng) {
+            Err(
+                e @ PbrlError::LabelWaitStopped {
+                    answered: 0,
+                    total: 5,
+                    ..
+                },
+            ) => {
+                assert!(e.to_string().contains("stopped by SIGTERM"), "{e}");
+            }
+            other => panic!("{other:?}"),
+        }
+        // A timeout answers the open queries skip.
+        *log.stop.lock().unwrap() = None;
+        let mut t = FileTeacher::new(&labels, Some(pending.clone()))
+            .unwrap()
+            .with_run_id("r")
+            .with_wait(wait(Some(std::time::Duration::from_millis(50))));
+        assert_eq!(t.answer(&b2, &ctx, &mut rng).unwrap(), [Answer::Skip; 5]);
+        assert_eq!(t.missing(), 5);
+        assert!(t.warnings().iter().any(|w| w.contains("5 of 5 unanswered")));
     }
 }

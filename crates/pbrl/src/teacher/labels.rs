@@ -267,13 +267,119 @@ pub fn write_labels(path: &Path, labels: &[LabelLine]) -> Result<()> {
     };
     let mut f = std::io::BufWriter::new(std::fs::File::create(path).map_err(io)?);
     for l in labels {
-        let mut v = serde_json::json!({"query_id": l.query_id, "label": label_json(l.answer)});
-        if let Some(r) = &l.run_id {
-            v["run_id"] = serde_json::json!(r);
-        }
-        writeln!(f, "{v}").map_err(io)?;
+        writeln!(f, "{}", label_line_text(l)).map_err(io)?;
     }
     f.flush().map_err(io)
+}
+
+/// One labels-file line (no newline) for `l`: `{"run_id": …, "query_id": …, "label": …}`.
+fn label_line_text(l: &LabelLine) -> String {
+    let mut v = serde_json::json!({"query_id": l.query_id, "label": label_json(l.answer)});
+    if let Some(r) = &l.run_id {
+        v["run_id"] = serde_json::json!(r);
+    }
+    v.to_string()
+}
+
+/// Appends `label` to the labels file `path` (created if absent) as one line, with one write in
+/// append mode, then syncs it: a reader (a run's [`FileTeacher`]) sees the whole line or none
+/// of it. A last line left without its newline is ended first. Anything but a regular file at
+/// `path` is refused, as is a file that would grow past [`MAX_LABELS_BYTES`].
+///
+/// [`FileTeacher`]: super::FileTeacher
+pub fn append_label(path: &Path, label: &LabelLine) -> Result<()> {
+    use std::io::{Read, Seek, SeekFrom};
+    let io = |source| PbrlError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    if path.exists() {
+        check_regular(path, "the labels file")?;
+    }
+    let mut buf = label_line_text(label).into_bytes();
+    buf.push(b'\n');
+    let mut file = std::fs::OpenOptions::new()
+        .create(true)
+        .read(true)
+        .append(true)
+        .open(path)
+        .map_err(io)?;
+    let len = file.metadata().map_err(io)?.len();
+    if len + buf.len() as u64 + 1 > MAX_LABELS_BYTES {
+        return Err(refused(
+            path,
+            format!(
+                "the labels file would grow past {} MiB",
+                MAX_LABELS_BYTES >> 20
+            ),
+        ));
+    }
+    if len > 0 {
+        let mut last = [0u8];
+        file.seek(SeekFrom::End(-1)).map_err(io)?;
+        file.read_exact(&mut last).map_err(io)?;
+        if last[0] != b'\n' {
+            buf.insert(0, b'\n');
+        }
+    }
+    file.write_all(&buf).map_err(io)?;
+    file.sync_data().map_err(io)
+}
+
+/// Takes `label` back: removes the last line of the labels file `path` that reads as exactly
+/// this label (other lines, blank or malformed ones included, are kept byte for byte) by
+/// writing the file anew beside it and renaming it over the old one, so a reader sees the old
+/// file or the new one. Returns whether a line was removed. A run that already read the label
+/// has used it: taking it back changes only later reads.
+pub fn remove_label(path: &Path, label: &LabelLine) -> Result<bool> {
+    let io = |source| PbrlError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let bytes = read_labels_bytes(path)?;
+    let mut starts = vec![0usize];
+    for (i, b) in bytes.iter().enumerate() {
+        if *b == b'\n' {
+            starts.push(i + 1);
+        }
+    }
+    let found = starts.windows(2).rev().find_map(|w| {
+        let text = std::str::from_utf8(&bytes[w[0]..w[1]]).ok()?;
+        (parse_label_line(text.trim()).ok()? == *label).then_some((w[0], w[1]))
+    });
+    let found = found.or_else(|| {
+        // A last line without a newline.
+        let from = *starts.last()?;
+        let text = std::str::from_utf8(&bytes[from..]).ok()?;
+        let trimmed = text.trim();
+        (!trimmed.is_empty() && parse_label_line(trimmed).ok()? == *label)
+            .then_some((from, bytes.len()))
+    });
+    let Some((from, to)) = found else {
+        return Ok(false);
+    };
+    let mut kept = Vec::with_capacity(bytes.len());
+    kept.extend_from_slice(&bytes[..from]);
+    kept.extend_from_slice(&bytes[to..]);
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "labels".into());
+    let tmp = path.with_file_name(format!(".{name}.{}.undo.tmp", std::process::id()));
+    let write = || -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(&kept)?;
+        f.sync_all()?;
+        if let Ok(meta) = std::fs::metadata(path) {
+            std::fs::set_permissions(&tmp, meta.permissions())?;
+        }
+        std::fs::rename(&tmp, path)
+    };
+    if let Err(e) = write() {
+        let _ = std::fs::remove_file(&tmp);
+        return Err(io(e));
+    }
+    Ok(true)
 }
 
 #[cfg(test)]
@@ -367,5 +473,46 @@ mod tests {
         ]) {
             assert!(b.reason.contains(needle), "line {}: {}", b.line, b.reason);
         }
+    }
+
+    #[test]
+    fn appended_labels_are_read_back_and_taken_back_line_by_line() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("labels.jsonl");
+        std::fs::write(
+            &path,
+            "{\"query_id\": 9, \"label\": 1}\nnot json\n{\"query_id\": 8, \"label\": 0}",
+        )
+        .unwrap();
+        let l = |q, a| LabelLine {
+            run_id: Some("r".into()),
+            query_id: q,
+            answer: a,
+        };
+        append_label(&path, &l(0, Answer::Prefer1)).unwrap();
+        append_label(&path, &l(1, Answer::Skip)).unwrap();
+        append_label(&path, &l(0, Answer::Prefer1)).unwrap();
+        let (lines, bad) = read_labels_lenient(&path).unwrap();
+        assert_eq!(bad.len(), 1);
+        assert_eq!(lines.len(), 4, "{lines:?}");
+        assert_eq!(lines[3], l(1, Answer::Skip));
+        // The last matching line goes; the others stay byte for byte.
+        assert!(remove_label(&path, &l(0, Answer::Prefer1)).unwrap());
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert_eq!(
+            text,
+            "{\"query_id\": 9, \"label\": 1}\nnot json\n{\"query_id\": 8, \"label\": 0}\n\
+             {\"label\":1,\"query_id\":0,\"run_id\":\"r\"}\n{\"label\":\"skip\",\"query_id\":1,\"run_id\":\"r\"}\n"
+        );
+        assert!(!remove_label(&path, &l(5, Answer::Equal)).unwrap());
+        assert!(remove_label(&path, &l(1, Answer::Skip)).unwrap());
+        assert!(remove_label(&path, &l(0, Answer::Prefer1)).unwrap());
+        assert_eq!(read_labels_lenient(&path).unwrap().0.len(), 2);
+        assert!(
+            std::fs::read_dir(dir.path()).unwrap().count() == 1,
+            "no temporary left"
+        );
+        // Not a regular file: refused.
+        assert!(append_label(dir.path(), &l(0, Answer::Equal)).is_err());
     }
 }

@@ -8,11 +8,15 @@ mod labels;
 mod pending;
 mod scripted;
 
-pub use file::FileTeacher;
+pub use file::{FileTeacher, SilentWait, WaitForLabels, WaitObserver};
 pub use labels::{
-    BadLine, LabelLine, MAX_LABELS_BYTES, read_labels, read_labels_lenient, write_labels,
+    BadLine, LabelLine, MAX_LABELS_BYTES, append_label, read_labels, read_labels_lenient,
+    remove_label, write_labels,
 };
-pub use pending::{query_digest, run_id, write_pending_queries};
+pub use pending::{
+    MAX_PENDING_LINE_BYTES, PendingQuery, PendingSegmentData, query_digest, read_pending_queries,
+    run_id, write_pending_queries,
+};
 pub use scripted::ScriptedTeacher;
 
 use crate::error::{PbrlError, Result};
@@ -230,24 +234,41 @@ impl TeacherSpec {
     /// The teacher this spec names; a file teacher has no run id (its pending lines carry
     /// none, and it takes only labels without `run_id`): for a single run, or to check a spec.
     pub fn build(&self) -> Result<Box<dyn Teacher>> {
-        self.build_with(None)
+        self.build_with(None, None)
     }
 
     /// The teacher this spec names, for the run `run_id` (see [`run_id`]): a file teacher writes
     /// the id into its pending lines and takes only labels with this `run_id` or none.
     pub fn build_for_run(&self, run_id: &str) -> Result<Box<dyn Teacher>> {
-        self.build_with(Some(run_id))
+        self.build_with(Some(run_id), None)
     }
 
-    fn build_with(&self, run_id: Option<&str>) -> Result<Box<dyn Teacher>> {
+    /// [`TeacherSpec::build_for_run`], and a file teacher waits for its labels as `wait` says
+    /// ([`FileTeacher::with_wait`]; a simulated teacher never waits).
+    pub fn build_for_run_waiting(
+        &self,
+        run_id: &str,
+        wait: Option<WaitForLabels>,
+    ) -> Result<Box<dyn Teacher>> {
+        self.build_with(Some(run_id), wait)
+    }
+
+    fn build_with(
+        &self,
+        run_id: Option<&str>,
+        wait: Option<WaitForLabels>,
+    ) -> Result<Box<dyn Teacher>> {
         Ok(match self {
             TeacherSpec::Simulated(c) => Box::new(ScriptedTeacher::new(c.clone())?),
             TeacherSpec::File(p) => {
-                let teacher = FileTeacher::new(p.clone(), Some(pending_path(p)))?;
-                Box::new(match run_id {
-                    Some(r) => teacher.with_run_id(r),
-                    None => teacher,
-                })
+                let mut teacher = FileTeacher::new(p.clone(), Some(pending_path(p)))?;
+                if let Some(r) = run_id {
+                    teacher = teacher.with_run_id(r);
+                }
+                if let Some(w) = wait {
+                    teacher = teacher.with_wait(w);
+                }
+                Box::new(teacher)
             }
         })
     }

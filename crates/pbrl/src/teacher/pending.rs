@@ -56,6 +56,8 @@ pub fn run_id(run_dir: &Path, seed: u64) -> String {
 /// One segment of a pending line.
 #[derive(Serialize)]
 struct PendingSegment<'a> {
+    #[serde(skip_serializing_if = "Option::is_none")]
+    start: Option<usize>,
     obs: Vec<&'a [f32]>,
     act: Vec<&'a [f32]>,
 }
@@ -69,6 +71,8 @@ struct PendingLine<'a> {
     digest: String,
     segment_0: PendingSegment<'a>,
     segment_1: PendingSegment<'a>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    round: Option<usize>,
 }
 
 /// What [`pending_digests`] reads of a pending line.
@@ -83,7 +87,9 @@ struct PendingKey {
 
 /// Appends the pairs of `batch` whose index is in `which` to a pending-queries JSONL file, one
 /// line per query: `{"run_id": "…", "query_id": 12, "digest": "…", "segment_0": {"obs":
-/// [[..]..], "act": [[..]..]}, "segment_1": {..}}` (`run_id` only if given; no rewards: the
+/// [[..]..], "act": [[..]..]}, "segment_1": {..}, "round": 3}` (`run_id` and the 0-based
+/// feedback `round` only if given; a segment's `"start": t`, the episode step it starts at, where
+/// the batch knows it; no rewards: the
 /// person labelling must not see them; see [`FileTeacher`]). The lines go in with one write, so
 /// runs appending to the same file do not interleave them; a last line left without its newline
 /// (a killed run) is ended first. Anything but a regular file at `path` is refused.
@@ -92,6 +98,7 @@ struct PendingKey {
 pub fn write_pending_queries(
     path: &Path,
     run_id: Option<&str>,
+    round: Option<usize>,
     batch: &QueryBatch,
     which: &[usize],
 ) -> Result<()> {
@@ -107,6 +114,7 @@ pub fn write_pending_queries(
     for &i in which {
         let q = batch.query(i);
         let seg = |s: usize| PendingSegment {
+            start: q.start[s],
             obs: q.obs[s].chunks(batch.obs_dim.max(1)).collect(),
             act: q.act[s].chunks(batch.act_dim.max(1)).collect(),
         };
@@ -116,6 +124,7 @@ pub fn write_pending_queries(
             digest: query_digest(batch, i),
             segment_0: seg(0),
             segment_1: seg(1),
+            round,
         };
         serde_json::to_writer(&mut buf, &line)
             .map_err(|e| io(std::io::Error::other(e.to_string())))?;
@@ -173,6 +182,119 @@ pub(super) fn pending_digests(path: &Path, run_id: Option<&str>) -> Result<HashM
     Ok(out)
 }
 
+/// One segment of a pending query as [`read_pending_queries`] reads it.
+#[derive(Clone, Debug, Default, PartialEq, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PendingSegmentData {
+    /// The episode step the segment starts at, if the line says.
+    #[serde(default)]
+    pub start: Option<usize>,
+    /// The observations, one row per step.
+    pub obs: Vec<Vec<f32>>,
+    /// The actions, one row per step.
+    pub act: Vec<Vec<f32>>,
+}
+
+/// A query of a pending file (see [`FileTeacher`]), as [`read_pending_queries`] reads it.
+///
+/// [`FileTeacher`]: super::FileTeacher
+#[derive(Clone, Debug, PartialEq)]
+pub struct PendingQuery {
+    /// The run that asked it (`None`: a line without `run_id`).
+    pub run_id: Option<String>,
+    /// The query id.
+    pub query_id: u64,
+    /// The segments' fingerprint ([`query_digest`]), if the line has one.
+    pub digest: Option<String>,
+    /// The 0-based feedback round, if the line has one.
+    pub round: Option<usize>,
+    /// σ⁰ and σ¹.
+    pub segments: [PendingSegmentData; 2],
+}
+
+#[derive(Deserialize)]
+struct PendingLineIn {
+    #[serde(default)]
+    run_id: Option<String>,
+    query_id: u64,
+    #[serde(default)]
+    digest: Option<String>,
+    #[serde(default)]
+    round: Option<usize>,
+    segment_0: PendingSegmentData,
+    segment_1: PendingSegmentData,
+}
+
+/// The most bytes of one pending line [`read_pending_queries`] reads (64 MiB); a longer line is
+/// passed over.
+pub const MAX_PENDING_LINE_BYTES: usize = 64 << 20;
+
+/// The queries of run `run_id` (`None`: lines without `run_id`) in the pending file `path` from
+/// byte `offset` on, and the offset after the last complete line read: call it again with that
+/// offset to read only what was appended since. Lines of other runs, unreadable lines and lines
+/// longer than [`MAX_PENDING_LINE_BYTES`] are passed over; a last line without its newline (one
+/// being written) is left for the next call. An absent file holds none; anything but a regular
+/// file is refused.
+pub fn read_pending_queries(
+    path: &Path,
+    offset: u64,
+    run_id: Option<&str>,
+) -> Result<(Vec<PendingQuery>, u64)> {
+    use std::io::{BufRead, Read, Seek, SeekFrom};
+    let io = |source| PbrlError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let mut out = Vec::new();
+    if !path.exists() {
+        return Ok((out, 0));
+    }
+    let meta = check_regular(path, "the pending file")?;
+    // A file that shrank (replaced) is read again from the start.
+    let offset = if meta.len() < offset { 0 } else { offset };
+    let mut file = std::fs::File::open(path).map_err(io)?;
+    file.seek(SeekFrom::Start(offset)).map_err(io)?;
+    let mut reader = std::io::BufReader::new(file);
+    let mut pos = offset;
+    let mut line = Vec::new();
+    loop {
+        line.clear();
+        let n = (&mut reader)
+            .take(MAX_PENDING_LINE_BYTES as u64 + 1)
+            .read_until(b'\n', &mut line)
+            .map_err(io)?;
+        if n == 0 {
+            break;
+        }
+        if line.last() != Some(&b'\n') {
+            if n > MAX_PENDING_LINE_BYTES {
+                // Too long: skip to its end.
+                let mut rest = Vec::new();
+                let m = reader.read_until(b'\n', &mut rest).map_err(io)?;
+                if rest.last() != Some(&b'\n') {
+                    break;
+                }
+                pos += (n + m) as u64;
+                continue;
+            }
+            break;
+        }
+        pos += n as u64;
+        if let Ok(l) = serde_json::from_slice::<PendingLineIn>(&line)
+            && l.run_id.as_deref() == run_id
+        {
+            out.push(PendingQuery {
+                run_id: l.run_id,
+                query_id: l.query_id,
+                digest: l.digest,
+                round: l.round,
+                segments: [l.segment_0, l.segment_1],
+            });
+        }
+    }
+    Ok((out, pos))
+}
+
 #[cfg(test)]
 mod tests {
     use super::super::test_util::distinct_batch;
@@ -184,7 +306,7 @@ mod tests {
         let pending = dir.path().join("p.jsonl");
         std::fs::write(&pending, "{\"query_id\": 9, \"segm").unwrap();
         let b = distinct_batch(1, 0.0);
-        write_pending_queries(&pending, Some("r"), &b, &[0]).unwrap();
+        write_pending_queries(&pending, Some("r"), Some(2), &b, &[0]).unwrap();
         let text = std::fs::read_to_string(&pending).unwrap();
         let lines: Vec<&str> = text.lines().collect();
         assert_eq!(lines.len(), 2);
@@ -198,6 +320,32 @@ mod tests {
             "{}",
             lines[1]
         );
+        assert!(lines[1].ends_with(",\"round\":2}"), "{}", lines[1]);
+        let (read, end) = read_pending_queries(&pending, 0, Some("r")).unwrap();
+        assert_eq!(end, text.len() as u64);
+        assert_eq!(read.len(), 1, "the cut line is passed over");
+        let q = &read[0];
+        assert_eq!(
+            (q.query_id, q.round, q.run_id.as_deref()),
+            (0, Some(2), Some("r"))
+        );
+        assert_eq!(q.segments[0].obs.len(), 3);
+        assert_eq!(q.segments[1].act[2], vec![0.5]);
+        assert!(
+            read_pending_queries(&pending, 0, Some("other"))
+                .unwrap()
+                .0
+                .is_empty()
+        );
+        // A line still being written (no newline yet) is left for the next read.
+        std::fs::OpenOptions::new()
+            .append(true)
+            .open(&pending)
+            .unwrap()
+            .write_all(b"{\"query_id\": 5")
+            .unwrap();
+        let (again, end2) = read_pending_queries(&pending, end, Some("r")).unwrap();
+        assert!(again.is_empty() && end2 == end);
     }
 
     #[test]
