@@ -54,6 +54,12 @@ pub struct PbrlConfig {
     /// `PATH.pending.jsonl` under the run's id: see [`pbrl::FileTeacher`]). A relative PATH is
     /// made absolute in `config.toml`, so that `--resume` works from any directory.
     pub teacher: String,
+    /// With a `file:` teacher: every feedback round waits until the labels file answers all its
+    /// queries (`battle label` fills it), so a person can drive the run.
+    pub teacher_wait: bool,
+    /// The longest wait per round in seconds (0: no limit); then the round's open queries are
+    /// answered skip.
+    pub teacher_wait_timeout_s: u64,
     /// Deterministic evaluation episodes (every evaluation and the final one).
     pub eval_episodes: usize,
     /// Which PEBBLE section to use: `auto` (Sawyer tasks → `metaworld`, others → `classic`).
@@ -77,6 +83,8 @@ impl Default for PbrlConfig {
             steps: 30_000,
             feedback: 500,
             teacher: "scripted".into(),
+            teacher_wait: false,
+            teacher_wait_timeout_s: 0,
             eval_episodes: 10,
             preset: PebblePreset::Auto,
             classic: ClassicPebble::default(),
@@ -121,6 +129,7 @@ impl PbrlConfig {
         }
         let spec = TeacherSpec::parse(&self.teacher).context("reading `teacher`")?;
         spec.build().context("setting up the teacher")?;
+        crate::teacher_wait::check(&self.teacher, self.teacher_wait)?;
         self.pebble().validate().with_context(|| {
             format!(
                 "checking the `{}` PEBBLE settings",
@@ -273,10 +282,6 @@ pub fn run(config: &PbrlConfig, run: &RunDir, resume: bool) -> Result<PbrlSummar
         .with_context(|| format!("making task `{}`", config.task))?;
     // PEBBLE's SAC acts in [-1, 1] (the official NormalizedBoxEnv), as train-victim's SAC does.
     let mut env = RescaleAction::new(env).context("rescaling the action space to [-1, 1]")?;
-    let spec = TeacherSpec::parse(&config.teacher).context("reading `teacher`")?;
-    let mut teacher = spec
-        .build_for_run(&pbrl::run_id(run.path(), config.seed))
-        .context("setting up the teacher")?;
     let pebble_config = config.pebble();
     if config.steps <= pebble_config.first_feedback_step() {
         eprintln!(
@@ -307,6 +312,16 @@ pub fn run(config: &PbrlConfig, run: &RunDir, resume: bool) -> Result<PbrlSummar
             Ok(pebble.step())
         },
     )?;
+    let mut teacher = crate::teacher_wait::build(
+        "pbrl",
+        &config.teacher,
+        &pbrl::run_id(run.path(), config.seed),
+        run.path(),
+        config.teacher_wait,
+        config.teacher_wait_timeout_s,
+        &steps,
+    )
+    .context("setting up the teacher")?;
     let mut log = MetricsLog::default();
     if resume {
         // The metrics files as the checkpointed run left them (a killed run may have written more).
@@ -349,7 +364,8 @@ pub fn run(config: &PbrlConfig, run: &RunDir, resume: bool) -> Result<PbrlSummar
                 until,
                 &mut on_progress,
             )
-            .with_context(|| format!("training with PEBBLE (step {})", pebble.step()))?;
+            .with_context(|| format!("training with PEBBLE (step {})", pebble.step()))
+            .map_err(|e| crate::teacher_wait::stopped(e, "pbrl", &steps, run.path()))?;
         let (step, labels) = (pebble.step(), pebble.preferences().counts().stored());
         let scalars = steps.row_due(step).then(|| pebble.take_scalars());
         steps.after_piece(

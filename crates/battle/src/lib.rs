@@ -76,6 +76,7 @@ mod run;
 pub mod scripted_intention;
 pub mod steer;
 pub mod step_loop;
+pub mod teacher_wait;
 pub mod telemetry;
 pub mod train_victim;
 mod version;

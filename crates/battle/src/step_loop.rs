@@ -58,6 +58,8 @@ pub struct StepLoop {
     telemetry: Telemetry,
     bar: ProgressBar,
     plain: Option<PlainProgress>,
+    /// The step of the checkpoint in the run dir (restored or last written), if any.
+    last_checkpoint: Option<u64>,
 }
 
 struct PlainProgress {
@@ -136,6 +138,7 @@ impl StepLoop {
             telemetry,
             bar,
             plain,
+            last_checkpoint: resumed_at,
         };
         Ok((l, resumed_at))
     }
@@ -202,6 +205,7 @@ impl StepLoop {
             state.save(&self.checkpoint).with_context(|| {
                 format!("writing the checkpoint `{}`", self.checkpoint.display())
             })?;
+            self.last_checkpoint = Some(step);
         }
         self.bar.set_position(step);
         self.bar.set_message(status.to_owned());
@@ -248,6 +252,22 @@ impl StepLoop {
             .into());
         }
         Ok(())
+    }
+
+    /// The step of the checkpoint in the run dir (the one restored or last written), if any.
+    pub fn last_checkpoint(&self) -> Option<u64> {
+        self.last_checkpoint
+    }
+
+    /// The progress bar (a handle: clones draw on the same bar), hidden when stderr is not a
+    /// terminal.
+    pub fn bar(&self) -> ProgressBar {
+        self.bar.clone()
+    }
+
+    /// Whether progress goes out as plain lines (stderr is not a terminal).
+    pub fn plain(&self) -> bool {
+        self.plain.is_some()
     }
 
     /// Clears the progress bar (the loop is over).

@@ -104,6 +104,12 @@ pub struct AttackConfig {
     pub feedback: u64,
     /// `scripted`, `noisy:<model>[=value][,…]` or `file:PATH`.
     pub teacher: String,
+    /// With a `file:` teacher: every feedback round waits until the labels file answers all its
+    /// queries (`battle label` fills it), so a person can drive the run.
+    pub teacher_wait: bool,
+    /// The longest wait per round in seconds (0: no limit); then the round's open queries are
+    /// answered skip.
+    pub teacher_wait_timeout_s: u64,
     /// The budget ε of every attack in the run (the one place it is set; an attack section's
     /// own `budget` may only repeat it).
     pub budget: f64,
@@ -172,6 +178,8 @@ impl Default for AttackConfig {
             steps: 1_000_000,
             feedback: 7000,
             teacher: "scripted".into(),
+            teacher_wait: false,
+            teacher_wait_timeout_s: 0,
             budget: 0.1,
             norm: Norm::Linf,
             mapping: Mapping::Project,
@@ -423,6 +431,7 @@ impl AttackConfig {
             .context("reading `teacher`")?
             .build()
             .context("setting up the teacher")?;
+        crate::teacher_wait::check(&self.teacher, self.teacher_wait)?;
         self.pebble()
             .validate()
             .context("checking the PEBBLE settings")?;

@@ -37,23 +37,32 @@ use crate::{CommonArgs, RunDir};
 use adversary::{Attack, GaussianActor};
 use anyhow::{Context, Result};
 use envs::{Env, RescaleAction};
-use pbrl::TeacherSpec;
 use rl_core::save_agent;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use pbrl::TeacherSpec;
 use summary::{metrics_rows, write_plots};
 
 /// Resolves the config, checks it and the victim, and only then opens the run dir, so bad input
-/// leaves nothing on disk. The victim's path is made absolute in `config.toml`, so that
-/// `--resume` and `--config RUN_DIR/config.toml` work from any directory. A checkpoint left in
-/// the dir by an earlier run is removed: the new run starts from step 0.
+/// leaves nothing on disk. The victim's path (and a `file:` teacher's) is made absolute in
+/// `config.toml`, so that `--resume`, `--config RUN_DIR/config.toml` and `battle label` work
+/// from any directory. A checkpoint left in the dir by an earlier run is removed: the new run
+/// starts from step 0.
 pub fn start(args: &CommonArgs) -> Result<(AttackConfig, RunDir)> {
     let mut config: AttackConfig = crate::resolve_config(args)?;
     config.validate()?;
     config.fill_section_budgets();
     config.victim = std::path::absolute(&config.victim)
         .with_context(|| format!("resolving the victim path `{}`", config.victim.display()))?;
+    // A `file:` teacher's path too, for `--resume` and `battle label` from another directory.
+    if let Ok(TeacherSpec::File(path)) = TeacherSpec::parse(&config.teacher)
+        && path.is_relative()
+    {
+        let path = std::path::absolute(&path)
+            .with_context(|| format!("resolving the labels path `{}`", path.display()))?;
+        config.teacher = format!("file:{}", path.display());
+    }
     let env = envs::make(&config.task, &config.env_options(0))?;
     config.check_resources(env.observation_dim(), env.action_dim())?;
     let (_, victim_task) =
@@ -156,8 +165,6 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
     config.check_victim_task(&victim_task)?;
     let mut attack = make_attack(config, &victim, od)?;
     let (teacher_signal, success) = config.signals()?;
-    let mut teacher = TeacherSpec::parse(&config.teacher)?
-        .build_for_run(&pbrl::run_id(run.path(), config.seed))?;
     let pebble_config = config.pebble();
     let mut pebble = pbrl::Pebble::new(od, ad, &pebble_config, config.seed)?;
     let mut hooks = AttackHooks::new(
@@ -187,6 +194,16 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
             Ok(pebble.step())
         },
     )?;
+    let mut teacher = crate::teacher_wait::build(
+        "attack",
+        &config.teacher,
+        &pbrl::run_id(run.path(), config.seed),
+        run.path(),
+        config.teacher_wait,
+        config.teacher_wait_timeout_s,
+        &steps,
+    )
+    .context("setting up the teacher")?;
     let mut rows = metrics_rows(&pebble, hooks.intention_evaluations());
     if resume {
         crate::metrics::write_rows(run, &rows).context("writing the metrics")?;
@@ -197,7 +214,8 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
         let until = steps.next_stop(pebble.step());
         pebble
             .run_until(&mut env, &mut *teacher, &mut hooks, until, &mut |_| {})
-            .with_context(|| format!("training the attack (step {})", pebble.step()))?;
+            .with_context(|| format!("training the attack (step {})", pebble.step()))
+            .map_err(|e| crate::teacher_wait::stopped(e, "attack", &steps, run.path()))?;
         let labels = pebble.preferences().counts().stored();
         let new = metrics_rows(&pebble, hooks.intention_evaluations()).split_off(rows.len());
         for r in &new {

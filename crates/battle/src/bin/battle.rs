@@ -213,6 +213,10 @@ fn main() -> ExitCode {
                 // Stopped on a signal with its checkpoint written: `--resume` continues it.
                 eprintln!("battle {stop}");
                 ExitCode::from(battle::interrupt::INTERRUPTED_STATUS)
+            } else if let Some(stop) = err.downcast_ref::<battle::teacher_wait::StoppedWaiting>() {
+                // Stopped on a signal while a round waited for labels: `--resume` asks it again.
+                eprintln!("battle {stop}");
+                ExitCode::from(battle::interrupt::INTERRUPTED_STATUS)
             } else if let Some(stop) = err.downcast_ref::<battle::step_loop::TestExit>() {
                 // A stop the tests asked for (BATTLE_TEST_EXIT_AT_STEP), left to be resumed.
                 eprintln!("{stop}");

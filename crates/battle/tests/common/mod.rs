@@ -2,6 +2,8 @@
 // Each test binary uses a part of these helpers.
 #![allow(dead_code)]
 
+pub mod label;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
