@@ -66,6 +66,7 @@ pub mod expert;
 pub mod inspect;
 pub mod intention;
 pub mod interrupt;
+pub mod label;
 pub mod metrics;
 mod output;
 pub mod plot;

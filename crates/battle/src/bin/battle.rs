@@ -45,6 +45,9 @@ enum Command {
     /// How far a white-box oracle (PGD on the alignment with the target direction) steers a
     /// victim at each budget: success and closest approach per episode (a diagnostic).
     Steer(battle::steer::SteerArgs),
+    /// Serve a local page on which a person answers the pending preference queries of a
+    /// running `pbrl` or `attack` whose teacher is `file:PATH` (prints the URL with its token).
+    Label(battle::label::LabelArgs),
 }
 
 /// `battle pbrl`: its own flags are shorthands for `--set task=…`, `--set feedback=…`,
@@ -236,6 +239,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     }
     match cli.command {
         Command::Version => battle::emit_line(&battle::version_line())?,
+        Command::Label(a) => battle::label::run(&a)?,
         Command::Render(a) => battle::emit_line(&battle::render::run(&a)?.line())?,
         Command::Steer(a) => {
             let command = battle::command_line(std::env::args());
