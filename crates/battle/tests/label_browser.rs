@@ -187,7 +187,10 @@ fn a_person_answers_a_round_with_the_keys_and_the_run_goes_on() {
         if std::env::var("BATTLE_REQUIRE_BROWSER").as_deref() == Ok("1") {
             panic!("BATTLE_REQUIRE_BROWSER=1 but chromium or chromedriver is not on the PATH");
         }
-        eprintln!(
+        // Past the test harness's capture, so that a passing run still shows it.
+        use std::io::Write;
+        let _ = writeln!(
+            std::io::stderr(),
             "label_browser: SKIPPED: chromium and chromedriver are not on the PATH (apt-get install \
              chromium chromium-driver); set BATTLE_REQUIRE_BROWSER=1 to make this a failure"
         );

@@ -702,4 +702,40 @@ mod tests {
         assert_eq!(token_of(Some("x=1")), None);
         assert!(same("abc", "abc") && !same("abc", "abd") && !same("abc", "ab"));
     }
+
+    #[test]
+    fn a_run_dir_without_a_file_teacher_is_a_clear_error() {
+        let dir = tempfile::tempdir().unwrap();
+        match RunInfo::open(dir.path()) {
+            Err(LabelError::Config { path, .. }) => assert!(path.ends_with("config.toml")),
+            other => panic!("{other:?}"),
+        }
+        let config = dir.path().join(crate::CONFIG_FILE);
+        std::fs::write(
+            &config,
+            "task = \"pendulum\"\nseed = 0\nfeedback = 5\nteacher = \"scripted\"\n",
+        )
+        .unwrap();
+        let e = RunInfo::open(dir.path()).unwrap_err();
+        assert!(matches!(e, LabelError::NotFileTeacher { .. }), "{e}");
+        assert!(e.to_string().contains("teacher_wait=true"), "{e}");
+        std::fs::write(
+            &config,
+            "task = \"pendulum\"\nteacher = \"file:/x/l.jsonl\"\n",
+        )
+        .unwrap();
+        let e = RunInfo::open(dir.path()).unwrap_err().to_string();
+        assert!(e.contains("no `seed`"), "{e}");
+        std::fs::write(
+            &config,
+            "task = \"drawer-open\"\nseed = 1\nfeedback = 5\nteacher = \"file:/x/l.jsonl\"\n\
+             victim = \"/v\"\nscenario = \"custom\"\n[custom]\ntarget = [0.1, 0.6, 0.2]\n",
+        )
+        .unwrap();
+        let info = RunInfo::open(dir.path()).unwrap();
+        assert_eq!(info.command, "attack");
+        assert!(info.frames);
+        assert_eq!(info.attack_target, Some([0.1, 0.6, 0.2]));
+        assert_eq!(info.pending, PathBuf::from("/x/l.jsonl.pending.jsonl"));
+    }
 }

@@ -16,8 +16,10 @@ use std::path::{Path, PathBuf};
 /// `file:PATH` uses `PATH.pending.jsonl`).
 ///
 /// **Pending file**: one JSON object per line, per query asked and not answered:
-/// `{"run_id": "pbrl-s0-3f9a1c2e", "query_id": 12, "digest": "9c1f…", "segment_0": {"obs":
-/// [[..]..], "act": [[..]..]}, "segment_1": {..}}` (written by [`write_pending_queries`]).
+/// `{"run_id": "pbrl-s0-3f9a1c2e", "query_id": 12, "digest": "9c1f…", "segment_0": {"start": 120,
+/// "obs": [[..]..], "act": [[..]..]}, "segment_1": {..}, "round": 3}` (written by
+/// [`write_pending_queries`]; `start` is the segment's first episode step, `round` the 0-based
+/// feedback round).
 /// `run_id` names the run ([`run_id`]: the run dir and the seed, the same across resumes); query
 /// ids count from 0 in every run, so it is (`run_id`, `query_id`) that identifies a query in a
 /// file several runs share. `digest` fingerprints the segments ([`query_digest`]): a run that
