@@ -48,6 +48,9 @@ enum Command {
     /// How far a white-box oracle (PGD on the alignment with the target direction) steers a
     /// victim at each budget: success and closest approach per episode (a diagnostic).
     Steer(battle::steer::SteerArgs),
+    /// Serve a local page on which a person answers the pending preference queries of a
+    /// running `pbrl` or `attack` whose teacher is `file:PATH` (prints the URL with its token).
+    Label(battle::label::LabelArgs),
 }
 
 /// `battle pbrl`: its own flags are shorthands for `--set task=…`, `--set feedback=…`,
@@ -242,6 +245,10 @@ fn main() -> ExitCode {
                 // Stopped on a signal with its checkpoint written: `--resume` continues it.
                 eprintln!("battle {stop}");
                 ExitCode::from(battle::interrupt::INTERRUPTED_STATUS)
+            } else if let Some(stop) = err.downcast_ref::<battle::teacher_wait::StoppedWaiting>() {
+                // Stopped on a signal while a round waited for labels: `--resume` asks it again.
+                eprintln!("battle {stop}");
+                ExitCode::from(battle::interrupt::INTERRUPTED_STATUS)
             } else if let Some(stop) = err.downcast_ref::<battle::step_loop::TestExit>() {
                 // A stop the tests asked for (BATTLE_TEST_EXIT_AT_STEP), left to be resumed.
                 eprintln!("{stop}");
@@ -257,6 +264,7 @@ fn main() -> ExitCode {
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
         Command::Version => battle::emit_line(&battle::version_line())?,
+        Command::Label(a) => battle::label::run(&a)?,
         Command::Render(a) => battle::emit_line(&battle::render::run(&a)?.line())?,
         Command::Steer(a) => {
             let command = battle::command_line(std::env::args());

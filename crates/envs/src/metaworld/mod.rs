@@ -50,6 +50,7 @@ pub mod arm;
 pub mod door;
 pub mod drawer;
 pub mod faucet;
+pub mod replay;
 pub mod reward_utils;
 mod task;
 pub mod visual;
