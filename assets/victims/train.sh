@@ -68,8 +68,9 @@ if [[ -n ${SLURM_ARRAY_TASK_ID:-} ]]; then
         done
         if ((status == 75 && timed_out == 1)); then
             echo "$task: checkpointed before the time limit: requeueing"
-            scontrol requeue "${SLURM_ARRAY_JOB_ID}_${SLURM_ARRAY_TASK_ID}"
-            exit 0
+            scontrol requeue "${SLURM_ARRAY_JOB_ID}_${SLURM_ARRAY_TASK_ID}" && exit 0
+            echo "$task: scontrol requeue failed: resubmit to continue it"
+            exit 75
         fi
         if ((status != 0)); then
             echo "$task: battle exited with status $status (log: $runs/$task.log)"

@@ -303,6 +303,15 @@ fn interrupted_task_resumes_and_ends_identical(how: Interrupt) {
         }
     };
     start_now(&task);
+    // The restarted task's end (squeue may briefly list no task of a requeued array).
+    let t2 = Instant::now();
+    while !run_dir.join("summary.json").is_file() {
+        assert!(
+            t2.elapsed() < LIMIT,
+            "{task}: no summary.json after {LIMIT:?}"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
     wait_for_arrays(Path::new(&slurm));
 
     let id = run_dir.file_name().unwrap().to_str().unwrap();

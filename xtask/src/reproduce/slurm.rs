@@ -337,8 +337,9 @@ while :; do
 done
 if [[ $status -eq 75 && $timed_out -eq 1 ]]; then
     echo "$id: checkpointed before the time limit: requeueing"
-    scontrol requeue "${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}}"
-    exit 0
+    scontrol requeue "${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}}" && exit 0
+    echo "$id: scontrol requeue failed: resubmit to continue it"
+    exit 75
 fi
 echo "$id: battle exited with status $status"
 exit "$status"
