@@ -94,27 +94,57 @@ fn wait_for_arrays(out: &Path) {
     }
 }
 
-/// Lets the requeued `task` start at once (a requeued job waits two minutes before it may start
-/// again): once it is pending, its start time is set to now.
-fn start_now(task: &str) {
+/// Lets the requeued `task` start again at once and waits until `finished()`. A requeued job
+/// waits two minutes before it may start again, so whenever it is pending its start time is set
+/// to now. Fails with `diagnosis()` if the task leaves the queue unfinished, or after [`LIMIT`].
+fn restart_until(task: &str, finished: &dyn Fn() -> bool, diagnosis: &dyn Fn() -> String) {
     let t0 = Instant::now();
-    loop {
+    // squeue may briefly list no task of a requeued array: only a long absence is an end.
+    let mut absent_since: Option<Instant> = None;
+    while !finished() {
         let state = run(Command::new("squeue").args(["-h", "-j", task, "-o", "%T"]));
-        if state.trim() == "PENDING"
-            && Command::new("scontrol")
-                .args(["update", &format!("JobId={task}"), "StartTime=now"])
-                .status()
-                .is_ok_and(|s| s.success())
-        {
-            return;
+        match state.trim() {
+            "" => {
+                let since = *absent_since.get_or_insert_with(Instant::now);
+                assert!(
+                    since.elapsed() < Duration::from_secs(60) || finished(),
+                    "{task} left the queue unfinished\n{}",
+                    diagnosis()
+                );
+            }
+            "PENDING" => {
+                absent_since = None;
+                let _ = Command::new("scontrol")
+                    .args(["update", &format!("JobId={task}"), "StartTime=now"])
+                    .status();
+            }
+            _ => absent_since = None,
         }
         assert!(
             t0.elapsed() < LIMIT,
-            "{task} not pending again: `{}`",
-            state.trim()
+            "{task} unfinished after {LIMIT:?}\n{}",
+            diagnosis()
         );
         std::thread::sleep(Duration::from_millis(200));
     }
+}
+
+/// What Slurm and the task's logs say, for a failure message.
+fn diagnosis(out: &Path, task: &str, run_dir: &Path) -> String {
+    let job = Command::new("scontrol")
+        .args(["show", "job", task])
+        .output()
+        .map(|o| String::from_utf8_lossy(&o.stdout).into_owned())
+        .unwrap_or_default();
+    let read = |p: PathBuf| {
+        std::fs::read_to_string(&p).unwrap_or_else(|e| format!("{}: {e}", p.display()))
+    };
+    let id = run_dir.file_name().unwrap().to_string_lossy().into_owned();
+    format!(
+        "scontrol show job {task}:\n{job}\n{task}.out:\n{}\nbattle log:\n{}",
+        read(out.join(format!("slurm/logs/{task}.out"))),
+        read(out.join("logs").join(format!("{id}.log")))
+    )
 }
 
 /// The cluster's `MaxArraySize`.
@@ -302,16 +332,10 @@ fn interrupted_task_resumes_and_ends_identical(how: Interrupt) {
             run(Command::new("scancel").args(["--batch", "--signal=USR1", &task]))
         }
     };
-    start_now(&task);
-    // The restarted task's end (squeue may briefly list no task of a requeued array).
-    let t2 = Instant::now();
-    while !run_dir.join("summary.json").is_file() {
-        assert!(
-            t2.elapsed() < LIMIT,
-            "{task}: no summary.json after {LIMIT:?}"
-        );
-        std::thread::sleep(Duration::from_millis(200));
-    }
+    let summary = run_dir.join("summary.json");
+    restart_until(&task, &|| summary.is_file(), &|| {
+        diagnosis(Path::new(&slurm), &task, &run_dir)
+    });
     wait_for_arrays(Path::new(&slurm));
 
     let id = run_dir.file_name().unwrap().to_str().unwrap();
@@ -424,7 +448,16 @@ fn the_victim_zoo_as_a_slurm_array_ships_the_victims_train_sh_ships_here() {
         .unwrap()
         .success();
     if requeued {
-        start_now(&task);
+        let out_file = d.root.join(format!("{job}_1.out"));
+        let restarted_and_ended = || {
+            std::fs::read_to_string(&out_file).is_ok_and(|o| o.contains("(restart 1)"))
+                && run(Command::new("squeue").args(["-h", "-j", &task, "-o", "%T"]))
+                    .trim()
+                    .is_empty()
+        };
+        restart_until(&task, &restarted_and_ended, &|| {
+            std::fs::read_to_string(&out_file).unwrap_or_default()
+        });
     }
     let t2 = Instant::now();
     loop {
