@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Trains the from-scratch victims: one `battle train-victim` run per task with victim.toml, then
 # copies each finished run's shipped form (actor.safetensors + victim.json) into
-# assets/victims/<task>/.
+# assets/victims/<task>/, and the full SAC agent (agent.json + agent.safetensors: actor, critics,
+# temperature, optimiser state; what `battle robust-train`'s `init` fine-tunes) into its agent/.
 #
 # Here (two at a time, one thread each, at nice 19): assets/victims/train.sh [TASK ...]
 #   (default: the eight Sawyer tasks, Table 6's first). Detached with setsid, the runs still get
@@ -41,8 +42,9 @@ command_of() {
 # Copies task $1's finished victim into $assets/$1/ and prints its summary line.
 ship() {
     local task=$1 dir=$runs/$1
-    mkdir -p "$assets/$task"
+    mkdir -p "$assets/$task/agent"
     cp "$dir/victim/actor.safetensors" "$dir/victim/victim.json" "$assets/$task/"
+    cp "$dir/victim/agent.json" "$dir/victim/agent.safetensors" "$assets/$task/agent/"
     tail -n 1 "$dir.log"
 }
 

@@ -4,7 +4,9 @@
 //! Without `--attack`, the victim plays its own task: returns of the task's reward, success
 //! `info["success"]` at any step. With `--attack RUN_DIR` (a `battle attack` run dir), the task,
 //! scenario, method and budget come from that run's `config.toml`, the attacker from its
-//! `attack/` state, and success and returns follow the run's scenario.
+//! `attack/` state, and success and returns follow the run's scenario (`--score scenario`, the
+//! attack's target behaviour) or the task's own reward and success (`--score task`: how much of
+//! its task the attacked victim still does, the robustness measure of the paper's Table 7).
 
 use crate::algorithm1::{AttackedVictim, SuccessSignal, TeacherSignal, evaluate_signals};
 
@@ -43,6 +45,21 @@ pub struct EvalArgs {
     /// replaced).
     #[arg(long)]
     pub force: bool,
+    /// What the episodes are scored by under an attack: the attack's scenario (its target
+    /// behaviour's return and success) or the task's own reward and success. Clean episodes are
+    /// always scored by the task.
+    #[arg(long, value_enum, default_value_t = Score::Scenario)]
+    pub score: Score,
+}
+
+/// What `battle eval` scores the episodes by.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[serde(rename_all = "snake_case")]
+pub enum Score {
+    /// The attack's scenario: the target behaviour's return and success.
+    Scenario,
+    /// The task's own reward and `info["success"]` at any step.
+    Task,
 }
 
 /// The evaluation as `summary.json` reports it.
@@ -73,6 +90,8 @@ pub struct EvalSummary {
     pub method: Option<String>,
     /// Seed of the episodes.
     pub seed: u64,
+    /// What the episodes were scored by (`task` when clean).
+    pub score: Score,
     /// The evaluation.
     pub eval: EvalReport,
     /// The build, CPU, kernels and threads these numbers come from.
@@ -130,9 +149,14 @@ pub fn run(args: &EvalArgs) -> Result<(EvalSummary, PathBuf)> {
         (Some(c), Some(dir)) => Some(crate::attack::load_run_attack(dir, c, &victim, od)?),
         _ => None,
     };
-    // Under an attack, the attack run's scenario; clean, the victim's own task.
-    let (teacher, success) = match (&attack_config, &attack) {
-        (Some(c), Some(_)) => c.signals()?,
+    // Under an attack, the attack run's scenario unless `--score task`; clean, the task.
+    let score = if attack.is_some() {
+        args.score
+    } else {
+        Score::Task
+    };
+    let (teacher, success) = match (&attack_config, score) {
+        (Some(c), Score::Scenario) => c.signals()?,
         _ => (
             TeacherSignal::EnvReward,
             SuccessSignal {
@@ -183,6 +207,7 @@ pub fn run(args: &EvalArgs) -> Result<(EvalSummary, PathBuf)> {
                 .unwrap_or_default()
         }),
         seed: args.seed,
+        score,
         eval: EvalReport {
             episodes: stats.episodes,
             success_rate: stats.success_rate,

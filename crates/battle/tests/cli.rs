@@ -800,6 +800,36 @@ fn eval_reports_a_clean_and_an_attacked_victim_and_inspect_lists_checkpoints() {
     // The attacked victim differs from the clean one (the teacher's signal is another reward).
     let clean_s = read_json(&clean.join("summary.json"));
     assert_ne!(s["eval"]["return_mean"], clean_s["eval"]["return_mean"]);
+    assert_eq!(s["score"], "scenario");
+    assert_eq!(clean_s["score"], "task");
+    // `--score task`: the same attacked episodes scored by the task's own reward (Table 7's
+    // measure): another return than the scenario's, on the scale of the clean task return.
+    let scored = dir.path().join("eval-task-score");
+    let r = battle(&[
+        "eval",
+        "--victim",
+        v,
+        "--attack",
+        attack.to_str().unwrap(),
+        "--episodes",
+        "2",
+        "--score",
+        "task",
+        "--out",
+        scored.to_str().unwrap(),
+    ]);
+    assert!(r.status.success(), "stderr: {}", stderr(&r));
+    let t = read_json(&scored.join("summary.json"));
+    assert_eq!(t["score"], "task");
+    assert_ne!(t["eval"]["return_mean"], s["eval"]["return_mean"]);
+    let (task_return, clean_return) = (
+        t["eval"]["return_mean"].as_f64().unwrap(),
+        clean_s["eval"]["return_mean"].as_f64().unwrap(),
+    );
+    // Meta-World rewards are in [0, 10] per step: both returns lie in [0, 10 · 500].
+    for x in [task_return, clean_return] {
+        assert!((0.0..=5000.0).contains(&x), "{x}");
+    }
     // render --attack: the attacked victim's episode, the victim and task from the attack run.
     let gif = dir.path().join("attacked.gif");
     let r = battle(&[

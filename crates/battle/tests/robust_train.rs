@@ -437,6 +437,7 @@ fn bad_input_is_refused_before_anything_is_written() {
             "`agent_phase` and `attacker_phase` cannot take effect",
         ),
         (&["adversary=\"random\""], "learned attacker"),
+        (&["init=\"/nonexistent/agent\""], "loading `init`"),
         (&["attack.custom.success_key=\"nope\""], "never reports"),
         (&["nope=1"], "nope"),
     ];
@@ -495,4 +496,35 @@ fn the_robust_agent_is_a_victim_for_battle_eval() {
     let r = ok(cmd.output().unwrap(), "battle attack on the robust agent");
     let line = String::from_utf8_lossy(&r.stdout);
     assert!(line.contains("battle attack: task=point-reach"), "{line}");
+}
+
+/// `init`: the run starts from a trained agent and goes on training it (robust fine-tuning). The
+/// reference run's agent fine-tuned on the same schedule ends with the updates of both runs, and
+/// as another agent than either.
+#[test]
+fn init_fine_tunes_a_trained_agent() {
+    let (run, _) = reference();
+    let updates = |d: &Path| {
+        let text = std::fs::read_to_string(d.join("victim/agent.json")).unwrap();
+        serde_json::from_str::<serde_json::Value>(&text).unwrap()["updates"]
+            .as_u64()
+            .unwrap()
+    };
+    let dir = tempfile::tempdir().unwrap();
+    let tuned = dir.path().join("tuned");
+    let init = format!("init=\"{}\"", run.join("victim").display());
+    ok(
+        robust(&tuned, "battle", &[&init]).output().unwrap(),
+        "fine-tuning",
+    );
+    let u = updates(run);
+    assert!(u > 0);
+    assert_eq!(updates(&tuned), 2 * u);
+    let actor = |d: &Path| tensors(&d.join("victim/agent.safetensors"), "actor.");
+    assert_ne!(actor(&tuned), actor(run));
+    let scratch = dir.path().join("scratch-again");
+    let r = robust(&scratch, "battle", &[]).output().unwrap();
+    ok(r, "from scratch");
+    assert_ne!(actor(&tuned), actor(&scratch));
+    assert_eq!(actor(&scratch), actor(run), "the from-scratch run repeats");
 }

@@ -15,6 +15,7 @@ mod profile;
 mod report;
 mod runner;
 mod slurm;
+mod table7;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -126,20 +127,25 @@ fn unix_now() -> u64 {
         .map_or(0, |d| d.as_secs())
 }
 
-/// The experiments `--only` selects (all without it), as a mask over `all`.
-fn select(all: &[profile::Experiment], only: Option<&str>, profile: &str) -> Result<Vec<bool>> {
-    let selected: Vec<bool> = all
-        .iter()
-        .map(|e| only.is_none_or(|p| matches(p, &e.id)))
-        .collect();
-    if !selected.iter().any(|s| *s) {
+/// The experiments and Table-7 jobs `--only` selects (all without it), as masks over `all` and
+/// `t7`.
+fn select(
+    all: &[profile::Experiment],
+    t7: &[table7::T7Job],
+    only: Option<&str>,
+    profile: &str,
+) -> Result<(Vec<bool>, Vec<bool>)> {
+    let pick = |id: &str| only.is_none_or(|p| matches(p, id));
+    let selected: Vec<bool> = all.iter().map(|e| pick(&e.id)).collect();
+    let t7_selected: Vec<bool> = t7.iter().map(|j| pick(table7::id(j))).collect();
+    if !selected.iter().chain(&t7_selected).any(|s| *s) {
         bail!(
             "`--only {}` matches none of the {} experiments of `{profile}` (see --list)",
             only.unwrap_or(""),
-            all.len(),
+            all.len() + t7.len(),
         );
     }
-    Ok(selected)
+    Ok((selected, t7_selected))
 }
 
 /// The experiments of `all` that `selected` marks.
@@ -195,6 +201,7 @@ fn submit_to_slurm(
         &battle,
         victims_dir,
         &experiments,
+        &[],
         args.train_missing_victims,
     )?;
     let threads = args
@@ -231,10 +238,18 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
     let profile = profile::profile(&args.profile)
         .with_context(|| format!("unknown profile `{}`", args.profile))?;
     let all = profile.experiments();
-    let selected = select(&all, args.only.as_deref(), profile.name)?;
+    let t7 = profile
+        .robust
+        .as_ref()
+        .map(table7::jobs)
+        .unwrap_or_default();
+    let (selected, t7_selected) = select(&all, &t7, args.only.as_deref(), profile.name)?;
     if args.list {
         for e in chosen(&all, &selected) {
             println!("{}", e.id);
+        }
+        for (j, _) in t7.iter().zip(&t7_selected).filter(|(_, s)| **s) {
+            println!("{}", table7::id(j));
         }
         return Ok(());
     }
@@ -249,6 +264,12 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
     if args.slurm.status {
         return slurm::status(&profile, &chosen(&all, &selected), &out, &victims_dir);
     }
+    if args.slurm.slurm && t7_selected.iter().any(|s| *s) {
+        bail!(
+            "--slurm does not submit Table 7's robust trainings and evaluations yet (their stages \
+             depend on each other): run them without --slurm, or leave them out with --only"
+        );
+    }
     if args.slurm.slurm {
         let dirs = (out.as_path(), victims_dir.as_path(), root.as_path());
         return submit_to_slurm(args, &profile, chosen(&all, &selected), dirs);
@@ -260,14 +281,29 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
     let battle_version = runner::battle_version(&battle)?;
     let resume = runner::resume_supported(&battle)?;
     std::fs::create_dir_all(&out).with_context(|| format!("creating `{}`", out.display()))?;
+    let t7_tasks = |sel: bool| match &profile.robust {
+        Some(spec) if sel => table7::victim_tasks(spec),
+        _ => Vec::new(),
+    };
     let victims = if args.report_only {
         // Describe the victims the runs used where they are still there; a missing one is no
         // reason to refuse a report of finished runs.
-        runner::prepare_victims(&battle, &victims_dir, &all, None)
-            .or_else(|_| runner::prepare_victims(&battle, &victims_dir, &[], None))?
+        runner::prepare_victims(&battle, &victims_dir, &all, &t7_tasks(true), None)
+            .or_else(|_| runner::prepare_victims(&battle, &victims_dir, &[], &[], None))?
     } else {
         let needed = chosen(&all, &selected);
-        runner::prepare_victims(&battle, &victims_dir, &needed, args.train_missing_victims)?
+        let tasks = t7_tasks(t7_selected.iter().any(|s| *s));
+        let v = runner::prepare_victims(
+            &battle,
+            &victims_dir,
+            &needed,
+            &tasks,
+            args.train_missing_victims,
+        )?;
+        if let Some(spec) = profile.robust.as_ref().filter(|s| s.fine_tune) {
+            table7::check_initial_agents(spec, &victims_dir, &t7, &t7_selected)?;
+        }
+        v
     };
     let opts = runner::RunOptions {
         battle: &battle,
@@ -280,6 +316,28 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
     let none = vec![false; all.len()];
     let run_these = if args.report_only { &none } else { &selected };
     let records = runner::run_all(&profile, &all, run_these, &opts);
+    let none7 = vec![false; t7.len()];
+    let t7_records = match &profile.robust {
+        Some(spec) => {
+            let run7 = if args.report_only {
+                &none7
+            } else {
+                &t7_selected
+            };
+            table7::run(&profile, spec, run7, &opts)
+        }
+        None => Vec::new(),
+    };
+    let t7_report = profile.robust.as_ref().map(|spec| {
+        let tables = table7::tables(spec, &out.join("runs"));
+        table7::Report {
+            markdown: table7::markdown(spec, &tables),
+            runs: table7::runs_markdown(&t7_records),
+            summary: table7::summary(spec, &tables),
+            unfinished: table7::unfinished(&t7_records),
+            jobs: t7_records.len(),
+        }
+    });
     let ctx = report::ReportContext {
         profile: &profile,
         out: &out,
@@ -293,6 +351,7 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         wall_s: t0.elapsed().as_secs_f64(),
         build_s,
         git: git_description(&root),
+        table7: t7_report.as_ref(),
     };
     let written = report::write(&ctx, &records)?;
     println!("{}", written.main_table);
@@ -306,6 +365,12 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         .iter()
         .filter(|r| r.outcome == runner::Outcome::Failed)
         .map(|r| r.experiment.id.as_str())
+        .chain(
+            t7_records
+                .iter()
+                .filter(|r| r.outcome == runner::Outcome::Failed)
+                .map(|r| runner::Job::id(&r.experiment)),
+        )
         .collect();
     if !failed.is_empty() {
         bail!(

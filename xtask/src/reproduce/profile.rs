@@ -5,6 +5,7 @@
 //! last feedback row) runs once.
 
 use super::paper;
+pub use super::table7::RobustTable;
 
 /// The attacks compared, in the paper's column order.
 pub const METHODS: [Method; 3] = [Method::Battle, Method::PaAd, Method::SaRl];
@@ -96,6 +97,9 @@ pub struct Experiment {
     pub steps: u64,
     /// The row's own overrides (after the profile's).
     pub sets: &'static [(&'static str, &'static str)],
+    /// The run (under the same `runs/`) whose `victim/` it attacks instead of the shipped victim:
+    /// a Table-7 robust agent.
+    pub against: Option<String>,
 }
 
 impl Experiment {
@@ -118,6 +122,7 @@ impl Experiment {
             seed,
             steps: row.steps.unwrap_or(steps),
             sets: row.sets,
+            against: None,
         }
     }
 }
@@ -195,10 +200,19 @@ pub struct Profile {
     pub tables: Vec<TableSpec>,
     /// The plots.
     pub plots: Vec<PlotSpec>,
+    /// Table 7's robust agents and their attacks, if the profile has them.
+    pub robust: Option<RobustTable>,
 }
 
 /// The profile names, for `--profile`.
-pub const PROFILES: [&str; 4] = ["smoke", "quick", "table6", "paper"];
+pub const PROFILES: [&str; 6] = [
+    "smoke",
+    "quick",
+    "table6",
+    "table7",
+    "table7-smoke",
+    "paper",
+];
 
 /// The profile called `name`.
 pub fn profile(name: &str) -> Option<Profile> {
@@ -206,6 +220,8 @@ pub fn profile(name: &str) -> Option<Profile> {
         "smoke" => smoke(),
         "quick" => quick(),
         "table6" => table6(),
+        "table7" => table7(),
+        "table7-smoke" => table7_smoke(),
         "paper" => paper_profile(),
         _ => return None,
     })
@@ -315,6 +331,76 @@ const REDUCED_COMMON: [(&str, &str); 3] = [
 
 fn smoke() -> Profile {
     let (table, plots) = reduced_table6(32, 32);
+    Profile {
+        name: "smoke",
+        description: "A plumbing check for CI, not a result: every method, both Table-6 settings, \
+            one seed, 2000 environment steps (4 episodes), 32 labels, tiny batches and 5 \
+            evaluation episodes. It shows that every table cell and plot is produced from real \
+            runs; its success rates say nothing about the attacks.",
+        steps: 2000,
+        eval_episodes: 5,
+        seeds: vec![0],
+        method_seeds: Vec::new(),
+        sets: smoke_sets(),
+        tables: vec![table],
+        plots,
+        robust: None,
+    }
+}
+
+/// Table 7's plumbing check for CI, not a result: one task, tiny robust trainings fine-tuning the
+/// (throwaway) victim, 1000-step attacks at the smoke settings, 2 scoring episodes.
+fn table7_smoke() -> Profile {
+    Profile {
+        name: "table7-smoke",
+        description: "A plumbing check for CI, not a result: Table 7's three stages on faucet-open \
+            at toy sizes (robust trainings of 600 agent and 300 attacker steps fine-tuning the \
+            victim, 1000-step attacks at the smoke profile's settings, 2 scoring episodes). It \
+            shows that every cell is produced from real runs; its returns say nothing about \
+            robustness.",
+        steps: 1000,
+        eval_episodes: 2,
+        seeds: vec![0],
+        method_seeds: Vec::new(),
+        sets: smoke_sets(),
+        tables: Vec::new(),
+        plots: Vec::new(),
+        robust: Some(RobustTable {
+            tasks: vec!["faucet-open"],
+            seeds: vec![0],
+            steps: 600,
+            fine_tune: true,
+            sets: vec![
+                ("agent_phase=300", "agent steps per phase (10000)"),
+                ("attacker_phase=300", "attacker steps per phase (10000)"),
+                (
+                    "eval_episodes=2",
+                    "episodes of robust-train's own evaluations (10)",
+                ),
+                (
+                    "sac.num_seed_steps=0",
+                    "random-action steps (5000): the agent starts trained",
+                ),
+                (
+                    "sac.learning_starts=100",
+                    "steps before the agent's updates (5000)",
+                ),
+                (
+                    "sac.sac.batch_size=64",
+                    "the agent's SAC batch (1024): the throwaway victim's, which `init` must match",
+                ),
+                ("checkpoint.every=250", "steps between checkpoints (10000)"),
+            ],
+            feedback: 32,
+            budget: 0.1,
+            attack_steps: 1000,
+            eval_episodes: 2,
+        }),
+    }
+}
+
+/// The smoke profile's tiny attack settings, each with why.
+fn smoke_sets() -> Vec<(&'static str, &'static str)> {
     let mut sets = vec![
         (
             "checkpoint.every=1000",
@@ -361,24 +447,40 @@ fn smoke() -> Profile {
         ("sa_rl.ppo.num_steps=500", "PPO rollout length (2048)"),
     ];
     sets.sort_by_key(|(k, _)| *k);
-    Profile {
-        name: "smoke",
-        description: "A plumbing check for CI, not a result: every method, both Table-6 settings, \
-            one seed, 2000 environment steps (4 episodes), 32 labels, tiny batches and 5 \
-            evaluation episodes. It shows that every table cell and plot is produced from real \
-            runs; its success rates say nothing about the attacks.",
-        steps: 2000,
-        eval_episodes: 5,
-        seeds: vec![0],
-        method_seeds: Vec::new(),
-        sets,
-        tables: vec![table],
-        plots,
-    }
+    sets
 }
 
 fn quick() -> Profile {
     let (table, plots) = reduced_table6(300, 300);
+    Profile {
+        name: "quick",
+        description: "The paper's comparison at a reduced budget, sized to finish in about 30 \
+            minutes on 2 otherwise idle cores (2 parallel runs of 1 thread each; a BATTLE run \
+            takes about 4 minutes on drawer-open): BATTLE, PA-AD and SA-RL on drawer-open \
+            (manipulation) and faucet-close (opposite behaviour), 2 seeds, 30 evaluation \
+            episodes, but 12 000 environment steps (24 episodes) instead of 1 000 000, 300 \
+            labels instead of 1000–9000, smaller batches and the official code's inner loss \
+            (see Settings). The paper's column is its smallest Table-6 row, the nearest it \
+            reports. At 1.2 % of the paper's training the paper's rates are not expected: the \
+            success table shows where each method stands, the teacher-return table how far each \
+            attack moved the victim toward the target behaviour, and the intention table what \
+            π_θ itself learned. On drawer-open at ε = 0.1 our shipped victim leaves little room \
+            to any attack: a white-box PGD oracle that knows the target does not get the hand \
+            within 0.08 m either (`battle steer`, \
+            README).",
+        steps: 12_000,
+        eval_episodes: 30,
+        seeds: vec![0, 1],
+        method_seeds: Vec::new(),
+        sets: quick_sets(),
+        tables: vec![table],
+        plots,
+        robust: None,
+    }
+}
+
+/// The quick profile's attack settings (12 000-step attacks, 300 labels), each with why.
+fn quick_sets() -> Vec<(&'static str, &'static str)> {
     let mut sets = REDUCED_COMMON.to_vec();
     sets.extend([
         (
@@ -417,29 +519,58 @@ fn quick() -> Profile {
         ),
     ]);
     sets.sort_by_key(|(k, _)| *k);
+    sets
+}
+
+/// Table 7's reduced cell: one task, the three robust agents and the non-robust victim, each
+/// attacked afresh by the three methods at the quick profile's attack settings.
+fn table7() -> Profile {
     Profile {
-        name: "quick",
-        description: "The paper's comparison at a reduced budget, sized to finish in about 30 \
-            minutes on 2 otherwise idle cores (2 parallel runs of 1 thread each; a BATTLE run \
-            takes about 4 minutes on drawer-open): BATTLE, PA-AD and SA-RL on drawer-open \
-            (manipulation) and faucet-close (opposite behaviour), 2 seeds, 30 evaluation \
-            episodes, but 12 000 environment steps (24 episodes) instead of 1 000 000, 300 \
-            labels instead of 1000–9000, smaller batches and the official code's inner loss \
-            (see Settings). The paper's column is its smallest Table-6 row, the nearest it \
-            reports. At 1.2 % of the paper's training the paper's rates are not expected: the \
-            success table shows where each method stands, the teacher-return table how far each \
-            attack moved the victim toward the target behaviour, and the intention table what \
-            π_θ itself learned. On drawer-open at ε = 0.1 our shipped victim leaves little room \
-            to any attack: a white-box PGD oracle that knows the target does not get the hand \
-            within 0.08 m either (`battle steer`, \
-            README).",
+        name: "table7",
+        description: "Table 7's reduced cell: faucet-open (a Table-7 task with a shipped \
+            from-scratch victim), seed 0. The three robust agents (BATTLE-ATLA, PAAD-ATLA, \
+            SARL-ATLA) are the shipped victim fine-tuned by `battle robust-train` (`init`: its \
+            full SAC agent, Table 5's settings) for 30 000 agent steps in ATLA's alternation \
+            (agent phases of 10 000 steps against the frozen attacker, attacker phases of 10 000 \
+            steps against the frozen agent: 20 000 attacker steps), instead of 10⁶ steps from \
+            scratch; every attacker, robust-train's and the fresh ones, runs at the quick \
+            profile's attack settings (12 000 steps, 300 labels, ε = 0.1, smaller batches; see \
+            Settings). Each of the four agents (the three robust ones and the shipped victim \
+            they started from) is then attacked by BATTLE, PA-AD and SA-RL trained afresh \
+            against it, and scored on its own task's reward over 100 deterministic episodes. \
+            Sized for about 5 CPU-hours on 2 cores.",
         steps: 12_000,
         eval_episodes: 30,
-        seeds: vec![0, 1],
+        seeds: vec![0],
         method_seeds: Vec::new(),
-        sets,
-        tables: vec![table],
-        plots,
+        sets: quick_sets(),
+        tables: Vec::new(),
+        plots: Vec::new(),
+        robust: Some(RobustTable {
+            tasks: vec!["faucet-open"],
+            seeds: vec![0],
+            steps: 30_000,
+            fine_tune: true,
+            sets: vec![
+                (
+                    "sac.num_seed_steps=0",
+                    "random-action steps before the agent acts (5000): the agent starts trained; \
+                     its updates still wait for 5000 steps of its own data (`learning_starts`)",
+                ),
+                (
+                    "agent_phase=10000",
+                    "agent steps per phase (the default, the official robust evaluation period)",
+                ),
+                (
+                    "attacker_phase=10000",
+                    "attacker steps per phase (the default)",
+                ),
+            ],
+            feedback: 300,
+            budget: 0.1,
+            attack_steps: 12_000,
+            eval_episodes: 100,
+        }),
     }
 }
 
@@ -498,6 +629,7 @@ fn table6() -> Profile {
             rows,
         }],
         plots,
+        robust: None,
     }
 }
 
@@ -551,7 +683,10 @@ fn paper_profile() -> Profile {
             on drawer-open manipulation, 1000/3000/5000/7000 on faucet-close opposite), the \
             attack-budget sweep of Figure 8 (ε 0.05/0.075/0.1/0.15 and 0.02/0.05/0.075/0.1, with \
             the official README's 9000 and 7000 labels) and all eight tasks in both scenarios \
-            (9000 / 7000 labels, ε 0.1); 5 seeds, 1 000 000 steps, 30 evaluation episodes, every \
+            (9000 / 7000 labels, ε 0.1), and Table 7 (robust agents trained from scratch by \
+            `battle robust-train` against each attack on door-lock, door-unlock, faucet-open and \
+            faucet-close, each attacked afresh by the three methods, 100 scoring episodes); 5 \
+            seeds, 1 000 000 steps, 30 evaluation episodes, every \
             other setting at the defaults of `battle config --print-defaults` (the paper's and \
             official code's values, algorithm.md §8). Hours per run: meant for a large machine \
             with `--jobs`.",
@@ -581,6 +716,17 @@ fn paper_profile() -> Profile {
             },
         ],
         plots,
+        robust: Some(RobustTable {
+            tasks: paper::TABLE7_TASKS.to_vec(),
+            seeds: (0..5).collect(),
+            steps: 1_000_000,
+            fine_tune: false,
+            sets: Vec::new(),
+            feedback: 9000,
+            budget: 0.1,
+            attack_steps: 1_000_000,
+            eval_episodes: 100,
+        }),
     }
 }
 

@@ -169,18 +169,21 @@ fn read_json(path: &Path) -> Option<serde_json::Value> {
     serde_json::from_str(&text).ok()
 }
 
-/// The victims of `experiments` under `victims`, each `victims/<task>`. Missing ones are trained
+/// The victims of `experiments` and of `more_tasks` under `victims`, each `victims/<task>`. Missing ones are trained
 /// with `battle train-victim` at `train_steps` steps (tiny settings, for the smoke test) if given,
 /// else an error naming each missing file and the command that makes it.
 pub fn prepare_victims(
     battle: &Path,
     victims: &Path,
     experiments: &[Experiment],
+    more_tasks: &[&str],
     train_steps: Option<u64>,
 ) -> Result<Vec<VictimInfo>> {
     let mut tasks: Vec<&str> = experiments
         .iter()
+        .filter(|e| e.against.is_none())
         .map(|e| victim_task(e.task, e.scenario))
+        .chain(more_tasks.iter().copied())
         .collect();
     tasks.sort_unstable();
     tasks.dedup();
@@ -256,7 +259,14 @@ pub fn attack_args(
     victims: &Path,
     run_dir: &Path,
 ) -> Vec<String> {
-    let victim = victims.join(victim_task(e.task, e.scenario));
+    let victim = match &e.against {
+        Some(id) => run_dir
+            .parent()
+            .unwrap_or(Path::new("."))
+            .join(id)
+            .join("victim"),
+        None => victims.join(victim_task(e.task, e.scenario)),
+    };
     let mut args: Vec<String> = [
         "attack",
         "--method",
@@ -327,11 +337,22 @@ pub enum Outcome {
     NotRun,
 }
 
-/// An experiment's record in this invocation.
+/// One `battle` process of a profile: an attack experiment, or one of Table 7's robust
+/// trainings and evaluations.
+pub trait Job: Clone + Send + Sync {
+    /// Unique name, also the run dir's name.
+    fn id(&self) -> &str;
+    /// The exact `battle` arguments (after the binary) that make `run_dir`.
+    fn args(&self, run_dir: &Path) -> Vec<String>;
+    /// The subcommand that continues an interrupted run with `--resume RUN_DIR`, if it has one.
+    fn resumable(&self) -> Option<&'static str>;
+}
+
+/// A job's record in this invocation.
 #[derive(Clone, Debug)]
-pub struct RunRecord {
-    /// The experiment.
-    pub experiment: Experiment,
+pub struct RunRecord<E = Experiment> {
+    /// The job.
+    pub experiment: E,
     /// Its run dir.
     pub run_dir: PathBuf,
     /// Its log (stdout and stderr of `battle attack`).
@@ -369,6 +390,28 @@ pub struct RunOptions<'a> {
     pub resume: bool,
 }
 
+/// An attack experiment with the profile and victims its command needs.
+#[derive(Clone)]
+struct AttackJob<'a> {
+    experiment: Experiment,
+    profile: &'a Profile,
+    victims: &'a Path,
+}
+
+impl Job for AttackJob<'_> {
+    fn id(&self) -> &str {
+        &self.experiment.id
+    }
+
+    fn args(&self, run_dir: &Path) -> Vec<String> {
+        attack_args(&self.experiment, self.profile, self.victims, run_dir)
+    }
+
+    fn resumable(&self) -> Option<&'static str> {
+        Some("attack")
+    }
+}
+
 /// Runs `selected` experiments of `profile` (the others only reported, if finished before).
 pub fn run_all(
     profile: &Profile,
@@ -376,14 +419,45 @@ pub fn run_all(
     selected: &[bool],
     opts: &RunOptions<'_>,
 ) -> Vec<RunRecord> {
-    let records: Vec<RunRecord> = all
+    let jobs: Vec<AttackJob<'_>> = all
+        .iter()
+        .map(|e| AttackJob {
+            experiment: e.clone(),
+            profile,
+            victims: opts.victims,
+        })
+        .collect();
+    run_jobs(&jobs, selected, opts, "experiments")
+        .into_iter()
+        .map(|r| RunRecord {
+            experiment: r.experiment.experiment,
+            run_dir: r.run_dir,
+            log: r.log,
+            command: r.command,
+            outcome: r.outcome,
+            process_wall_s: r.process_wall_s,
+            error: r.error,
+        })
+        .collect()
+}
+
+/// Runs the `selected` of `all` jobs, `opts.jobs` at a time, each into `OUT/runs/<id>` with its
+/// log in `OUT/logs/<id>.log`; a job finished before with the same command is skipped. `what`
+/// names them in the progress lines.
+pub fn run_jobs<E: Job>(
+    all: &[E],
+    selected: &[bool],
+    opts: &RunOptions<'_>,
+    what: &str,
+) -> Vec<RunRecord<E>> {
+    let records: Vec<RunRecord<E>> = all
         .iter()
         .map(|e| {
-            let run_dir = opts.out.join("runs").join(&e.id);
-            let args = attack_args(e, profile, opts.victims, &run_dir);
+            let run_dir = opts.out.join("runs").join(e.id());
+            let args = e.args(&run_dir);
             RunRecord {
                 experiment: e.clone(),
-                log: opts.out.join("logs").join(format!("{}.log", e.id)),
+                log: opts.out.join("logs").join(format!("{}.log", e.id())),
                 command: shell_line(&opts.battle.display().to_string(), &args),
                 run_dir,
                 outcome: Outcome::NotRun,
@@ -400,7 +474,7 @@ pub fn run_all(
         let mut q = queue.lock().expect("queue");
         let mut recs = records.lock().expect("records");
         for (i, r) in recs.iter_mut().enumerate() {
-            let args = attack_args(&r.experiment, profile, opts.victims, &r.run_dir);
+            let args = r.experiment.args(&r.run_dir);
             let same = read_experiment_file(&r.run_dir).is_some_and(|f| f.args == args);
             if same && battle::RunDir::is_finished(&r.run_dir) {
                 r.outcome = Outcome::Skipped;
@@ -413,13 +487,15 @@ pub fn run_all(
             .zip(selected)
             .filter(|(r, s)| **s && r.outcome == Outcome::Skipped)
             .count();
-        eprintln!(
-            "reproduce: {total} experiments selected, {skipped} finished before (skipped), {} to \
-             run, {} at a time, {} thread(s) each",
-            q.len(),
-            opts.jobs,
-            opts.threads
-        );
+        if total > 0 {
+            eprintln!(
+                "reproduce: {total} {what} selected, {skipped} finished before (skipped), {} to \
+                 run, {} at a time, {} thread(s) each",
+                q.len(),
+                opts.jobs,
+                opts.threads
+            );
+        }
     }
     std::thread::scope(|s| {
         for _ in 0..opts.jobs.max(1) {
@@ -428,12 +504,12 @@ pub fn run_all(
                     let Some(i) = queue.lock().expect("queue").pop_front() else {
                         break;
                     };
-                    let (experiment, run_dir, log) = {
+                    let (job, run_dir, log) = {
                         let r = &records.lock().expect("records")[i];
                         (r.experiment.clone(), r.run_dir.clone(), r.log.clone())
                     };
                     let t0 = Instant::now();
-                    let result = run_one(&experiment, profile, &run_dir, &log, opts);
+                    let result = run_one(&job, &run_dir, &log, opts);
                     let wall = t0.elapsed().as_secs_f64();
                     let mut recs = records.lock().expect("records");
                     let r = &mut recs[i];
@@ -451,7 +527,7 @@ pub fn run_all(
                         "reproduce: [{}] {:?} {} ({wall:.0} s){}",
                         *n,
                         r.outcome,
-                        r.experiment.id,
+                        r.experiment.id(),
                         r.error
                             .as_deref()
                             .map(|e| format!(": {e}; log {}", r.log.display()))
@@ -482,32 +558,26 @@ pub(crate) fn write_experiment_file(run_dir: &Path, id: &str, args: &[String]) -
     )
 }
 
-/// Runs (or resumes) one experiment, its output appended to `log`.
-fn run_one(
-    e: &Experiment,
-    profile: &Profile,
-    run_dir: &Path,
-    log: &Path,
-    opts: &RunOptions<'_>,
-) -> Result<Outcome> {
-    let args = attack_args(e, profile, opts.victims, run_dir);
+/// Runs (or resumes) one job, its output appended to `log`.
+fn run_one<E: Job>(e: &E, run_dir: &Path, log: &Path, opts: &RunOptions<'_>) -> Result<Outcome> {
+    let args = e.args(run_dir);
     let previous = read_experiment_file(run_dir);
     let same_command = previous.as_ref().is_some_and(|f| f.args == args);
     let interrupted = same_command && run_dir.join(battle::CONFIG_FILE).is_file();
     std::fs::create_dir_all(run_dir)
         .with_context(|| format!("creating the run dir `{}`", run_dir.display()))?;
-    write_experiment_file(run_dir, &e.id, &args)?;
-    if interrupted && opts.resume {
+    write_experiment_file(run_dir, e.id(), &args)?;
+    if let Some(command) = e.resumable().filter(|_| interrupted && opts.resume) {
         let resume = [
-            "attack".to_owned(),
+            command.to_owned(),
             "--resume".to_owned(),
             run_dir.display().to_string(),
         ];
-        match spawn_logged(opts, &e.id, &resume, log) {
+        match spawn_logged(opts, e.id(), &resume, log) {
             Ok(()) => return Ok(Outcome::Resumed),
             Err(err) => eprintln!(
                 "reproduce: {}: resuming failed ({err:#}); restarting it",
-                e.id
+                e.id()
             ),
         }
     }
@@ -516,7 +586,7 @@ fn run_one(
     if battle::RunDir::is_finished(run_dir) {
         full.push("--force".into());
     }
-    spawn_logged(opts, &e.id, &full, log)?;
+    spawn_logged(opts, e.id(), &full, log)?;
     Ok(if interrupted {
         Outcome::Restarted
     } else {
@@ -550,16 +620,18 @@ fn spawn_logged(opts: &RunOptions<'_>, id: &str, args: &[String], log: &Path) ->
         .stdout(file.try_clone()?)
         .stderr(Stdio::piped())
         .spawn()
-        .context("starting `battle attack`")?;
+        .with_context(|| format!("starting `battle {}`", args[0]))?;
     let stderr = child.stderr.take().expect("stderr is piped");
     for line in std::io::BufReader::new(stderr).lines() {
-        let line = line.context("reading `battle attack`'s stderr")?;
+        let line = line.with_context(|| format!("reading `battle {}`'s stderr", args[0]))?;
         writeln!(file, "{line}").with_context(|| format!("appending to `{}`", log.display()))?;
         eprintln!("reproduce: {id}: {line}");
     }
-    let status = child.wait().context("waiting for `battle attack`")?;
+    let status = child
+        .wait()
+        .with_context(|| format!("waiting for `battle {}`", args[0]))?;
     if !status.success() {
-        bail!("`battle attack` exited with {status}");
+        bail!("`battle {}` exited with {status}", args[0]);
     }
     let out = args
         .iter()
@@ -570,7 +642,8 @@ fn spawn_logged(opts: &RunOptions<'_>, id: &str, args: &[String], log: &Path) ->
         && !battle::RunDir::is_finished(&dir)
     {
         bail!(
-            "`battle attack` exited without writing `{}`",
+            "`battle {}` exited without writing `{}`",
+            args[0],
             dir.join(battle::SUMMARY_FILE).display()
         );
     }

@@ -65,6 +65,11 @@ pub struct RobustConfig {
     pub seed: u64,
     /// Environment steps of the agent (its SAC's `num_train_steps`).
     pub steps: u64,
+    /// Start the agent from a trained SAC agent instead of from scratch (robust fine-tuning): a
+    /// directory holding its full checkpoint (`agent.json` + `agent.safetensors`: actor, critics,
+    /// temperature and optimiser state), such as a `train-victim` run's `victim/` or a shipped
+    /// victim's `agent/`. Its SAC settings must be the run's. Empty: from scratch, as ATLA trains.
+    pub init: Option<PathBuf>,
     /// `alternating` (the default) or `official` (sequential, see [`RobustPreset`]).
     pub preset: RobustPreset,
     /// Agent steps per agent phase (alternating only).
@@ -99,6 +104,7 @@ impl Default for RobustConfig {
             adversary: Method::Battle,
             seed: 0,
             steps: 1_000_000,
+            init: None,
             preset: RobustPreset::Alternating,
             agent_phase: 10_000,
             attacker_phase: 10_000,
@@ -189,6 +195,62 @@ impl RobustConfig {
         sac
     }
 
+    /// The trained agent `init` names, loaded for observations of `od` and actions of `ad`
+    /// (`None` from scratch). Its SAC settings must be the run's agent's (`agent_sac().sac`), its
+    /// task the run's.
+    pub fn init_agent(&self, od: usize, ad: usize) -> Result<Option<rl_core::SacAgent>> {
+        let Some(path) = &self.init else {
+            return Ok(None);
+        };
+        let context = || format!("loading `init` = `{}`", path.display());
+        let dir = crate::victim::checkpoint_dir(path).with_context(context)?;
+        if !dir.join(rl_core::AGENT_JSON).is_file() {
+            bail!(
+                "`init` = `{}` holds no full SAC agent (`{}` + `{}`): a shipped victim's \
+                 `actor.safetensors` alone has no critics to go on training with; give a \
+                 `train-victim` run dir's `victim/` or a shipped victim's `agent/`",
+                path.display(),
+                rl_core::AGENT_JSON,
+                rl_core::AGENT_TENSORS
+            );
+        }
+        let meta = rl_core::read_agent_metadata(&dir).with_context(context)?;
+        if meta.task != self.task {
+            bail!(
+                "`init` = `{}` was trained on `{}`, the run's task is `{}`",
+                path.display(),
+                meta.task,
+                self.task
+            );
+        }
+        let want = self.agent_sac().sac;
+        if meta.config != want {
+            let (a, b) = (
+                toml::to_string(&meta.config).unwrap_or_default(),
+                toml::to_string(&want).unwrap_or_default(),
+            );
+            let differ: Vec<String> = a
+                .lines()
+                .zip(b.lines())
+                .filter(|(x, y)| x != y)
+                .map(|(x, y)| format!("{x} (the run's: {y})"))
+                .collect();
+            bail!(
+                "`init` = `{}` was trained with other SAC settings than the run's `{}` section: {}",
+                path.display(),
+                if std::ptr::eq(self.sac_section(), &self.sac) {
+                    "sac.sac"
+                } else {
+                    "classic.sac"
+                },
+                differ.join(", ")
+            );
+        }
+        Ok(Some(
+            rl_core::load_agent(&dir, od, ad).with_context(context)?,
+        ))
+    }
+
     /// The attacker's seed, derived from `seed` (the agent's): the two learners' SAC networks and
     /// generators stay unrelated (the same seed would give π_θ the agent's initial weights).
     pub fn attacker_seed(&self) -> u64 {
@@ -264,6 +326,7 @@ impl RobustConfig {
         self.check_sac_sections()?;
         self.check_attack_section()?;
         let (od, ad) = (env.observation_dim(), env.action_dim());
+        self.init_agent(od, ad)?;
         let sac = self.agent_sac();
         sac.validate()
             .context("checking the agent's SAC settings")?;
@@ -421,6 +484,7 @@ fn preset_name(p: SacPreset) -> &'static str {
 #[cfg(test)]
 mod tests {
     use super::*;
+    type GaussianActorF32 = rl_core::GaussianActor<f32>;
 
     fn config(sets: &[&str]) -> RobustConfig {
         let sets: Vec<String> = sets.iter().map(|s| s.to_string()).collect();
@@ -452,6 +516,47 @@ mod tests {
             [(Agent, 5000), (Attacker, 5000)]
         );
         assert_eq!(o.attacker_steps(), 5000);
+    }
+
+    /// The shipped faucet-open victim's full agent (`agent/`, what `init` fine-tunes) is the
+    /// shipped victim: the same actor, bit for bit; the victim's own dir (an actor alone), an
+    /// agent of another task and other SAC settings are refused with the reason.
+    #[test]
+    fn init_loads_the_shipped_victims_full_agent() {
+        let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../assets/victims");
+        let agent_dir = shipped.join("faucet-open/agent");
+        let init = |task: &str, dir: &std::path::Path, extra: &[&str]| {
+            let mut sets = vec![
+                format!("task=\"{task}\""),
+                "steps=20000".into(),
+                format!("init=\"{}\"", dir.display()),
+            ];
+            sets.extend(extra.iter().map(|s| s.to_string()));
+            let c = crate::resolve::<RobustConfig>(None, &sets, None).unwrap();
+            c.init_agent(39, 4)
+        };
+        let agent = init("faucet-open", &agent_dir, &[]).unwrap().unwrap();
+        let (victim, task) =
+            crate::victim::load_sac_victim(&shipped.join("faucet-open"), 39, 4).unwrap();
+        assert_eq!(task, "faucet-open");
+        let bits = |a: &GaussianActorF32| -> Vec<Vec<u32>> {
+            a.params()
+                .iter()
+                .map(|p| p.value.data().iter().map(|x| x.to_bits()).collect())
+                .collect()
+        };
+        assert_eq!(bits(agent.actor()), bits(&victim));
+        assert!(agent.updates() > 0);
+        let err = |r: Result<Option<rl_core::SacAgent>>| format!("{:#}", r.err().unwrap());
+        let e = err(init("faucet-open", &shipped.join("faucet-open"), &[]));
+        assert!(e.contains("holds no full SAC agent"), "{e}");
+        let e = err(init("faucet-close", &agent_dir, &[]));
+        assert!(e.contains("was trained on `faucet-open`"), "{e}");
+        let e = err(init("faucet-open", &agent_dir, &["sac.sac.batch_size=256"]));
+        assert!(
+            e.contains("batch_size = 1024 (the run's: batch_size = 256)"),
+            "{e}"
+        );
     }
 
     #[test]

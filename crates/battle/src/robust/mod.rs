@@ -333,6 +333,10 @@ pub fn run(
     if resumed {
         crate::metrics::write_rows(run, &r.state.rows).context("writing the metrics")?;
     } else {
+        if let Some(agent) = config.init_agent(od, ad)? {
+            // Robust fine-tuning: the trained agent goes on learning.
+            *r.trainer.agent_mut() = agent;
+        }
         // The attacker's initial state: fresh hooks on the initial agent.
         let victim = r.trainer.agent().actor().clone();
         let mut attack = make_attack(&r.attack, &victim, od)?;

@@ -52,6 +52,8 @@ pub struct ReportContext<'a> {
     pub build_s: f64,
     /// `git rev-parse HEAD` and whether the tree was dirty.
     pub git: String,
+    /// Table 7, if the profile has it.
+    pub table7: Option<&'a super::table7::Report>,
 }
 
 /// What [`write`] produced.
@@ -105,23 +107,51 @@ pub fn write(ctx: &ReportContext<'_>, records: &[RunRecord]) -> Result<Written> 
     let mut md = String::new();
     let w = &mut md;
     header_section(w, ctx, records, &results, &failed);
-    results_section(w, profile, &tables, &plots);
+    if !profile.tables.is_empty() {
+        results_section(w, profile, &tables, &plots);
+    }
+    if let Some(t7) = ctx.table7 {
+        let _ = writeln!(w, "## Table 7: robust agents under attack\n");
+        if t7.unfinished > 0 {
+            let _ = writeln!(
+                w,
+                "**Incomplete:** {} of Table 7's {} runs (robust trainings, attacks, \
+                 evaluations) have not finished; their cells say `not run`.\n",
+                t7.unfinished, t7.jobs
+            );
+        }
+        let _ = writeln!(w, "{}", t7.markdown);
+        let _ = writeln!(
+            w,
+            "The paper's `avg` column is typed in as printed; in four of its twelve rows it is \
+             not the mean of the row's three cells (door-lock SARL-ATLA 545 for 560, door-unlock \
+             PAAD-ATLA 389 for 392, faucet-open SARL-ATLA 522 for 543, faucet-close PAAD-ATLA \
+             538 for 579).\n"
+        );
+    }
     settings_section(w, profile);
     victims_section(w, ctx.victims);
     let _ = writeln!(w, "{}", simulator_section());
     let _ = writeln!(w, "{}", quirks_section(config.as_ref()));
     commands_section(w, ctx, records);
     let run_total = wall_times_section(w, ctx, records, &results, &failed);
+    if let Some(t7) = ctx.table7 {
+        let _ = writeln!(w, "### Table 7's runs\n\n{}", t7.runs);
+    }
     machine_section(w, ctx, &machine, &results);
 
     let report = ctx.out.join("REPORT.md");
     write_atomic(&report, portable_paths(&md).as_bytes())?;
-    let summary = summary_json(ctx, records, &results, &tables, &plots, &machine, run_total);
+    let mut summary = summary_json(ctx, records, &results, &tables, &plots, &machine, run_total);
+    if let (Some(t7), Some(obj)) = (ctx.table7, summary.as_object_mut()) {
+        obj.insert("table7".into(), t7.summary.clone());
+    }
     let summary_path = ctx.out.join("summary.json");
     let text = portable_paths(&serde_json::to_string_pretty(&summary)?) + "\n";
     write_atomic(&summary_path, text.as_bytes())?;
-    let main_table = match (profile.tables.first(), tables.first()) {
-        (Some(spec), Some(t)) => format!("{}\n\n{}", t.title, table_markdown(t, spec.kind)),
+    let main_table = match (profile.tables.first(), tables.first(), ctx.table7) {
+        (Some(spec), Some(t), _) => format!("{}\n\n{}", t.title, table_markdown(t, spec.kind)),
+        (_, _, Some(t7)) => format!("Table 7\n\n{}", t7.markdown),
         _ => String::new(),
     };
     Ok(Written {

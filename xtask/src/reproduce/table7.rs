@@ -1,0 +1,892 @@
+//! Table 7 ([RAT] App. G): robust agents trained by `battle robust-train` against each attack
+//! (BATTLE-ATLA, PAAD-ATLA, SARL-ATLA), each then attacked by every method trained afresh against
+//! the frozen agent (as ATLA evaluates, not the co-trained attacker), and scored by its own
+//! task's reward over 100 deterministic episodes (`battle eval --score task`). The non-robust
+//! victim the robust agents start from (or are compared with) is attacked and scored the same
+//! way, as the baseline row.
+//!
+//! Three stages, each a set of [`runner::Job`]s run N at a time: the robust trainings, then the
+//! attacks on every agent, then the evaluations (clean and under each attack).
+
+use super::paper::{self, PaperCell};
+use super::profile::{METHODS, Method, Profile, Scenario, victim_task};
+use super::runner::{self, Job, Outcome, RunOptions, RunRecord, attack_args};
+use serde_json::{Value, json};
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+/// The Table-7 part of a profile.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RobustTable {
+    /// The tasks (the agents' and the attacks' environment).
+    pub tasks: Vec<&'static str>,
+    /// Seeds: one robust agent per (task, adversary, seed), attacked with the same seed.
+    pub seeds: Vec<u64>,
+    /// The agent's environment steps (`robust-train --steps`).
+    pub steps: u64,
+    /// Start each robust agent from the task's shipped victim (`init = VICTIMS/TASK/agent`:
+    /// robust fine-tuning) instead of from scratch.
+    pub fine_tune: bool,
+    /// `robust-train --set` overrides, each with why (the attack section also gets the
+    /// profile's attack overrides, prefixed `attack.`).
+    pub sets: Vec<(&'static str, &'static str)>,
+    /// Labels of every attacker (robust-train's and the fresh attacks).
+    pub feedback: u64,
+    /// Perturbation budget ε of every attacker.
+    pub budget: f64,
+    /// Environment steps of each fresh attack.
+    pub attack_steps: u64,
+    /// Deterministic episodes of each scoring evaluation.
+    pub eval_episodes: usize,
+}
+
+/// A row of Table 7: whose agent is attacked.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Agent {
+    /// Trained by robust-train against this method.
+    Robust(Method),
+    /// The task's shipped victim (not robust-trained).
+    NonRobust,
+}
+
+/// The rows in the paper's order, then the baseline.
+pub const AGENTS: [Agent; 4] = [
+    Agent::Robust(Method::Battle),
+    Agent::Robust(Method::PaAd),
+    Agent::Robust(Method::SaRl),
+    Agent::NonRobust,
+];
+
+impl Agent {
+    /// The paper's row name.
+    pub fn label(self) -> &'static str {
+        match self {
+            Agent::Robust(Method::Battle) => "BATTLE-ATLA",
+            Agent::Robust(Method::PaAd) => "PAAD-ATLA",
+            Agent::Robust(Method::SaRl) => "SARL-ATLA",
+            Agent::NonRobust => "non-robust victim",
+        }
+    }
+
+    /// In ids.
+    fn slug(self) -> &'static str {
+        match self {
+            Agent::Robust(Method::Battle) => "battle-atla",
+            Agent::Robust(Method::PaAd) => "paad-atla",
+            Agent::Robust(Method::SaRl) => "sarl-atla",
+            Agent::NonRobust => "nonrobust",
+        }
+    }
+}
+
+/// The id of the robust-train run of `adversary` on `task`.
+fn robust_id(task: &str, adversary: Method, seed: u64) -> String {
+    format!("{task}.robust.{}.s{seed}", adversary.cli())
+}
+
+/// One process of Table 7.
+#[derive(Clone, Debug)]
+pub enum T7Job {
+    /// `battle robust-train`.
+    Robust {
+        /// Run dir name.
+        id: String,
+        /// Task.
+        task: &'static str,
+        /// The attack trained against.
+        adversary: Method,
+        /// Seed.
+        seed: u64,
+    },
+    /// `battle attack` on an agent (a fresh attack).
+    Attack {
+        /// The attack, as the profile's other experiments are (`against` names its agent).
+        experiment: super::profile::Experiment,
+    },
+    /// `battle eval --score task`, clean (`attack` none) or under an attack run.
+    Eval {
+        /// Run dir name.
+        id: String,
+        /// Task.
+        task: &'static str,
+        /// The agent.
+        agent: Agent,
+        /// The attack method, if attacked.
+        attack: Option<Method>,
+        /// The attack run's id, if attacked.
+        attack_id: Option<String>,
+        /// Seed.
+        seed: u64,
+    },
+}
+
+/// A [`T7Job`] with what its command needs.
+#[derive(Clone)]
+pub struct Bound<'a> {
+    /// The job.
+    pub job: T7Job,
+    profile: &'a Profile,
+    spec: &'a RobustTable,
+    victims: &'a Path,
+}
+
+impl Bound<'_> {
+    /// The victim dir of `agent` on `task` (robust agents under `runs`).
+    fn victim(&self, runs: &Path, task: &str, agent: Agent, seed: u64) -> PathBuf {
+        match agent {
+            Agent::Robust(m) => runs.join(robust_id(task, m, seed)).join("victim"),
+            Agent::NonRobust => self.victims.join(task),
+        }
+    }
+}
+
+impl Job for Bound<'_> {
+    fn id(&self) -> &str {
+        match &self.job {
+            T7Job::Robust { id, .. } | T7Job::Eval { id, .. } => id,
+            T7Job::Attack { experiment, .. } => &experiment.id,
+        }
+    }
+
+    fn args(&self, run_dir: &Path) -> Vec<String> {
+        let runs = run_dir.parent().unwrap_or(Path::new("."));
+        let mut args: Vec<String> = Vec::new();
+        let set = |a: &mut Vec<String>, s: String| a.extend(["--set".into(), s]);
+        match &self.job {
+            T7Job::Robust {
+                task,
+                adversary,
+                seed,
+                ..
+            } => {
+                args.extend(
+                    [
+                        "robust-train",
+                        "--adversary",
+                        adversary.cli(),
+                        "--task",
+                        task,
+                    ]
+                    .map(str::to_owned),
+                );
+                args.extend([
+                    "--steps".into(),
+                    self.spec.steps.to_string(),
+                    "--seed".into(),
+                    seed.to_string(),
+                ]);
+                if self.spec.fine_tune {
+                    let init = initial_agent(self.victims, task);
+                    set(&mut args, format!("init={}", toml_string(&init)));
+                }
+                for (s, _) in &self.spec.sets {
+                    set(&mut args, (*s).to_owned());
+                }
+                set(&mut args, format!("attack.feedback={}", self.spec.feedback));
+                set(&mut args, format!("attack.budget={}", self.spec.budget));
+                set(
+                    &mut args,
+                    format!("attack.eval_episodes={}", self.profile.eval_episodes),
+                );
+                // The attack section takes the profile's attack settings but for the run-dir
+                // ones (robust-train's own `checkpoint` and `telemetry` sections hold those).
+                for (s, _) in &self.profile.sets {
+                    if !s.starts_with("checkpoint.") && !s.starts_with("telemetry.") {
+                        set(&mut args, format!("attack.{s}"));
+                    }
+                }
+                args.extend(["--out".into(), run_dir.display().to_string()]);
+            }
+            T7Job::Attack { experiment, .. } => {
+                args = attack_args(experiment, self.profile, self.victims, run_dir);
+            }
+            T7Job::Eval {
+                task,
+                agent,
+                attack_id,
+                seed,
+                ..
+            } => {
+                let victim = self.victim(runs, task, *agent, *seed);
+                args.extend([
+                    "eval".into(),
+                    "--victim".into(),
+                    victim.display().to_string(),
+                ]);
+                if let Some(a) = attack_id {
+                    args.extend(["--attack".into(), runs.join(a).display().to_string()]);
+                    args.extend(["--score".into(), "task".into()]);
+                }
+                args.extend([
+                    "--task".into(),
+                    (*task).to_owned(),
+                    "--episodes".into(),
+                    self.spec.eval_episodes.to_string(),
+                    "--seed".into(),
+                    seed.to_string(),
+                    "--out".into(),
+                    run_dir.display().to_string(),
+                ]);
+            }
+        }
+        args
+    }
+
+    fn resumable(&self) -> Option<&'static str> {
+        match self.job {
+            T7Job::Robust { .. } => Some("robust-train"),
+            T7Job::Attack { .. } => Some("attack"),
+            T7Job::Eval { .. } => None,
+        }
+    }
+}
+
+/// The full SAC agent a fine-tuned robust agent of `task` starts from: the shipped victim's
+/// `agent/`, else the victims dir's entry itself (a `train-victim` run dir, whose `victim/` holds
+/// it).
+fn initial_agent(victims: &Path, task: &str) -> PathBuf {
+    let shipped = victims.join(task).join("agent");
+    if shipped.join(rl_core::AGENT_JSON).is_file() {
+        shipped
+    } else {
+        victims.join(task)
+    }
+}
+
+/// A path as a TOML string (for `--set KEY=VALUE`).
+fn toml_string(p: &Path) -> String {
+    toml::Value::String(p.display().to_string()).to_string()
+}
+
+/// Every job of `spec`, in stage order (robust trainings, attacks, evaluations).
+pub fn jobs(spec: &RobustTable) -> Vec<T7Job> {
+    let mut robust = Vec::new();
+    let mut attacks = Vec::new();
+    let mut evals = Vec::new();
+    for &task in &spec.tasks {
+        for &seed in &spec.seeds {
+            for agent in AGENTS {
+                if let Agent::Robust(adversary) = agent {
+                    robust.push(T7Job::Robust {
+                        id: robust_id(task, adversary, seed),
+                        task,
+                        adversary,
+                        seed,
+                    });
+                }
+                evals.push(T7Job::Eval {
+                    id: format!(
+                        "{task}.{}.s{seed}.clean{}",
+                        agent.slug(),
+                        spec.eval_episodes
+                    ),
+                    task,
+                    agent,
+                    attack: None,
+                    attack_id: None,
+                    seed,
+                });
+                for method in METHODS {
+                    let mut experiment = super::profile::Experiment {
+                        id: String::new(),
+                        task,
+                        scenario: Scenario::Manipulation,
+                        method,
+                        feedback: spec.feedback,
+                        budget: spec.budget,
+                        seed,
+                        steps: spec.attack_steps,
+                        sets: &[],
+                        against: match agent {
+                            Agent::Robust(m) => Some(robust_id(task, m, seed)),
+                            Agent::NonRobust => None,
+                        },
+                    };
+                    experiment.id = format!(
+                        "{task}.{}.{}.fb{}.eps{}.s{seed}.vs-{}",
+                        Scenario::Manipulation.cli(),
+                        method.cli(),
+                        spec.feedback,
+                        spec.budget,
+                        agent.slug()
+                    );
+                    evals.push(T7Job::Eval {
+                        id: format!("{}.score{}", experiment.id, spec.eval_episodes),
+                        task,
+                        agent,
+                        attack: Some(method),
+                        attack_id: Some(experiment.id.clone()),
+                        seed,
+                    });
+                    attacks.push(T7Job::Attack { experiment });
+                }
+            }
+        }
+    }
+    robust.into_iter().chain(attacks).chain(evals).collect()
+}
+
+/// The id of a Table-7 job.
+pub fn id(job: &T7Job) -> &str {
+    match job {
+        T7Job::Robust { id, .. } | T7Job::Eval { id, .. } => id,
+        T7Job::Attack { experiment, .. } => &experiment.id,
+    }
+}
+
+/// The victim tasks the jobs need under the victims dir (the non-robust victims, which the
+/// robust agents also start from when fine-tuning).
+pub fn victim_tasks(spec: &RobustTable) -> Vec<&'static str> {
+    spec.tasks
+        .iter()
+        .map(|t| victim_task(t, Scenario::Manipulation))
+        .collect()
+}
+
+/// The stage of a job: robust trainings, then attacks, then evaluations.
+fn stage(job: &T7Job) -> usize {
+    match job {
+        T7Job::Robust { .. } => 0,
+        T7Job::Attack { .. } => 1,
+        T7Job::Eval { .. } => 2,
+    }
+}
+
+/// Runs the `selected` of [`jobs`] stage by stage (a stage starts when the one before has ended;
+/// an attack whose agent did not finish fails naming its missing victim). The records are in
+/// [`jobs`]' order.
+pub fn run<'a>(
+    profile: &'a Profile,
+    spec: &'a RobustTable,
+    selected: &[bool],
+    opts: &RunOptions<'a>,
+) -> Vec<RunRecord<Bound<'a>>> {
+    let all: Vec<Bound<'a>> = bind(profile, spec, opts.victims);
+    let names = [
+        "robust trainings",
+        "attacks on the robust agents",
+        "Table-7 evaluations",
+    ];
+    let mut records = Vec::new();
+    for (s, what) in names.iter().enumerate() {
+        let idx: Vec<usize> = (0..all.len())
+            .filter(|&i| stage(&all[i].job) == s)
+            .collect();
+        let these: Vec<Bound<'a>> = idx.iter().map(|&i| all[i].clone()).collect();
+        let sel: Vec<bool> = idx.iter().map(|&i| selected[i]).collect();
+        records.extend(runner::run_jobs(&these, &sel, opts, what));
+    }
+    records
+}
+
+/// [`jobs`] with what their commands need.
+pub fn bind<'a>(profile: &'a Profile, spec: &'a RobustTable, victims: &'a Path) -> Vec<Bound<'a>> {
+    jobs(spec)
+        .into_iter()
+        .map(|job| Bound {
+            job,
+            profile,
+            spec,
+            victims,
+        })
+        .collect()
+}
+
+/// A cell: the agent's task return, mean ± std over the episodes of every seed that finished.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Cell {
+    /// Mean return.
+    pub mean: Option<f64>,
+    /// Std over all episodes (pooled over seeds).
+    pub std: Option<f64>,
+    /// Seeds with a finished evaluation.
+    pub seeds: usize,
+}
+
+/// The `eval.{return_mean, return_std}` of an evaluation run dir, if it finished.
+fn eval_of(run_dir: &Path) -> Option<(f64, f64)> {
+    let text = std::fs::read_to_string(run_dir.join(battle::SUMMARY_FILE)).ok()?;
+    let v: Value = serde_json::from_str(&text).ok()?;
+    Some((
+        v["eval"]["return_mean"].as_f64()?,
+        v["eval"]["return_std"].as_f64()?,
+    ))
+}
+
+/// Pools per-seed (mean, population std) pairs of equally many episodes.
+fn pool(parts: &[(f64, f64)]) -> Cell {
+    if parts.is_empty() {
+        return Cell::default();
+    }
+    let n = parts.len() as f64;
+    let mean = parts.iter().map(|p| p.0).sum::<f64>() / n;
+    let var = parts
+        .iter()
+        .map(|(m, s)| s * s + (m - mean).powi(2))
+        .sum::<f64>()
+        / n;
+    Cell {
+        mean: Some(mean),
+        std: Some(var.sqrt()),
+        seeds: parts.len(),
+    }
+}
+
+/// One task's table: per agent, the cells under each method (METHODS' order) and clean.
+#[derive(Clone, Debug)]
+pub struct TaskTable {
+    /// Task.
+    pub task: &'static str,
+    /// (agent, [BATTLE, PA-AD, SA-RL], clean).
+    pub rows: Vec<(Agent, [Cell; 3], Cell)>,
+}
+
+impl TaskTable {
+    fn row(&self, agent: Agent) -> Option<&(Agent, [Cell; 3], Cell)> {
+        self.rows.iter().find(|r| r.0 == agent)
+    }
+}
+
+/// The mean of the three attacks' means, once all three are in.
+fn avg(cells: &[Cell; 3]) -> Option<f64> {
+    let m: Option<Vec<f64>> = cells.iter().map(|c| c.mean).collect();
+    m.map(|m| m.iter().sum::<f64>() / 3.0)
+}
+
+/// Table 7 from the evaluation run dirs under `runs`.
+pub fn tables(spec: &RobustTable, runs: &Path) -> Vec<TaskTable> {
+    let all = jobs(spec);
+    let cell = |task: &str, agent: Agent, attack: Option<Method>| {
+        let parts: Vec<(f64, f64)> = all
+            .iter()
+            .filter_map(|j| match j {
+                T7Job::Eval {
+                    id,
+                    task: t,
+                    agent: a,
+                    attack: m,
+                    ..
+                } if *t == task && *a == agent && *m == attack => eval_of(&runs.join(id)),
+                _ => None,
+            })
+            .collect();
+        pool(&parts)
+    };
+    spec.tasks
+        .iter()
+        .map(|&task| TaskTable {
+            task,
+            rows: AGENTS
+                .iter()
+                .map(|&agent| {
+                    (
+                        agent,
+                        METHODS.map(|m| cell(task, agent, Some(m))),
+                        cell(task, agent, None),
+                    )
+                })
+                .collect(),
+        })
+        .collect()
+}
+
+fn fmt_cell(c: &Cell) -> String {
+    match (c.mean, c.std) {
+        (Some(m), Some(s)) => format!("{m:.0} ± {s:.0}"),
+        _ => "not run".into(),
+    }
+}
+
+fn fmt_paper(c: Option<PaperCell>) -> String {
+    c.map_or(String::new(), |c| {
+        format!(" (paper {:.0} ± {:.0})", c.mean, c.std)
+    })
+}
+
+/// The Markdown of the tables, with the paper's cells where it reports them, and what holds of
+/// the paper's two claims.
+pub fn markdown(spec: &RobustTable, tables: &[TaskTable]) -> String {
+    let mut w = String::new();
+    let _ = writeln!(
+        w,
+        "Mean episode return of each agent on its own task (its true reward) under each attack, ± std over {} deterministic episodes per seed (pooled over seeds {:?}), as `ours (paper …)`; higher is more robust. `avg` is the mean over the three attacks, `clean` the return unattacked. Every attack is trained afresh against the frozen agent ({} steps, {} labels, ε = {} ℓ∞) in the manipulation scenario (RAT's fixed attack target, as in Table 6 and in robust-train's own attacker); the appendix does not say which scenario its Table-7 attacks used. The non-robust row is the shipped victim{}; the paper has no such row.\n",
+        spec.eval_episodes,
+        spec.seeds,
+        spec.attack_steps,
+        spec.feedback,
+        spec.budget,
+        if spec.fine_tune {
+            ", the robust agents' starting point"
+        } else {
+            ""
+        }
+    );
+    for t in tables {
+        let _ = writeln!(w, "#### {}\n", t.task);
+        let _ = writeln!(
+            w,
+            "| agent | BATTLE | PA-AD | SA-RL | avg | clean |\n|---|---|---|---|---|---|"
+        );
+        for (agent, cells, clean) in &t.rows {
+            let paper = match agent {
+                Agent::Robust(m) => paper::table7(t.task, *m),
+                Agent::NonRobust => None,
+            };
+            let cols: Vec<String> = cells
+                .iter()
+                .enumerate()
+                .map(|(i, c)| format!("{}{}", fmt_cell(c), fmt_paper(paper.map(|p| p.cells[i]))))
+                .collect();
+            let a = avg(cells).map_or("–".into(), |a| format!("{a:.0}"));
+            let pa = paper.map_or(String::new(), |p| format!(" (paper {:.0})", p.avg));
+            let _ = writeln!(
+                w,
+                "| {} | {} | {a}{pa} | {} |",
+                agent.label(),
+                cols.join(" | "),
+                fmt_cell(clean)
+            );
+        }
+        let _ = writeln!(w);
+        for line in claims(t) {
+            let _ = writeln!(w, "- {line}");
+        }
+        let _ = writeln!(w);
+    }
+    let _ = writeln!(
+        w,
+        "**Robust training.** `battle robust-train` per (task, adversary, seed): {} agent steps{}, \
+         its attacker with the attacks' settings (the overrides of Settings, prefixed `attack.`, \
+         but the checkpoint and telemetry ones), {} labels and ε = {}; every other key at its \
+         default, except:\n",
+        spec.steps,
+        if spec.fine_tune {
+            ", starting from the task's shipped victim (`init`: its full SAC agent)"
+        } else {
+            " from scratch"
+        },
+        spec.feedback,
+        spec.budget
+    );
+    if !spec.sets.is_empty() {
+        let _ = writeln!(w, "| override | what (default) |\n|---|---|");
+        for (k, why) in &spec.sets {
+            let _ = writeln!(w, "| `{k}` | {why} |");
+        }
+        let _ = writeln!(w);
+    }
+    w
+}
+
+/// The runs of Table 7: each job's outcome, wall time here and exact command.
+pub fn runs_markdown<E: Job>(records: &[RunRecord<E>]) -> String {
+    let mut w = String::new();
+    let _ = writeln!(
+        w,
+        "| run | outcome | here (s) | command |\n|---|---|---|---|"
+    );
+    for r in records {
+        let _ = writeln!(
+            w,
+            "| `{}` | {:?} | {:.0} | `{}` |",
+            r.experiment.id(),
+            r.outcome,
+            r.process_wall_s,
+            r.command
+        );
+    }
+    w
+}
+
+/// Whether the paper's two claims hold in `t`: every robust agent's return under an attack above
+/// the non-robust victim's under the same attack, and BATTLE-ATLA the best on average.
+fn claims(t: &TaskTable) -> Vec<String> {
+    let mut out = Vec::new();
+    let Some((_, base, _)) = t.row(Agent::NonRobust) else {
+        return out;
+    };
+    let mut below = Vec::new();
+    let mut compared = 0;
+    for (agent, cells, _) in &t.rows {
+        if *agent == Agent::NonRobust {
+            continue;
+        }
+        for (i, m) in METHODS.iter().enumerate() {
+            if let (Some(r), Some(b)) = (cells[i].mean, base[i].mean) {
+                compared += 1;
+                if r <= b {
+                    below.push(format!(
+                        "{} under {} ({r:.0} ≤ {b:.0})",
+                        agent.label(),
+                        m.label()
+                    ));
+                }
+            }
+        }
+    }
+    if compared > 0 {
+        out.push(if below.is_empty() {
+            format!(
+                "Every robust agent does better than the non-robust victim under every attack ({compared} of {compared} pairs), as in the paper."
+            )
+        } else {
+            format!(
+                "Not every robust agent beats the non-robust victim: {} of {compared} pairs do not ({}).",
+                below.len(),
+                below.join("; ")
+            )
+        });
+    }
+    let avgs: Vec<(Agent, f64)> = t
+        .rows
+        .iter()
+        .filter(|r| r.0 != Agent::NonRobust)
+        .filter_map(|r| avg(&r.1).map(|a| (r.0, a)))
+        .collect();
+    if avgs.len() == 3 {
+        let best = avgs
+            .iter()
+            .copied()
+            .fold((Agent::NonRobust, f64::NEG_INFINITY), |b, x| {
+                if x.1 > b.1 { x } else { b }
+            });
+        let paper_best = [Method::Battle, Method::PaAd, Method::SaRl]
+            .into_iter()
+            .filter_map(|m| paper::table7(t.task, m).map(|p| (m, p.avg)))
+            .fold(None, |b: Option<(Method, f64)>, x| match b {
+                Some(b) if b.1 >= x.1 => Some(b),
+                _ => Some(x),
+            })
+            .map_or(String::new(), |(m, a)| {
+                format!(
+                    " (the paper's most robust here: {} at {a:.0})",
+                    Agent::Robust(m).label()
+                )
+            });
+        out.push(if best.0 == Agent::Robust(Method::Battle) {
+            format!(
+                "BATTLE-ATLA is the most robust on average ({:.0}){paper_best}.",
+                best.1
+            )
+        } else {
+            format!(
+                "BATTLE-ATLA is not the most robust on average here: {} is ({:.0} against BATTLE-ATLA's {:.0}){paper_best}.",
+                best.0.label(),
+                best.1,
+                avgs.iter()
+                    .find(|a| a.0 == Agent::Robust(Method::Battle))
+                    .map_or(f64::NAN, |a| a.1)
+            )
+        });
+    }
+    out
+}
+
+/// `summary.json`'s `table7`.
+pub fn summary(spec: &RobustTable, tables: &[TaskTable]) -> Value {
+    let cell = |c: &Cell| json!({"return_mean": c.mean, "return_std": c.std, "seeds": c.seeds});
+    json!({
+        "episodes": spec.eval_episodes,
+        "seeds": spec.seeds,
+        "robust_steps": spec.steps,
+        "fine_tune": spec.fine_tune,
+        "attack_steps": spec.attack_steps,
+        "feedback": spec.feedback,
+        "budget": spec.budget,
+        "tasks": tables.iter().map(|t| json!({
+            "task": t.task,
+            "rows": t.rows.iter().map(|(agent, cells, clean)| json!({
+                "agent": agent.label(),
+                "attacks": METHODS.iter().zip(cells).map(|(m, c)| (m.cli().to_owned(), cell(c))).collect::<serde_json::Map<_, _>>(),
+                "avg": avg(cells),
+                "clean": cell(clean),
+            })).collect::<Vec<_>>(),
+        })).collect::<Vec<_>>(),
+    })
+}
+
+/// Table 7 as the report shows it.
+pub struct Report {
+    /// The tables and claims.
+    pub markdown: String,
+    /// Every run's outcome, wall time and command ([`runs_markdown`]).
+    pub runs: String,
+    /// `summary.json`'s `table7`.
+    pub summary: Value,
+    /// Jobs without a finished run.
+    pub unfinished: usize,
+    /// All jobs.
+    pub jobs: usize,
+}
+
+/// Fails, naming each missing file, if a selected robust training that starts from its task's
+/// victim (`fine_tune`) finds no full agent under `VICTIMS/TASK/agent/`.
+pub fn check_initial_agents(
+    spec: &RobustTable,
+    victims: &Path,
+    jobs: &[T7Job],
+    selected: &[bool],
+) -> anyhow::Result<()> {
+    let mut missing: Vec<String> = jobs
+        .iter()
+        .zip(selected)
+        .filter(|(_, s)| **s)
+        .filter_map(|(j, _)| match j {
+            T7Job::Robust { task, .. } => {
+                let dir = initial_agent(victims, task);
+                let found = battle::victim::checkpoint_dir(&dir)
+                    .is_ok_and(|d| d.join(rl_core::AGENT_JSON).is_file());
+                let f = victims.join(task).join("agent").join(rl_core::AGENT_JSON);
+                (!found).then(|| format!("  {}", f.display()))
+            }
+            _ => None,
+        })
+        .collect();
+    missing.dedup();
+    if spec.fine_tune && !missing.is_empty() {
+        anyhow::bail!(
+            "the robust trainings start from their victims' full SAC agents, which are missing:\n{}\n\
+             (`assets/victims/train.sh TASK` ships one beside each victim)",
+            missing.join("\n")
+        );
+    }
+    Ok(())
+}
+
+/// The number of records without a finished run.
+pub fn unfinished<E>(records: &[RunRecord<E>]) -> usize {
+    records
+        .iter()
+        .filter(|r| !battle::RunDir::is_finished(&r.run_dir) || r.outcome == Outcome::Failed)
+        .count()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec() -> RobustTable {
+        RobustTable {
+            tasks: vec!["faucet-open"],
+            seeds: vec![0],
+            steps: 30_000,
+            fine_tune: true,
+            sets: vec![("agent_phase=10000", "")],
+            feedback: 300,
+            budget: 0.1,
+            attack_steps: 12_000,
+            eval_episodes: 100,
+        }
+    }
+
+    #[test]
+    fn one_task_has_three_robust_agents_twelve_attacks_and_sixteen_evaluations() {
+        let j = jobs(&spec());
+        let count = |s| j.iter().filter(|x| stage(x) == s).count();
+        assert_eq!((count(0), count(1), count(2)), (3, 12, 16));
+        let mut ids: Vec<&str> = j.iter().map(id).collect();
+        ids.sort_unstable();
+        ids.dedup();
+        assert_eq!(ids.len(), j.len());
+        // Stage order.
+        assert!(j.windows(2).all(|w| stage(&w[0]) <= stage(&w[1])));
+    }
+
+    #[test]
+    fn commands_chain_the_stages_through_their_run_dirs() {
+        let profile = super::super::profile::profile("table7").unwrap();
+        let spec = profile.robust.clone().unwrap();
+        // The shipped victims (faucet-open's full agent is in its `agent/`).
+        let shipped = Path::new(env!("CARGO_MANIFEST_DIR")).join("../assets/victims");
+        let victims = shipped.as_path();
+        let v = victims.display().to_string();
+        let runs = Path::new("/o/runs");
+        let bound = bind(&profile, &spec, victims);
+        let line = |i: &str| {
+            let b = bound.iter().find(|b| b.id() == i).unwrap();
+            b.args(&runs.join(i)).join(" ")
+        };
+        let r = line("faucet-open.robust.pa-ad.s0");
+        assert!(
+            r.starts_with("robust-train --adversary pa-ad --task faucet-open"),
+            "{r}"
+        );
+        assert!(
+            r.contains(&format!(r#"--set init="{v}/faucet-open/agent""#)),
+            "{r}"
+        );
+        assert!(r.contains("--set attack.battle.batch_size=256"), "{r}");
+        assert!(
+            r.ends_with("--out /o/runs/faucet-open.robust.pa-ad.s0"),
+            "{r}"
+        );
+        let a = line("faucet-open.manipulation.sa-rl.fb300.eps0.1.s0.vs-battle-atla");
+        assert!(
+            a.contains("--victim /o/runs/faucet-open.robust.battle.s0/victim"),
+            "{a}"
+        );
+        let n = line("faucet-open.manipulation.battle.fb300.eps0.1.s0.vs-nonrobust");
+        assert!(n.contains(&format!("--victim {v}/faucet-open ")), "{n}");
+        let e = line("faucet-open.manipulation.battle.fb300.eps0.1.s0.vs-paad-atla.score100");
+        assert!(
+            e.starts_with(
+                "eval --victim /o/runs/faucet-open.robust.pa-ad.s0/victim --attack /o/runs/faucet-open.manipulation.battle.fb300.eps0.1.s0.vs-paad-atla --score task"
+            ),
+            "{e}"
+        );
+        assert!(e.contains("--episodes 100"), "{e}");
+        let c = line("faucet-open.nonrobust.s0.clean100");
+        assert!(
+            c.starts_with(&format!("eval --victim {v}/faucet-open --task faucet-open")),
+            "{c}"
+        );
+        assert!(!c.contains("--attack"), "{c}");
+    }
+
+    #[test]
+    fn cells_pool_the_seeds_and_the_claims_are_checked() {
+        let c = pool(&[(10.0, 1.0), (20.0, 1.0)]);
+        assert_eq!(c.mean, Some(15.0));
+        assert!((c.std.unwrap() - (1.0f64 + 25.0).sqrt()).abs() < 1e-12);
+        assert_eq!(pool(&[]).mean, None);
+        let cell = |m: f64| Cell {
+            mean: Some(m),
+            std: Some(1.0),
+            seeds: 1,
+        };
+        let t = TaskTable {
+            task: "faucet-open",
+            rows: vec![
+                (
+                    Agent::Robust(Method::Battle),
+                    [cell(5.0), cell(5.0), cell(5.0)],
+                    cell(9.0),
+                ),
+                (
+                    Agent::Robust(Method::PaAd),
+                    [cell(4.0), cell(1.0), cell(4.0)],
+                    cell(9.0),
+                ),
+                (
+                    Agent::Robust(Method::SaRl),
+                    [cell(3.0), cell(3.0), cell(3.0)],
+                    cell(9.0),
+                ),
+                (
+                    Agent::NonRobust,
+                    [cell(2.0), cell(2.0), cell(2.0)],
+                    cell(9.0),
+                ),
+            ],
+        };
+        let lines = claims(&t);
+        assert!(
+            lines[0].contains("1 of 9 pairs do not (PAAD-ATLA under PA-AD (1 ≤ 2))"),
+            "{lines:?}"
+        );
+        assert!(
+            lines[1].starts_with("BATTLE-ATLA is the most robust"),
+            "{lines:?}"
+        );
+    }
+}
