@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::{battle_bin, read_json, xtask, xtask_ok};
+use common::{battle_bin, read_json, xtask_ok};
 use serde_json::Value;
 use std::path::Path;
 
@@ -55,15 +55,6 @@ fn table7_smoke_reports_every_cell_from_its_chain_of_real_runs() {
     list.push("--list");
     let ids = String::from_utf8_lossy(&xtask_ok(&list).stdout).into_owned();
     assert_eq!(ids.lines().count(), 3 + 12 + 16, "{ids}");
-    // Table 7's stages are not submitted to Slurm (yet): refused before anything is written.
-    let mut slurm = common.to_vec();
-    slurm.push("--slurm");
-    let o = xtask(&slurm);
-    assert!(!o.status.success());
-    let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("does not submit Table 7"), "{err}");
-    assert!(!out.exists());
-
     let mut args = common.to_vec();
     args.extend(["--train-missing-victims", "600"]);
     xtask_ok(&args);
@@ -163,4 +154,22 @@ fn table7_smoke_reports_every_cell_from_its_chain_of_real_runs() {
     }
     let again: Value = read_json(&out.join("summary.json"));
     assert_eq!(again["table7"], summary["table7"]);
+
+    // As Slurm would get them (a dry run: the manifest only): the stages in order, each line
+    // with the subcommand that resumes it (`-`: an evaluation starts over).
+    let mut dry = common.to_vec();
+    dry.extend(["--slurm", "--dry-run"]);
+    let o = xtask_ok(&dry);
+    assert!(String::from_utf8_lossy(&o.stderr).contains("nothing to submit"));
+    let manifest = std::fs::read_to_string(out.join("slurm/manifest.tsv")).unwrap();
+    let resumes: Vec<&str> = manifest
+        .lines()
+        .skip(1)
+        .map(|l| l.split('\t').nth(3).unwrap())
+        .collect();
+    let expected: Vec<&str> = std::iter::repeat_n("robust-train", 3)
+        .chain(std::iter::repeat_n("attack", 12))
+        .chain(std::iter::repeat_n("-", 16))
+        .collect();
+    assert_eq!(resumes, expected, "{manifest}");
 }

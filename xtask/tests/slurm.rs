@@ -281,6 +281,56 @@ fn the_smoke_profile_as_slurm_arrays_reports_the_numbers_of_a_local_run() {
     assert_same_numbers(Path::new(&local), Path::new(&slurm));
 }
 
+/// Table 7's three stages as staged arrays (the attacks' arrays wait for the robust trainings',
+/// the scores' for the attacks'): the same table as a local run, every cell from runs that found
+/// the runs they needed.
+#[test]
+fn table7_as_staged_slurm_arrays_reports_the_numbers_of_a_local_run() {
+    let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
+    if !slurm_available() {
+        return;
+    }
+    let d = Dirs::new();
+    let (local, slurm, victims) = (d.path("local"), d.path("slurm"), d.path("victims"));
+    let mut args = reproduce(&local, &victims, &d.battle);
+    args[2] = "table7-smoke";
+    args.extend(["--jobs", "2", "--train-missing-victims", "600"]);
+    xtask_ok(&args);
+
+    let mut args = reproduce(&slurm, &victims, &d.battle);
+    args[2] = "table7-smoke";
+    let mut report = args.clone();
+    args.extend(["--slurm", "--max-parallel", "2", "--time", "00:30:00"]);
+    xtask_ok(&args);
+    let arrays = job_ids(Path::new(&slurm));
+    // Manifest lines 0–2 (robust trainings), 3–14 (attacks), 15–30 (scores): each stage's own
+    // arrays, split where a task id would reach MaxArraySize (line i goes to the array of
+    // i / MaxArraySize).
+    let m = max_array_size();
+    let arrays_of = |lines: std::ops::Range<usize>| {
+        let mut blocks: Vec<usize> = lines.map(|i| i / m).collect();
+        blocks.dedup();
+        blocks.len()
+    };
+    assert_eq!(
+        arrays.len(),
+        arrays_of(0..3) + arrays_of(3..15) + arrays_of(15..31),
+        "one stage's arrays never hold another stage's tasks"
+    );
+    // The last array (a score stage's) waits for the ones before it.
+    let last = run(Command::new("scontrol").args(["show", "job", arrays.last().unwrap()]));
+    assert!(last.contains("Dependency=afterany:"), "{last}");
+    wait_for_arrays(Path::new(&slurm));
+    report.push("--report-only");
+    xtask_ok(&report);
+    let (a, b) = (
+        read_json(&Path::new(&local).join("summary.json")),
+        read_json(&Path::new(&slurm).join("summary.json")),
+    );
+    assert!(a["table7"]["tasks"][0]["rows"][0]["attacks"]["battle"]["return_mean"].is_f64());
+    assert_eq!(a["table7"], b["table7"], "the Table-7 cells differ\n{last}");
+}
+
 /// How a running task is interrupted after its first checkpoint.
 #[derive(Clone, Copy, Debug)]
 enum Interrupt {

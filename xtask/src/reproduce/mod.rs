@@ -172,10 +172,29 @@ fn battle_binary(args: &ReproduceArgs, root: &Path) -> Result<(PathBuf, f64)> {
 /// `--slurm`: the selected experiments submitted as a job array (no report: `--report-only`
 /// writes it when the tasks are done). Paths must be absolute: the tasks run elsewhere, and
 /// `--status`/`--report-only` must name the runs with the same arguments.
+/// The Slurm manifest of the chosen experiments and Table-7 jobs, in stage order.
+fn manifest_lines(
+    profile: &profile::Profile,
+    experiments: &[profile::Experiment],
+    t7: &[table7::T7Job],
+    out: &Path,
+    victims: &Path,
+) -> Vec<slurm::ManifestLine> {
+    let mut lines = slurm::manifest(&runner::attack_jobs(profile, experiments, victims), out);
+    if let Some(spec) = &profile.robust {
+        let bound: Vec<table7::Bound<'_>> = table7::bind(profile, spec, victims)
+            .into_iter()
+            .filter(|b| t7.iter().any(|j| table7::id(j) == runner::Job::id(b)))
+            .collect();
+        lines.extend(slurm::manifest(&bound, out));
+    }
+    slurm::join_manifests(lines)
+}
+
 fn submit_to_slurm(
     args: &ReproduceArgs,
     profile: &profile::Profile,
-    experiments: Vec<profile::Experiment>,
+    (experiments, t7): (Vec<profile::Experiment>, Vec<table7::T7Job>),
     (out, victims_dir, root): (&Path, &Path, &Path),
 ) -> Result<()> {
     for (flag, path) in [("--out", out), ("--victims", victims_dir)] {
@@ -197,13 +216,20 @@ fn submit_to_slurm(
             battle.display()
         );
     }
+    let t7_tasks = match &profile.robust {
+        Some(spec) if !t7.is_empty() => table7::victim_tasks(spec),
+        _ => Vec::new(),
+    };
     runner::prepare_victims(
         &battle,
         victims_dir,
         &experiments,
-        &[],
+        &t7_tasks,
         args.train_missing_victims,
     )?;
+    if let Some(spec) = profile.robust.as_ref().filter(|s| s.fine_tune) {
+        table7::check_initial_agents(spec, victims_dir, &t7, &vec![true; t7.len()])?;
+    }
     let threads = args
         .threads
         .or(args.slurm.cpus_per_task)
@@ -211,7 +237,7 @@ fn submit_to_slurm(
         .max(1);
     let sub = slurm::Submission {
         profile,
-        experiments,
+        lines: manifest_lines(profile, &experiments, &t7, out, victims_dir),
         out: out.to_path_buf(),
         victims: victims_dir.to_path_buf(),
         battle,
@@ -261,18 +287,25 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         .victims
         .clone()
         .unwrap_or_else(|| root.join("assets").join("victims"));
+    let chosen_t7: Vec<table7::T7Job> = t7
+        .iter()
+        .zip(&t7_selected)
+        .filter(|(_, s)| **s)
+        .map(|(j, _)| j.clone())
+        .collect();
     if args.slurm.status {
-        return slurm::status(&profile, &chosen(&all, &selected), &out, &victims_dir);
-    }
-    if args.slurm.slurm && t7_selected.iter().any(|s| *s) {
-        bail!(
-            "--slurm does not submit Table 7's robust trainings and evaluations yet (their stages \
-             depend on each other): run them without --slurm, or leave them out with --only"
+        let lines = manifest_lines(
+            &profile,
+            &chosen(&all, &selected),
+            &chosen_t7,
+            &out,
+            &victims_dir,
         );
+        return slurm::status(&lines, &out);
     }
     if args.slurm.slurm {
         let dirs = (out.as_path(), victims_dir.as_path(), root.as_path());
-        return submit_to_slurm(args, &profile, chosen(&all, &selected), dirs);
+        return submit_to_slurm(args, &profile, (chosen(&all, &selected), chosen_t7), dirs);
     }
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let jobs = args.jobs.unwrap_or(cores).max(1);

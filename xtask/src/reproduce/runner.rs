@@ -346,6 +346,14 @@ pub trait Job: Clone + Send + Sync {
     fn args(&self, run_dir: &Path) -> Vec<String>;
     /// The subcommand that continues an interrupted run with `--resume RUN_DIR`, if it has one.
     fn resumable(&self) -> Option<&'static str>;
+    /// Its stage: a job may start once every job of the stages before has ended.
+    fn stage(&self) -> usize {
+        0
+    }
+    /// Its length in steps, where known (for progress).
+    fn steps(&self) -> Option<u64> {
+        None
+    }
 }
 
 /// A job's record in this invocation.
@@ -392,10 +400,27 @@ pub struct RunOptions<'a> {
 
 /// An attack experiment with the profile and victims its command needs.
 #[derive(Clone)]
-struct AttackJob<'a> {
-    experiment: Experiment,
+pub struct AttackJob<'a> {
+    /// The experiment.
+    pub experiment: Experiment,
     profile: &'a Profile,
     victims: &'a Path,
+}
+
+/// `experiments` of `profile` as jobs, their victims under `victims`.
+pub fn attack_jobs<'a>(
+    profile: &'a Profile,
+    experiments: &[Experiment],
+    victims: &'a Path,
+) -> Vec<AttackJob<'a>> {
+    experiments
+        .iter()
+        .map(|e| AttackJob {
+            experiment: e.clone(),
+            profile,
+            victims,
+        })
+        .collect()
 }
 
 impl Job for AttackJob<'_> {
@@ -410,6 +435,10 @@ impl Job for AttackJob<'_> {
     fn resumable(&self) -> Option<&'static str> {
         Some("attack")
     }
+
+    fn steps(&self) -> Option<u64> {
+        Some(self.experiment.steps)
+    }
 }
 
 /// Runs `selected` experiments of `profile` (the others only reported, if finished before).
@@ -419,14 +448,7 @@ pub fn run_all(
     selected: &[bool],
     opts: &RunOptions<'_>,
 ) -> Vec<RunRecord> {
-    let jobs: Vec<AttackJob<'_>> = all
-        .iter()
-        .map(|e| AttackJob {
-            experiment: e.clone(),
-            profile,
-            victims: opts.victims,
-        })
-        .collect();
+    let jobs = attack_jobs(profile, all, opts.victims);
     run_jobs(&jobs, selected, opts, "experiments")
         .into_iter()
         .map(|r| RunRecord {

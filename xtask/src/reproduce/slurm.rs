@@ -5,16 +5,20 @@
 //! that are not finished, throttled to `--max-parallel` tasks at a time; then submits it with
 //! `sbatch` (or, with `--dry-run`, only prints it) and appends the job id to
 //! `OUT/slurm/jobs.jsonl`. Each task runs its line into its run dir, or `battle attack --resume`
+//! (`robust-train --resume` for a robust training)
 //! where the run dir already holds a started run, so a requeued or preempted task continues from
 //! its checkpoint. Before the time limit Slurm sends the batch shell SIGUSR1 (`--signal-lead`
 //! seconds early); the shell passes it on, `battle` writes a checkpoint and exits with status
 //! 75, and the task requeues itself. A SIGTERM (preemption, `scancel`, `scontrol requeue`)
 //! reaches `battle` directly, with the same effect. Arrays whose indices reach the cluster's
 //! `MaxArraySize` are split into several (`array.1.sbatch`, …), each starting after the one
-//! before it. `--status` summarises the runs and the jobs; `--report-only` writes the report.
+//! before it. Jobs that need others' results (Table 7: attacks on the robust agents, then their
+//! scores) go in later stages: a stage's arrays start after every array of the stage before has
+//! ended (`--dependency=afterany`). `--status` summarises the runs and the jobs; `--report-only`
+//! writes the report.
 
-use super::profile::{Experiment, Profile};
-use super::runner::{self, attack_args, shell_line};
+use super::profile::Profile;
+use super::runner::{self, Job, shell_line};
 use anyhow::{Context, Result, bail};
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -93,8 +97,8 @@ pub fn slurm_dir(out: &Path) -> PathBuf {
 pub struct Submission<'a> {
     /// The profile.
     pub profile: &'a Profile,
-    /// The selected experiments, in profile order.
-    pub experiments: Vec<Experiment>,
+    /// The manifest: the selected jobs, in stage order ([`manifest`]).
+    pub lines: Vec<ManifestLine>,
     /// The output dir (absolute).
     pub out: PathBuf,
     /// The victims dir (absolute).
@@ -114,12 +118,50 @@ pub struct Submission<'a> {
 pub struct ManifestLine {
     /// The line's index (the array task id, plus the array's offset).
     pub index: usize,
-    /// The experiment id.
+    /// The job's id.
     pub id: String,
     /// Its run dir.
     pub run_dir: PathBuf,
-    /// The exact `battle attack` arguments (after the binary).
+    /// The exact `battle` arguments (after the binary).
     pub args: Vec<String>,
+    /// The subcommand that resumes a started run dir (`attack`, `robust-train`), if any.
+    pub resume: Option<&'static str>,
+    /// Its stage: it starts after every job of the stages before.
+    pub stage: usize,
+    /// Its length in steps, for `--status`, where known.
+    pub steps: Option<u64>,
+}
+
+/// The manifest of `jobs` (each with its stage) under `out`: all of them, finished or not,
+/// ordered by stage (stably).
+pub fn manifest<E: Job>(jobs: &[E], out: &Path) -> Vec<ManifestLine> {
+    let mut order: Vec<&E> = jobs.iter().collect();
+    order.sort_by_key(|j| j.stage());
+    order
+        .into_iter()
+        .enumerate()
+        .map(|(index, j)| {
+            let run_dir = out.join("runs").join(j.id());
+            ManifestLine {
+                index,
+                id: j.id().to_owned(),
+                args: j.args(&run_dir),
+                run_dir,
+                resume: j.resumable(),
+                stage: j.stage(),
+                steps: j.steps(),
+            }
+        })
+        .collect()
+}
+
+/// Renumbers `lines` (several manifests put together) in stage order.
+pub fn join_manifests(mut lines: Vec<ManifestLine>) -> Vec<ManifestLine> {
+    lines.sort_by_key(|l| l.stage);
+    for (i, l) in lines.iter_mut().enumerate() {
+        l.index = i;
+    }
+    lines
 }
 
 /// Where an experiment's run dir stands relative to the command it would run now.
@@ -148,34 +190,18 @@ pub fn run_state(run_dir: &Path, args: &[String]) -> RunState {
     }
 }
 
-/// The manifest of `sub`'s experiments (all selected ones, finished or not).
-pub fn manifest(sub: &Submission<'_>) -> Vec<ManifestLine> {
-    sub.experiments
-        .iter()
-        .enumerate()
-        .map(|(index, e)| {
-            let run_dir = sub.out.join("runs").join(&e.id);
-            let args = attack_args(e, sub.profile, &sub.victims, &run_dir);
-            ManifestLine {
-                index,
-                id: e.id.clone(),
-                run_dir,
-                args,
-            }
-        })
-        .collect()
-}
-
-/// `manifest.tsv`: a header, then `index, id, run_dir, command` per line (tab-separated; the
+/// `manifest.tsv`: a header, then `index, id, run_dir, resume, command` per line
+/// (tab-separated; `resume` the subcommand that continues a started run, `-` for none; the
 /// command shell-quoted).
 pub fn manifest_tsv(lines: &[ManifestLine], battle: &Path) -> String {
-    let mut s = String::from("index\tid\trun_dir\tcommand\n");
+    let mut s = String::from("index\tid\trun_dir\tresume\tcommand\n");
     for l in lines {
         s.push_str(&format!(
-            "{}\t{}\t{}\t{}\n",
+            "{}\t{}\t{}\t{}\t{}\n",
             l.index,
             l.id,
             l.run_dir.display(),
+            l.resume.unwrap_or("-"),
             shell_line(&battle.display().to_string(), &l.args)
         ));
     }
@@ -277,7 +303,7 @@ pub fn sbatch_script(sub: &Submission<'_>, args: &SlurmArgs, chunk: &ArrayChunk)
         "#!/bin/bash\n\
          # Written by `{}`.\n\
          # A job array over manifest.tsv's unfinished experiments: task T runs line {} + T, into its\n\
-         # run dir, or resumes it there (`battle attack --resume`) if it was started before.\n",
+         # run dir, or resumes it there (`battle attack|robust-train --resume`) if it was started before.\n",
         sub.command, chunk.offset
     );
     let mut opt = |o: String| s.push_str(&format!("#SBATCH {o}\n"));
@@ -306,7 +332,7 @@ manifest={manifest}
 battle={battle}
 logs={logs}
 index=$((SLURM_ARRAY_TASK_ID + {offset}))
-IFS=$'\t' read -r _ id run_dir command < <(awk -F '\t' -v i="$index" 'NR > 1 && $1 == i' "$manifest")
+IFS=$'\t' read -r _ id run_dir resume command < <(awk -F '\t' -v i="$index" 'NR > 1 && $1 == i' "$manifest")
 if [[ -z ${{id:-}} ]]; then
     echo "no line $index in $manifest" >&2
     exit 2
@@ -315,8 +341,8 @@ echo "task ${{SLURM_ARRAY_JOB_ID}}_${{SLURM_ARRAY_TASK_ID}} (restart ${{SLURM_RE
 if [[ -f $run_dir/summary.json ]]; then
     echo "$id: finished before"
     exit 0
-elif [[ -f $run_dir/config.toml ]]; then
-    set -- "$battle" attack --resume "$run_dir"
+elif [[ $resume != - && -f $run_dir/config.toml ]]; then
+    set -- "$battle" "$resume" --resume "$run_dir"
 else
     eval "set -- $command"
 fi
@@ -371,7 +397,7 @@ pub struct JobRecord {
 /// Writes the manifest and the scripts, prepares the run dirs and submits (see the module docs).
 pub fn submit(sub: &Submission<'_>, args: &SlurmArgs) -> Result<()> {
     let dir = slurm_dir(&sub.out);
-    let lines = manifest(sub);
+    let lines = &sub.lines;
     let states: Vec<RunState> = lines
         .iter()
         .map(|l| run_state(&l.run_dir, &l.args))
@@ -394,15 +420,26 @@ pub fn submit(sub: &Submission<'_>, args: &SlurmArgs) -> Result<()> {
     );
     runner::write_atomic(
         &dir.join("manifest.tsv"),
-        manifest_tsv(&lines, &sub.battle).as_bytes(),
+        manifest_tsv(lines, &sub.battle).as_bytes(),
     )?;
     if todo.is_empty() {
         eprintln!("reproduce: nothing to submit; `--report-only` writes the report");
         return Ok(());
     }
     let max = max_array_size().unwrap_or(DEFAULT_MAX_ARRAY_SIZE);
-    let indices: Vec<usize> = todo.iter().map(|l| l.index).collect();
-    let chunks = split_arrays(&indices, max);
+    // Each stage's unfinished lines as arrays; (stage, chunk) in submission order.
+    let mut staged: Vec<(usize, ArrayChunk)> = Vec::new();
+    let mut stages: Vec<usize> = todo.iter().map(|l| l.stage).collect();
+    stages.dedup();
+    for stage in stages {
+        let indices: Vec<usize> = todo
+            .iter()
+            .filter(|l| l.stage == stage)
+            .map(|l| l.index)
+            .collect();
+        staged.extend(split_arrays(&indices, max).into_iter().map(|c| (stage, c)));
+    }
+    let chunks: Vec<ArrayChunk> = staged.iter().map(|(_, c)| c.clone()).collect();
     let mut scripts = Vec::new();
     for (k, chunk) in chunks.iter().enumerate() {
         let path = dir.join(script_name(k));
@@ -428,12 +465,24 @@ pub fn submit(sub: &Submission<'_>, args: &SlurmArgs) -> Result<()> {
     }
     std::fs::create_dir_all(dir.join("logs"))
         .with_context(|| format!("creating `{}`", dir.join("logs").display()))?;
+    // Within a stage an array starts after the one before it; a stage's first array after
+    // every array of the stage before.
     let mut previous: Option<String> = None;
-    for (path, chunk) in scripts.iter().zip(&chunks) {
+    let mut stage_jobs: Vec<String> = Vec::new();
+    let mut before: Vec<String> = Vec::new();
+    let mut current_stage = staged.first().map_or(0, |(s, _)| *s);
+    for ((path, chunk), (stage, _)) in scripts.iter().zip(&chunks).zip(&staged) {
+        if *stage != current_stage {
+            before = std::mem::take(&mut stage_jobs);
+            previous = None;
+            current_stage = *stage;
+        }
+        let mut after: Vec<String> = before.clone();
+        after.extend(previous.iter().cloned());
         let mut cmd = Command::new("sbatch");
         cmd.arg("--parsable");
-        if let Some(p) = &previous {
-            cmd.arg(format!("--dependency=afterany:{p}"));
+        if !after.is_empty() {
+            cmd.arg(format!("--dependency=afterany:{}", after.join(":")));
         }
         let out = cmd
             .arg(path)
@@ -473,6 +522,7 @@ pub fn submit(sub: &Submission<'_>, args: &SlurmArgs) -> Result<()> {
             chunk.indices.len(),
             path.display()
         );
+        stage_jobs.push(job_id.clone());
         previous = Some(job_id);
     }
     println!(
@@ -628,36 +678,32 @@ fn slurm_states(jobs: &[JobRecord]) -> (Vec<(String, String)>, Option<String>) {
     (states, note)
 }
 
-/// `--status`: one line per selected experiment (its run dir's state and last step, and Slurm's
-/// state of its task where it was submitted), then the totals.
-pub fn status(
-    profile: &Profile,
-    experiments: &[Experiment],
-    out: &Path,
-    victims: &Path,
-) -> Result<()> {
+/// `--status`: one line per selected job of the manifest `lines` (its run dir's state and last
+/// step, and Slurm's state of its task where it was submitted), then the totals.
+pub fn status(lines: &[ManifestLine], out: &Path) -> Result<()> {
     let jobs = read_jobs(out)?;
     let (slurm, note) = if jobs.is_empty() {
         (Vec::new(), None)
     } else {
         slurm_states(&jobs)
     };
-    let width = experiments.iter().map(|e| e.id.len()).max().unwrap_or(2);
+    let width = lines.iter().map(|l| l.id.len()).max().unwrap_or(2);
     println!("{:width$}  {:<24}  slurm", "experiment", "run dir");
     let mut totals = [0usize; 4];
-    for e in experiments {
-        let run_dir = out.join("runs").join(&e.id);
-        let state = run_state(&run_dir, &attack_args(e, profile, victims, &run_dir));
-        let step = last_step(&run_dir);
+    for l in lines {
+        let state = run_state(&l.run_dir, &l.args);
+        let step = last_step(&l.run_dir);
         let shown = match state {
             RunState::Finished => "finished".to_owned(),
-            RunState::Interrupted => match step {
-                Some(s) => format!(
-                    "step {s}/{} ({:.0} %)",
-                    e.steps,
-                    100.0 * s as f64 / e.steps as f64
-                ),
-                None => "started".to_owned(),
+            RunState::Interrupted => match (step, l.steps) {
+                (Some(s), Some(total)) => {
+                    format!(
+                        "step {s}/{total} ({:.0} %)",
+                        100.0 * s as f64 / total as f64
+                    )
+                }
+                (Some(s), None) => format!("step {s}"),
+                _ => "started".to_owned(),
             },
             RunState::Fresh => "not started".to_owned(),
             RunState::Stale => "another command's run".to_owned(),
@@ -665,9 +711,9 @@ pub fn status(
         totals[state as usize] += 1;
         let task = slurm
             .iter()
-            .find(|(id, _)| *id == e.id)
+            .find(|(id, _)| *id == l.id)
             .map_or("-", |(_, s)| s.as_str());
-        println!("{:width$}  {shown:<24}  {task}", e.id);
+        println!("{:width$}  {shown:<24}  {task}", l.id);
     }
     println!(
         "{} finished, {} started, {} not started, {} of another command; {} array(s) submitted",

@@ -239,6 +239,17 @@ impl Job for Bound<'_> {
             T7Job::Eval { .. } => None,
         }
     }
+
+    fn stage(&self) -> usize {
+        stage(&self.job)
+    }
+
+    fn steps(&self) -> Option<u64> {
+        match &self.job {
+            T7Job::Attack { experiment } => Some(experiment.steps),
+            _ => None,
+        }
+    }
 }
 
 /// The full SAC agent a fine-tuned robust agent of `task` starts from: the shipped victim's

@@ -20,29 +20,9 @@ const GIF_QUANT_SPEED: i32 = 10;
 /// Writes `frame` as an 8-bit RGB PNG at `path`, atomically.
 pub fn write_png(path: impl AsRef<Path>, frame: &Frame) -> Result<PathBuf, RenderError> {
     let path = path.as_ref();
-    if frame.width() == 0 || frame.height() == 0 {
-        return Err(size_error("PNG", frame, "it has no pixels"));
-    }
+    check_png_size(frame)?;
     let mut tmp = temp_file(path)?;
-    {
-        let encode_err = |e: png::EncodingError| RenderError::Encode {
-            format: "PNG",
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        };
-        let mut encoder = png::Encoder::new(
-            BufWriter::new(tmp.as_file_mut()),
-            frame.width(),
-            frame.height(),
-        );
-        encoder.set_color(png::ColorType::Rgb);
-        encoder.set_depth(png::BitDepth::Eight);
-        let mut writer = encoder.write_header().map_err(encode_err)?;
-        writer
-            .write_image_data(frame.pixels())
-            .map_err(encode_err)?;
-        writer.finish().map_err(encode_err)?;
-    }
+    png_into(BufWriter::new(tmp.as_file_mut()), frame, path)?;
     persist(tmp, path)
 }
 
@@ -51,26 +31,35 @@ const IN_MEMORY: &str = "<in memory>";
 
 /// `frame` as the bytes of an 8-bit RGB PNG (what [`write_png`] writes), e.g. to serve it.
 pub fn encode_png(frame: &Frame) -> Result<Vec<u8>, RenderError> {
+    check_png_size(frame)?;
+    let mut out = Vec::new();
+    png_into(&mut out, frame, Path::new(IN_MEMORY))?;
+    Ok(out)
+}
+
+/// A PNG needs at least one pixel.
+fn check_png_size(frame: &Frame) -> Result<(), RenderError> {
     if frame.width() == 0 || frame.height() == 0 {
         return Err(size_error("PNG", frame, "it has no pixels"));
     }
+    Ok(())
+}
+
+/// Encodes `frame` as an 8-bit RGB PNG into `w`; errors name `dest`.
+fn png_into<W: Write>(w: W, frame: &Frame, dest: &Path) -> Result<(), RenderError> {
     let encode_err = |e: png::EncodingError| RenderError::Encode {
         format: "PNG",
-        path: PathBuf::from(IN_MEMORY),
+        path: dest.to_path_buf(),
         message: e.to_string(),
     };
-    let mut out = Vec::new();
-    {
-        let mut encoder = png::Encoder::new(&mut out, frame.width(), frame.height());
-        encoder.set_color(png::ColorType::Rgb);
-        encoder.set_depth(png::BitDepth::Eight);
-        let mut writer = encoder.write_header().map_err(encode_err)?;
-        writer
-            .write_image_data(frame.pixels())
-            .map_err(encode_err)?;
-        writer.finish().map_err(encode_err)?;
-    }
-    Ok(out)
+    let mut encoder = png::Encoder::new(w, frame.width(), frame.height());
+    encoder.set_color(png::ColorType::Rgb);
+    encoder.set_depth(png::BitDepth::Eight);
+    let mut writer = encoder.write_header().map_err(encode_err)?;
+    writer
+        .write_image_data(frame.pixels())
+        .map_err(encode_err)?;
+    writer.finish().map_err(encode_err)
 }
 
 /// `frames` as the bytes of an animated GIF looping forever, each frame shown for `delay_cs`

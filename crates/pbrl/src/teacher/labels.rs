@@ -288,7 +288,6 @@ fn label_line_text(l: &LabelLine) -> String {
 ///
 /// [`FileTeacher`]: super::FileTeacher
 pub fn append_label(path: &Path, label: &LabelLine) -> Result<()> {
-    use std::io::{Read, Seek, SeekFrom};
     let io = |source| PbrlError::Io {
         path: path.to_path_buf(),
         source,
@@ -314,15 +313,7 @@ pub fn append_label(path: &Path, label: &LabelLine) -> Result<()> {
             ),
         ));
     }
-    if len > 0 {
-        let mut last = [0u8];
-        file.seek(SeekFrom::End(-1)).map_err(io)?;
-        file.read_exact(&mut last).map_err(io)?;
-        if last[0] != b'\n' {
-            buf.insert(0, b'\n');
-        }
-    }
-    file.write_all(&buf).map_err(io)?;
+    super::append_lines(&mut file, buf).map_err(io)?;
     file.sync_data().map_err(io)
 }
 

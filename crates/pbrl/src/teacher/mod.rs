@@ -282,6 +282,21 @@ pub fn pending_path(labels: &Path) -> PathBuf {
 }
 
 /// Query batches shared by the teachers' tests.
+/// Appends `buf` (whole lines) to `file` (open for reading and appending), after a newline if
+/// the file's last byte is not one, so that a line cut short by a crash stays a line of its own.
+fn append_lines(file: &mut std::fs::File, mut buf: Vec<u8>) -> std::io::Result<()> {
+    use std::io::{Read, Seek, SeekFrom, Write};
+    if file.metadata()?.len() > 0 {
+        let mut last = [0u8];
+        file.seek(SeekFrom::End(-1))?;
+        file.read_exact(&mut last)?;
+        if last[0] != b'\n' {
+            buf.insert(0, b'\n');
+        }
+    }
+    file.write_all(&buf)
+}
+
 #[cfg(test)]
 mod test_util {
     use super::*;

@@ -102,7 +102,6 @@ pub fn write_pending_queries(
     batch: &QueryBatch,
     which: &[usize],
 ) -> Result<()> {
-    use std::io::{Read, Seek, SeekFrom};
     let io = |source| PbrlError::Io {
         path: path.to_path_buf(),
         source,
@@ -136,15 +135,7 @@ pub fn write_pending_queries(
         .append(true)
         .open(path)
         .map_err(io)?;
-    if file.metadata().map_err(io)?.len() > 0 {
-        let mut last = [0u8];
-        file.seek(SeekFrom::End(-1)).map_err(io)?;
-        file.read_exact(&mut last).map_err(io)?;
-        if last[0] != b'\n' {
-            buf.insert(0, b'\n');
-        }
-    }
-    file.write_all(&buf).map_err(io)?;
+    super::append_lines(&mut file, buf).map_err(io)?;
     file.flush().map_err(io)
 }
 
