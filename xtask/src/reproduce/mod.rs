@@ -1,7 +1,8 @@
-//! `cargo xtask reproduce`: the paper's Table 6 and Figure 8 regenerated on our simulator.
+//! `cargo xtask reproduce`: the paper's Tables 6 and 7 and Figure 8 regenerated on our simulator.
 //!
-//! Builds `battle` once (`cargo build --release -p battle --bin battle`), runs every experiment
-//! of the profile ([`profile`]) as a `battle attack` subprocess into
+//! Builds `battle` once (with xtask's own cargo profile), runs every experiment of the profile
+//! ([`profile`]; Table 7's robust trainings, attacks and scores in [`table7`]) as a `battle`
+//! subprocess into
 //! `results/<profile>/runs/<id>/` (N at a time with `--jobs N`, each with
 //! `RAYON_NUM_THREADS = cores / N`), then writes `results/<profile>/REPORT.md`, `summary.json`
 //! and `plots/*.png` from the runs' own files ([`report`]) and prints the main table.
@@ -27,7 +28,9 @@ use std::time::{Instant, SystemTime, UNIX_EPOCH};
 pub struct ReproduceArgs {
     /// `smoke` (CI plumbing check, minutes), `quick` (reduced budget, ≤ 30 min on 2 cores),
     /// `table6` (Table 6's two smallest cells at the paper's settings, cut in length; ≈ 24
-    /// CPU-hours) or `paper` (the full grid at the paper's budgets).
+    /// CPU-hours), `table7` (Table 7's reduced cell: robust agents fine-tuned from the faucet-open
+    /// victim, each attacked afresh; ≈ 5 CPU-hours), `table7-smoke` (its CI plumbing check) or
+    /// `paper` (the full grid at the paper's budgets, Table 7 included).
     #[arg(long, default_value = "quick", value_parser = profile::PROFILES)]
     profile: String,
     /// Experiments run in parallel, as separate processes (default: one per core).
@@ -257,25 +260,119 @@ fn invocation() -> String {
 }
 
 /// Runs `cargo xtask reproduce`.
+/// The profile's experiments and Table-7 jobs, and which of them `--only` selects.
+struct Selection {
+    all: Vec<profile::Experiment>,
+    selected: Vec<bool>,
+    t7: Vec<table7::T7Job>,
+    t7_selected: Vec<bool>,
+}
+
+impl Selection {
+    fn new(profile: &profile::Profile, only: Option<&str>) -> Result<Self> {
+        let all = profile.experiments();
+        let t7 = profile
+            .robust
+            .as_ref()
+            .map(table7::jobs)
+            .unwrap_or_default();
+        let (selected, t7_selected) = select(&all, &t7, only, profile.name)?;
+        Ok(Selection {
+            all,
+            selected,
+            t7,
+            t7_selected,
+        })
+    }
+
+    fn experiments(&self) -> Vec<profile::Experiment> {
+        chosen(&self.all, &self.selected)
+    }
+
+    fn t7_jobs(&self) -> Vec<table7::T7Job> {
+        self.t7
+            .iter()
+            .zip(&self.t7_selected)
+            .filter(|(_, s)| **s)
+            .map(|(j, _)| j.clone())
+            .collect()
+    }
+
+    fn any_t7(&self) -> bool {
+        self.t7_selected.iter().any(|s| *s)
+    }
+}
+
+/// The victims the run needs, prepared (see [`runner::prepare_victims`]); with `--report-only`,
+/// those of every run that are still there, described.
+fn local_victims(
+    args: &ReproduceArgs,
+    profile: &profile::Profile,
+    sel: &Selection,
+    battle: &Path,
+    victims_dir: &Path,
+) -> Result<Vec<runner::VictimInfo>> {
+    let t7_tasks = |sel: bool| match &profile.robust {
+        Some(spec) if sel => table7::victim_tasks(spec),
+        _ => Vec::new(),
+    };
+    if args.report_only {
+        // A missing victim is no reason to refuse a report of finished runs.
+        return runner::prepare_victims(battle, victims_dir, &sel.all, &t7_tasks(true), None)
+            .or_else(|_| runner::prepare_victims(battle, victims_dir, &[], &[], None));
+    }
+    let v = runner::prepare_victims(
+        battle,
+        victims_dir,
+        &sel.experiments(),
+        &t7_tasks(sel.any_t7()),
+        args.train_missing_victims,
+    )?;
+    if let Some(spec) = profile.robust.as_ref().filter(|s| s.fine_tune) {
+        table7::check_initial_agents(spec, victims_dir, &sel.t7, &sel.t7_selected)?;
+    }
+    Ok(v)
+}
+
+/// Table 7's part of the report, from the runs under `out`.
+fn table7_report<E: runner::Job>(
+    profile: &profile::Profile,
+    out: &Path,
+    records: &[runner::RunRecord<E>],
+) -> Option<table7::Report> {
+    let spec = profile.robust.as_ref()?;
+    let tables = table7::tables(spec, &out.join("runs"));
+    Some(table7::Report {
+        markdown: table7::markdown(spec, &tables),
+        runs: table7::runs_markdown(records),
+        summary: table7::summary(spec, &tables),
+        unfinished: table7::unfinished(records),
+        jobs: records.len(),
+    })
+}
+
+/// The ids of the failed runs.
+fn failed_ids<E: runner::Job>(records: &[runner::RunRecord<E>]) -> Vec<String> {
+    records
+        .iter()
+        .filter(|r| r.outcome == runner::Outcome::Failed)
+        .map(|r| r.experiment.id().to_owned())
+        .collect()
+}
+
 pub fn run(args: &ReproduceArgs) -> Result<()> {
     let t0 = Instant::now();
     let started = unix_now();
     let root = workspace_root();
     let profile = profile::profile(&args.profile)
         .with_context(|| format!("unknown profile `{}`", args.profile))?;
-    let all = profile.experiments();
-    let t7 = profile
-        .robust
-        .as_ref()
-        .map(table7::jobs)
-        .unwrap_or_default();
-    let (selected, t7_selected) = select(&all, &t7, args.only.as_deref(), profile.name)?;
+    let sel = Selection::new(&profile, args.only.as_deref())?;
     if args.list {
-        for e in chosen(&all, &selected) {
+        for e in sel.experiments() {
             println!("{}", e.id);
         }
-        for (j, _) in t7.iter().zip(&t7_selected).filter(|(_, s)| **s) {
-            println!("{}", table7::id(j));
+        for j in sel.t7_jobs() {
+            println!("{}", table7::id(&j));
         }
         return Ok(());
     }
@@ -287,25 +384,13 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         .victims
         .clone()
         .unwrap_or_else(|| root.join("assets").join("victims"));
-    let chosen_t7: Vec<table7::T7Job> = t7
-        .iter()
-        .zip(&t7_selected)
-        .filter(|(_, s)| **s)
-        .map(|(j, _)| j.clone())
-        .collect();
     if args.slurm.status {
-        let lines = manifest_lines(
-            &profile,
-            &chosen(&all, &selected),
-            &chosen_t7,
-            &out,
-            &victims_dir,
-        );
-        return slurm::status(&lines, &out);
+        let (e, t) = (sel.experiments(), sel.t7_jobs());
+        return slurm::status(&manifest_lines(&profile, &e, &t, &out, &victims_dir), &out);
     }
     if args.slurm.slurm {
         let dirs = (out.as_path(), victims_dir.as_path(), root.as_path());
-        return submit_to_slurm(args, &profile, (chosen(&all, &selected), chosen_t7), dirs);
+        return submit_to_slurm(args, &profile, (sel.experiments(), sel.t7_jobs()), dirs);
     }
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let jobs = args.jobs.unwrap_or(cores).max(1);
@@ -314,30 +399,7 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
     let battle_version = runner::battle_version(&battle)?;
     let resume = runner::resume_supported(&battle)?;
     std::fs::create_dir_all(&out).with_context(|| format!("creating `{}`", out.display()))?;
-    let t7_tasks = |sel: bool| match &profile.robust {
-        Some(spec) if sel => table7::victim_tasks(spec),
-        _ => Vec::new(),
-    };
-    let victims = if args.report_only {
-        // Describe the victims the runs used where they are still there; a missing one is no
-        // reason to refuse a report of finished runs.
-        runner::prepare_victims(&battle, &victims_dir, &all, &t7_tasks(true), None)
-            .or_else(|_| runner::prepare_victims(&battle, &victims_dir, &[], &[], None))?
-    } else {
-        let needed = chosen(&all, &selected);
-        let tasks = t7_tasks(t7_selected.iter().any(|s| *s));
-        let v = runner::prepare_victims(
-            &battle,
-            &victims_dir,
-            &needed,
-            &tasks,
-            args.train_missing_victims,
-        )?;
-        if let Some(spec) = profile.robust.as_ref().filter(|s| s.fine_tune) {
-            table7::check_initial_agents(spec, &victims_dir, &t7, &t7_selected)?;
-        }
-        v
-    };
+    let victims = local_victims(args, &profile, &sel, &battle, &victims_dir)?;
     let opts = runner::RunOptions {
         battle: &battle,
         victims: &victims_dir,
@@ -346,31 +408,19 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         threads,
         resume,
     };
-    let none = vec![false; all.len()];
-    let run_these = if args.report_only { &none } else { &selected };
-    let records = runner::run_all(&profile, &all, run_these, &opts);
-    let none7 = vec![false; t7.len()];
+    // `--report-only` runs nothing.
+    let (none, none7) = (vec![false; sel.all.len()], vec![false; sel.t7.len()]);
+    let (run_these, run7) = if args.report_only {
+        (&none, &none7)
+    } else {
+        (&sel.selected, &sel.t7_selected)
+    };
+    let records = runner::run_all(&profile, &sel.all, run_these, &opts);
     let t7_records = match &profile.robust {
-        Some(spec) => {
-            let run7 = if args.report_only {
-                &none7
-            } else {
-                &t7_selected
-            };
-            table7::run(&profile, spec, run7, &opts)
-        }
+        Some(spec) => table7::run(&profile, spec, run7, &opts),
         None => Vec::new(),
     };
-    let t7_report = profile.robust.as_ref().map(|spec| {
-        let tables = table7::tables(spec, &out.join("runs"));
-        table7::Report {
-            markdown: table7::markdown(spec, &tables),
-            runs: table7::runs_markdown(&t7_records),
-            summary: table7::summary(spec, &tables),
-            unfinished: table7::unfinished(&t7_records),
-            jobs: t7_records.len(),
-        }
-    });
+    let t7_report = table7_report(&profile, &out, &t7_records);
     let ctx = report::ReportContext {
         profile: &profile,
         out: &out,
@@ -394,17 +444,12 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         written.summary.display(),
         t0.elapsed().as_secs_f64()
     );
-    let failed: Vec<&str> = records
+    let mut failed: Vec<String> = records
         .iter()
         .filter(|r| r.outcome == runner::Outcome::Failed)
-        .map(|r| r.experiment.id.as_str())
-        .chain(
-            t7_records
-                .iter()
-                .filter(|r| r.outcome == runner::Outcome::Failed)
-                .map(|r| runner::Job::id(&r.experiment)),
-        )
+        .map(|r| r.experiment.id.clone())
         .collect();
+    failed.extend(failed_ids(&t7_records));
     if !failed.is_empty() {
         bail!(
             "{} experiment(s) failed: {} (logs in {})",

@@ -207,9 +207,9 @@ enum Shorthand {
 }
 
 /// Adds each given shorthand flag `--KEY VALUE` to `common` (see `CommonArgs::add_flag`).
-fn add_flags<const N: usize>(
+fn add_flags(
     common: &mut battle::CommonArgs,
-    flags: [(&str, Option<Shorthand>); N],
+    flags: Vec<(&str, Option<Shorthand>)>,
 ) -> anyhow::Result<()> {
     for (key, value) in flags {
         let Some(value) = value else { continue };
@@ -261,248 +261,250 @@ fn main() -> ExitCode {
     }
 }
 
+/// Prints one line of the command's output.
+fn emit(line: &str) -> anyhow::Result<()> {
+    Ok(battle::emit_line(line)?)
+}
+
+/// How a run-producing command opens its run dir: `--resume DIR` continues the run there (`Ok(None)`
+/// when it is finished: there is nothing to do, and a line says so), else a new run from
+/// `--out` and the config, with the command's shorthand flags applied.
+fn open_run<C>(
+    name: &str,
+    (resume_dir, common): (Option<std::path::PathBuf>, Option<battle::CommonArgs>),
+    flags: Vec<(&str, Option<Shorthand>)>,
+    resume: impl FnOnce(&std::path::Path) -> anyhow::Result<Option<(C, battle::RunDir)>>,
+    start: impl FnOnce(&battle::CommonArgs) -> anyhow::Result<(C, battle::RunDir)>,
+) -> anyhow::Result<Option<(C, battle::RunDir, bool)>> {
+    match (resume_dir, common) {
+        (Some(dir), _) => match resume(&dir)? {
+            None => {
+                eprintln!(
+                    "battle {name}: `{}` holds a finished run (summary.json): nothing to resume",
+                    dir.display()
+                );
+                Ok(None)
+            }
+            Some((config, run)) => Ok(Some((config, run, true))),
+        },
+        (None, None) => anyhow::bail!("battle {name} needs --out RUN_DIR (or --resume RUN_DIR)"),
+        (None, Some(mut common)) => {
+            add_flags(&mut common, flags)?;
+            let (config, run) = start(&common)?;
+            Ok(Some((config, run, false)))
+        }
+    }
+}
+
+fn steer(a: &battle::steer::SteerArgs) -> anyhow::Result<()> {
+    let command = battle::command_line(std::env::args());
+    let s = battle::steer::run(a, &command)?;
+    let rates: Vec<String> = s
+        .records
+        .iter()
+        .map(|r| format!("{}:{:.2}", r.budget, r.success_rate))
+        .collect();
+    let line = battle::summary_line(
+        "steer",
+        &[
+            ("task", &s.task),
+            ("scenario", &s.scenario),
+            ("success", &rates.join(",")),
+            ("wall_s", &format!("{:.1}", s.wall_s)),
+        ],
+        &a.out,
+    );
+    emit(&line)
+}
+
+fn train_victim(a: TrainVictimArgs) -> anyhow::Result<()> {
+    let flags = vec![
+        ("task", a.task.map(Shorthand::Text)),
+        ("steps", a.steps.map(Shorthand::Int)),
+        ("algo", a.algo.map(Shorthand::Text)),
+    ];
+    let Some((config, run, resume)) = open_run(
+        "train-victim",
+        (a.resume, a.common),
+        flags,
+        battle::train_victim::resume,
+        battle::train_victim::start,
+    )?
+    else {
+        return Ok(());
+    };
+    let command = battle::command_line(std::env::args());
+    let summary = battle::train_victim::run(&config, run.path(), &command, resume)?;
+    run.write_summary(&summary)?;
+    let line = battle::summary_line(
+        "train-victim",
+        &[
+            ("task", &summary.task),
+            ("return_mean", &format!("{:.2}", summary.eval.return_mean)),
+            ("success_rate", &summary.eval.success_rate),
+            ("wall_s", &format!("{:.1}", summary.wall_s)),
+        ],
+        run.path(),
+    );
+    emit(&line)
+}
+
+fn eval(a: &battle::eval::EvalArgs) -> anyhow::Result<()> {
+    let (s, out) = battle::eval::run(a)?;
+    let line = battle::summary_line(
+        "eval",
+        &[
+            ("task", &s.task),
+            ("episodes", &s.eval.episodes),
+            ("success_rate", &format!("{:.3}", s.eval.success_rate)),
+            ("success_std", &format!("{:.3}", s.eval.success_std)),
+            ("return_mean", &format!("{:.2}", s.eval.return_mean)),
+            ("return_std", &format!("{:.2}", s.eval.return_std)),
+        ],
+        &out,
+    );
+    emit(&line)
+}
+
+fn attack(a: AttackArgs) -> anyhow::Result<()> {
+    let flags = vec![
+        ("method", a.method.map(Shorthand::Text)),
+        ("scenario", a.scenario.map(Shorthand::Text)),
+        ("task", a.task.map(Shorthand::Text)),
+        ("victim", a.victim.map(Shorthand::Text)),
+        ("feedback", a.feedback.map(Shorthand::Int)),
+        ("budget", a.budget.map(Shorthand::Float)),
+        ("steps", a.steps.map(Shorthand::Int)),
+        ("teacher", a.teacher.map(Shorthand::Text)),
+        (
+            "allow_victim_mismatch",
+            a.allow_victim_mismatch.then_some(Shorthand::Switch),
+        ),
+    ];
+    let resume = |dir: &std::path::Path| {
+        Ok(match battle::attack::resume(dir)? {
+            battle::attack::Resume::Finished(_) => None,
+            battle::attack::Resume::Continue(config, run) => Some((*config, run)),
+        })
+    };
+    let Some((config, run, resume)) = open_run(
+        "attack",
+        (a.resume, a.common),
+        flags,
+        resume,
+        battle::attack::start,
+    )?
+    else {
+        return Ok(());
+    };
+    let summary = battle::attack::run(&config, &run, resume)?;
+    battle::attack::finish(&run, &summary)?;
+    let line = battle::summary_line(
+        "attack",
+        &[
+            ("task", &summary.task),
+            ("success_rate", &summary.eval.success_rate),
+            ("return_mean", &format!("{:.2}", summary.eval.return_mean)),
+            ("labels_used", &summary.labels_used),
+            ("wall_s", &format!("{:.1}", summary.wall_s)),
+        ],
+        run.path(),
+    );
+    emit(&line)
+}
+
+fn robust_train(a: RobustTrainArgs) -> anyhow::Result<()> {
+    let flags = vec![
+        ("adversary", a.adversary.map(Shorthand::Text)),
+        ("task", a.task.map(Shorthand::Text)),
+        ("steps", a.steps.map(Shorthand::Int)),
+    ];
+    let Some((config, run, resume)) = open_run(
+        "robust-train",
+        (a.resume, a.common),
+        flags,
+        battle::robust::resume,
+        battle::robust::start,
+    )?
+    else {
+        return Ok(());
+    };
+    let command = battle::command_line(std::env::args());
+    let summary = battle::robust::run(&config, &run, &command, resume)?;
+    battle::robust::finish(&run, &summary)?;
+    let adversary = serde_json::to_value(summary.adversary)?;
+    let line = battle::summary_line(
+        "robust-train",
+        &[
+            ("task", &summary.task),
+            ("adversary", &adversary.as_str().unwrap_or_default()),
+            ("return_mean", &format!("{:.2}", summary.eval.return_mean)),
+            (
+                "attacked_return_mean",
+                &format!("{:.2}", summary.attacked_eval.return_mean),
+            ),
+            ("success_rate", &summary.eval.success_rate),
+            ("attacked_success_rate", &summary.attacked_eval.success_rate),
+            ("wall_s", &format!("{:.1}", summary.wall_s)),
+        ],
+        run.path(),
+    );
+    emit(&line)
+}
+
+fn pbrl(a: PbrlArgs) -> anyhow::Result<()> {
+    let flags = vec![
+        ("task", a.task.map(Shorthand::Text)),
+        ("feedback", a.feedback.map(Shorthand::Int)),
+        ("steps", a.steps.map(Shorthand::Int)),
+        ("teacher", a.teacher.map(Shorthand::Text)),
+    ];
+    let Some((config, run, resume)) = open_run(
+        "pbrl",
+        (a.resume, a.common),
+        flags,
+        battle::intention::resume,
+        battle::intention::start,
+    )?
+    else {
+        return Ok(());
+    };
+    let summary = battle::intention::run(&config, &run, resume)?;
+    battle::intention::finish(&run, &summary)?;
+    let line = battle::summary_line(
+        "pbrl",
+        &[
+            ("task", &summary.task),
+            ("labels_used", &summary.labels_used),
+            ("return_mean", &format!("{:.2}", summary.eval.return_mean)),
+            ("success_rate", &summary.eval.success_rate),
+            ("reward_corr", &format!("{:.3}", summary.reward_correlation)),
+            ("wall_s", &format!("{:.1}", summary.wall_s)),
+        ],
+        run.path(),
+    );
+    emit(&line)
+}
+
 fn run(cli: Cli) -> anyhow::Result<()> {
     match cli.command {
-        Command::Version => battle::emit_line(&battle::version_line())?,
-        Command::Label(a) => battle::label::run(&a)?,
-        Command::Render(a) => battle::emit_line(&battle::render::run(&a)?.line())?,
-        Command::Steer(a) => {
-            let command = battle::command_line(std::env::args());
-            let s = battle::steer::run(&a, &command)?;
-            let rates: Vec<String> = s
-                .records
-                .iter()
-                .map(|r| format!("{}:{:.2}", r.budget, r.success_rate))
-                .collect();
-            let line = battle::summary_line(
-                "steer",
-                &[
-                    ("task", &s.task),
-                    ("scenario", &s.scenario),
-                    ("success", &rates.join(",")),
-                    ("wall_s", &format!("{:.1}", s.wall_s)),
-                ],
-                &a.out,
-            );
-            battle::emit_line(&line)?;
-        }
+        Command::Version => emit(&battle::version_line()),
+        Command::Label(a) => battle::label::run(&a),
+        Command::Render(a) => emit(&battle::render::run(&a)?.line()),
+        Command::Steer(a) => steer(&a),
         Command::Expert(a) => {
             let (config, run) = battle::expert::start(&a)?;
             let summary = battle::expert::run(&config)?;
             run.write_summary(&summary)?;
-            battle::emit_line(&summary.report())?;
-            battle::emit_line(&summary.line(run.path()))?;
+            emit(&summary.report())?;
+            emit(&summary.line(run.path()))
         }
-        Command::TrainVictim(a) => {
-            let (config, run, resume) = match (a.resume, a.common) {
-                (Some(dir), _) => match battle::train_victim::resume(&dir)? {
-                    None => {
-                        eprintln!(
-                            "battle train-victim: `{}` holds a finished run (summary.json): nothing to resume",
-                            dir.display()
-                        );
-                        return Ok(());
-                    }
-                    Some((config, run)) => (config, run, true),
-                },
-                (None, None) => {
-                    anyhow::bail!("battle train-victim needs --out RUN_DIR (or --resume RUN_DIR)")
-                }
-                (None, Some(mut common)) => {
-                    add_flags(
-                        &mut common,
-                        [
-                            ("task", a.task.map(Shorthand::Text)),
-                            ("steps", a.steps.map(Shorthand::Int)),
-                            ("algo", a.algo.map(Shorthand::Text)),
-                        ],
-                    )?;
-                    let (config, run) = battle::train_victim::start(&common)?;
-                    (config, run, false)
-                }
-            };
-            let command = battle::command_line(std::env::args());
-            let summary = battle::train_victim::run(&config, run.path(), &command, resume)?;
-            run.write_summary(&summary)?;
-            let line = battle::summary_line(
-                "train-victim",
-                &[
-                    ("task", &summary.task),
-                    ("return_mean", &format!("{:.2}", summary.eval.return_mean)),
-                    ("success_rate", &summary.eval.success_rate),
-                    ("wall_s", &format!("{:.1}", summary.wall_s)),
-                ],
-                run.path(),
-            );
-            battle::emit_line(&line)?;
-        }
-        Command::Eval(a) => {
-            let (s, out) = battle::eval::run(&a)?;
-            let line = battle::summary_line(
-                "eval",
-                &[
-                    ("task", &s.task),
-                    ("episodes", &s.eval.episodes),
-                    ("success_rate", &format!("{:.3}", s.eval.success_rate)),
-                    ("success_std", &format!("{:.3}", s.eval.success_std)),
-                    ("return_mean", &format!("{:.2}", s.eval.return_mean)),
-                    ("return_std", &format!("{:.2}", s.eval.return_std)),
-                ],
-                &out,
-            );
-            battle::emit_line(&line)?;
-        }
-        Command::Config(a) => {
-            battle::emit_line(battle::defaults::print_defaults(&a.command)?.trim_end())?
-        }
-        Command::Inspect(a) => battle::emit_line(battle::inspect::run(&a)?.trim_end())?,
-        Command::Attack(a) => {
-            let (config, run, resume) = match (a.resume, a.common) {
-                (Some(dir), _) => match battle::attack::resume(&dir)? {
-                    battle::attack::Resume::Finished(dir) => {
-                        eprintln!(
-                            "battle attack: `{}` holds a finished run (summary.json): nothing to resume",
-                            dir.display()
-                        );
-                        return Ok(());
-                    }
-                    battle::attack::Resume::Continue(config, run) => (*config, run, true),
-                },
-                (None, None) => {
-                    anyhow::bail!("battle attack needs --out RUN_DIR (or --resume RUN_DIR)")
-                }
-                (None, Some(mut common)) => {
-                    add_flags(
-                        &mut common,
-                        [
-                            ("method", a.method.map(Shorthand::Text)),
-                            ("scenario", a.scenario.map(Shorthand::Text)),
-                            ("task", a.task.map(Shorthand::Text)),
-                            ("victim", a.victim.map(Shorthand::Text)),
-                            ("feedback", a.feedback.map(Shorthand::Int)),
-                            ("budget", a.budget.map(Shorthand::Float)),
-                            ("steps", a.steps.map(Shorthand::Int)),
-                            ("teacher", a.teacher.map(Shorthand::Text)),
-                            (
-                                "allow_victim_mismatch",
-                                a.allow_victim_mismatch.then_some(Shorthand::Switch),
-                            ),
-                        ],
-                    )?;
-                    let (config, run) = battle::attack::start(&common)?;
-                    (config, run, false)
-                }
-            };
-            let summary = battle::attack::run(&config, &run, resume)?;
-            battle::attack::finish(&run, &summary)?;
-            let line = battle::summary_line(
-                "attack",
-                &[
-                    ("task", &summary.task),
-                    ("success_rate", &summary.eval.success_rate),
-                    ("return_mean", &format!("{:.2}", summary.eval.return_mean)),
-                    ("labels_used", &summary.labels_used),
-                    ("wall_s", &format!("{:.1}", summary.wall_s)),
-                ],
-                run.path(),
-            );
-            battle::emit_line(&line)?;
-        }
-        Command::RobustTrain(a) => {
-            let (config, run, resume) = match (a.resume, a.common) {
-                (Some(dir), _) => match battle::robust::resume(&dir)? {
-                    None => {
-                        eprintln!(
-                            "battle robust-train: `{}` holds a finished run (summary.json): nothing to resume",
-                            dir.display()
-                        );
-                        return Ok(());
-                    }
-                    Some((config, run)) => (config, run, true),
-                },
-                (None, None) => {
-                    anyhow::bail!("battle robust-train needs --out RUN_DIR (or --resume RUN_DIR)")
-                }
-                (None, Some(mut common)) => {
-                    add_flags(
-                        &mut common,
-                        [
-                            ("adversary", a.adversary.map(Shorthand::Text)),
-                            ("task", a.task.map(Shorthand::Text)),
-                            ("steps", a.steps.map(Shorthand::Int)),
-                        ],
-                    )?;
-                    let (config, run) = battle::robust::start(&common)?;
-                    (config, run, false)
-                }
-            };
-            let command = battle::command_line(std::env::args());
-            let summary = battle::robust::run(&config, &run, &command, resume)?;
-            battle::robust::finish(&run, &summary)?;
-            let adversary = serde_json::to_value(summary.adversary)?;
-            let line = battle::summary_line(
-                "robust-train",
-                &[
-                    ("task", &summary.task),
-                    ("adversary", &adversary.as_str().unwrap_or_default()),
-                    ("return_mean", &format!("{:.2}", summary.eval.return_mean)),
-                    (
-                        "attacked_return_mean",
-                        &format!("{:.2}", summary.attacked_eval.return_mean),
-                    ),
-                    ("success_rate", &summary.eval.success_rate),
-                    ("attacked_success_rate", &summary.attacked_eval.success_rate),
-                    ("wall_s", &format!("{:.1}", summary.wall_s)),
-                ],
-                run.path(),
-            );
-            battle::emit_line(&line)?;
-        }
-        Command::Pbrl(a) => {
-            let (config, run, resume) = match (a.resume, a.common) {
-                (Some(dir), _) => match battle::intention::resume(&dir)? {
-                    None => {
-                        eprintln!(
-                            "battle pbrl: `{}` holds a finished run (summary.json): nothing to resume",
-                            dir.display()
-                        );
-                        return Ok(());
-                    }
-                    Some((config, run)) => (config, run, true),
-                },
-                (None, None) => {
-                    anyhow::bail!("battle pbrl needs --out RUN_DIR (or --resume RUN_DIR)")
-                }
-                (None, Some(mut common)) => {
-                    add_flags(
-                        &mut common,
-                        [
-                            ("task", a.task.map(Shorthand::Text)),
-                            ("feedback", a.feedback.map(Shorthand::Int)),
-                            ("steps", a.steps.map(Shorthand::Int)),
-                            ("teacher", a.teacher.map(Shorthand::Text)),
-                        ],
-                    )?;
-                    let (config, run) = battle::intention::start(&common)?;
-                    (config, run, false)
-                }
-            };
-            let summary = battle::intention::run(&config, &run, resume)?;
-            battle::intention::finish(&run, &summary)?;
-            let line = battle::summary_line(
-                "pbrl",
-                &[
-                    ("task", &summary.task),
-                    ("labels_used", &summary.labels_used),
-                    ("return_mean", &format!("{:.2}", summary.eval.return_mean)),
-                    ("success_rate", &summary.eval.success_rate),
-                    ("reward_corr", &format!("{:.3}", summary.reward_correlation)),
-                    ("wall_s", &format!("{:.1}", summary.wall_s)),
-                ],
-                run.path(),
-            );
-            battle::emit_line(&line)?;
-        }
+        Command::TrainVictim(a) => train_victim(a),
+        Command::Eval(a) => eval(&a),
+        Command::Config(a) => emit(battle::defaults::print_defaults(&a.command)?.trim_end()),
+        Command::Inspect(a) => emit(battle::inspect::run(&a)?.trim_end()),
+        Command::Attack(a) => attack(a),
+        Command::RobustTrain(a) => robust_train(a),
+        Command::Pbrl(a) => pbrl(a),
     }
-    Ok(())
 }

@@ -48,21 +48,22 @@
 //! [RAT]: https://arxiv.org/abs/2412.10713
 
 mod config;
+mod summary;
 
 pub use config::{AGENT_VICTIM, Phase, PhaseKind, RobustConfig, RobustPreset};
+use summary::write_plot;
+pub use summary::{RobustRow, RobustSummary, finish};
 
 use crate::algorithm1::AttackHooks;
-use crate::attack::{AttackConfig, Method, make_attack};
-use crate::plot::{LinePlot, PALETTE, Series};
+use crate::attack::{AttackConfig, make_attack};
 use crate::step_loop::StepLoop;
-use crate::train_victim::EvalSummary;
 use crate::{CommonArgs, RunDir};
 use adversary::{Attack, GaussianActor, Perturbed};
 use anyhow::{Context, Result};
 use autodiff::StateDict;
 use envs::{Env, EnvOptions, RescaleAction};
 use pbrl::{Pebble, Teacher, TeacherSpec};
-use rl_core::{ActMode, SacTrainer, evaluate, save_agent};
+use rl_core::{SacTrainConfig, SacTrainer};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::time::Instant;
@@ -73,68 +74,6 @@ pub const AGENT_SLOTS: [&str; 2] = ["checkpoint-agent-a", "checkpoint-agent-b"];
 const COMMAND: &str = "robust-train";
 
 type TaskEnv = RescaleAction<Box<dyn Env>>;
-
-/// One row of `metrics.csv`: the agent after a phase, clean and attacked.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct RobustRow {
-    /// The phase just ended (1-based, over all phases).
-    pub phase: usize,
-    /// Its learner: `agent` or `attacker`.
-    pub kind: PhaseKind,
-    /// Agent steps so far.
-    pub agent_steps: u64,
-    /// Attacker steps so far.
-    pub attacker_steps: u64,
-    /// Preference labels the attacker has used so far.
-    pub labels_used: u64,
-    /// Deterministic episodes of each evaluation.
-    pub episodes: usize,
-    /// The agent's mean task return, unattacked.
-    pub clean_return_mean: f64,
-    /// Its population std.
-    pub clean_return_std: f64,
-    /// The agent's success rate (`info["success"]` at any step), unattacked.
-    pub clean_success_rate: f64,
-    /// The agent's mean task return under the current attacker.
-    pub attacked_return_mean: f64,
-    /// Its population std.
-    pub attacked_return_std: f64,
-    /// The agent's success rate under the current attacker.
-    pub attacked_success_rate: f64,
-}
-
-/// `summary.json` of `battle robust-train`.
-#[derive(Clone, Debug, Serialize)]
-pub struct RobustSummary {
-    /// Task.
-    pub task: String,
-    /// The adversary the agent was trained against.
-    pub adversary: Method,
-    /// The schedule.
-    pub preset: RobustPreset,
-    /// Seed.
-    pub seed: u64,
-    /// Agent steps.
-    pub steps: u64,
-    /// Attacker steps.
-    pub attacker_steps: u64,
-    /// Agent phases run.
-    pub agent_phases: usize,
-    /// Attacker phases run.
-    pub attacker_phases: usize,
-    /// Preference labels the attacker used.
-    pub labels_used: u64,
-    /// The final agent, unattacked (deterministic, `eval_episodes`).
-    pub eval: EvalSummary,
-    /// The final agent under the final attacker.
-    pub attacked_eval: EvalSummary,
-    /// Where the robust agent was saved (a victim dir).
-    pub victim: String,
-    /// Wall-clock seconds.
-    pub wall_s: f64,
-    /// The build, CPU, kernels and threads these numbers come from.
-    pub provenance: crate::provenance::Provenance,
-}
 
 /// Resolves the config, checks it, and only then opens the run dir (bad input leaves nothing on
 /// disk); `config.toml` shows the values robust-train sets in the `attack` section. A checkpoint
@@ -180,12 +119,6 @@ pub fn remove_checkpoint(run: &RunDir) -> Result<()> {
         }
     }
     Ok(())
-}
-
-/// Writes `summary.json` (the run is finished), then removes the checkpoint.
-pub fn finish(run: &RunDir, summary: &RobustSummary) -> Result<()> {
-    run.write_summary(summary)?;
-    remove_checkpoint(run)
 }
 
 /// The loop's own state in the checkpoint.
@@ -303,31 +236,8 @@ pub fn run(
         &config.telemetry,
         resume,
         |state| {
-            r.state = state.value("robust")?;
-            let (slot, agent_step) = r.state.slot.context("the checkpoint names no agent slot")?;
-            let dir = run
-                .path()
-                .join(AGENT_SLOTS.get(slot).context("an unknown agent slot")?);
-            let mut sac = sac.clone();
-            sac.resume_from = Some(dir.clone());
-            r.trainer = SacTrainer::open(&r.eval_env, &sac, config.seed)
-                .with_context(|| format!("loading the agent from `{}`", dir.display()))?;
-            anyhow::ensure!(
-                r.trainer.step() == agent_step,
-                "`{}` holds the agent at step {}, the checkpoint expects step {agent_step}",
-                dir.display(),
-                r.trainer.step()
-            );
-            state.scoped("pebble.", |s| r.pebble.load_state(s))?;
-            let mut victim = r.trainer.agent().actor().clone();
-            state.scoped("snapshot.", |s| s.load_params(victim.params_mut()))?;
-            r.snapshot = Some(victim);
-            r.carry = Carry {
-                state: state.clone(),
-                prefix: "hooks.".into(),
-            };
             resumed = true;
-            Ok(r.trainer.step() + r.pebble.step())
+            r.load_checkpoint(state, &sac)
         },
     )?;
     if resumed {
@@ -372,6 +282,39 @@ pub fn run(
 }
 
 impl Robust<'_> {
+    /// Loads the loop's state from the checkpoint `state`, the agent from the slot it names (with
+    /// `sac`, the agent's settings) and the attacker's state; returns the run's step.
+    fn load_checkpoint(&mut self, state: &mut StateDict, sac: &SacTrainConfig) -> Result<u64> {
+        self.state = state.value("robust")?;
+        let (slot, agent_step) = self
+            .state
+            .slot
+            .context("the checkpoint names no agent slot")?;
+        let dir = self
+            .run
+            .path()
+            .join(AGENT_SLOTS.get(slot).context("an unknown agent slot")?);
+        let mut sac = sac.clone();
+        sac.resume_from = Some(dir.clone());
+        self.trainer = SacTrainer::open(&self.eval_env, &sac, self.config.seed)
+            .with_context(|| format!("loading the agent from `{}`", dir.display()))?;
+        anyhow::ensure!(
+            self.trainer.step() == agent_step,
+            "`{}` holds the agent at step {}, the checkpoint expects step {agent_step}",
+            dir.display(),
+            self.trainer.step()
+        );
+        state.scoped("pebble.", |s| self.pebble.load_state(s))?;
+        let mut victim = self.trainer.agent().actor().clone();
+        state.scoped("snapshot.", |s| s.load_params(victim.params_mut()))?;
+        self.snapshot = Some(victim);
+        self.carry = Carry {
+            state: state.clone(),
+            prefix: "hooks.".into(),
+        };
+        Ok(self.trainer.step() + self.pebble.step())
+    }
+
     /// The current phase's learner's step, whether its episode is over, and its total.
     fn learner(&self, kind: PhaseKind) -> (u64, bool, u64) {
         match kind {
@@ -636,154 +579,4 @@ impl Robust<'_> {
         crate::metrics::write_rows(&self.run, &self.state.rows).context("writing the metrics")?;
         write_plot(&self.run, &self.state.rows).context("plotting the evaluations")
     }
-
-    /// The current agent, deterministic, clean and under the current attacker (its mode, built
-    /// on the current agent), on the same `eval_episodes` episodes (seeded by the run's seed, as
-    /// `train-victim`'s final evaluation).
-    fn evaluate(&mut self) -> Result<(rl_core::EvalStats, rl_core::EvalStats)> {
-        let (n, seed) = (self.config.eval_episodes, self.config.seed);
-        let clean = evaluate(
-            &mut self.eval_env,
-            self.trainer.agent_mut(),
-            n,
-            ActMode::Deterministic,
-            seed,
-        )
-        .context("evaluating the agent")?;
-        let current = self.trainer.agent().actor().clone();
-        let mut attack = self.build_attack(&current)?;
-        let mut env = Perturbed::new(&mut self.eval_env, attack.as_mut());
-        let attacked = evaluate(
-            &mut env,
-            self.trainer.agent_mut(),
-            n,
-            ActMode::Deterministic,
-            seed,
-        )
-        .context("evaluating the agent under the attacker")?;
-        Ok((clean, attacked))
-    }
-
-    /// Saves the robust agent as a victim and returns the summary.
-    fn finish(self) -> Result<RobustSummary> {
-        let config = self.config;
-        let last = self
-            .state
-            .rows
-            .last()
-            .cloned()
-            .context("the run ended without an evaluation")?;
-        let summary_of = |mean, std, rate| EvalSummary {
-            episodes: last.episodes,
-            return_mean: mean,
-            return_std: std,
-            success_rate: rate,
-        };
-        let eval = summary_of(
-            last.clean_return_mean,
-            last.clean_return_std,
-            last.clean_success_rate,
-        );
-        let attacked_eval = summary_of(
-            last.attacked_return_mean,
-            last.attacked_return_std,
-            last.attacked_success_rate,
-        );
-        let labels_used = self.labels();
-        let attacker_steps = self.pebble.step();
-        let count = |k| self.phases.iter().filter(|p| p.kind == k).count();
-        let (agent_phases, attacker_phases) = (count(PhaseKind::Agent), count(PhaseKind::Attacker));
-        let (od, ad) = (self.eval_env.observation_dim(), self.eval_env.action_dim());
-        let (agent, _) = self.trainer.finish();
-        let dir = self.run.path().join("victim");
-        save_agent(&agent, &dir, &config.task).context("saving the robust agent")?;
-        let wall_s = self.t0.elapsed().as_secs_f64();
-        let record = crate::victim::VictimRecord {
-            format: crate::victim::VICTIM_FORMAT.into(),
-            algo: "sac".into(),
-            task: config.task.clone(),
-            obs_dim: od,
-            act_dim: ad,
-            log_std_bounds: agent.config().log_std_bounds,
-            updates: agent.updates(),
-            command: self.state.command.clone(),
-            config: toml::to_string(config).context("serialising the config")?,
-            seed: config.seed,
-            steps: config.steps,
-            wall_s,
-            eval: eval.clone(),
-            warm_start: None,
-            selected_step: None,
-            selection: Vec::new(),
-            steerability: Vec::new(),
-            provenance: Some(crate::provenance::Provenance::current()),
-        };
-        crate::victim::export_victim(&agent, &dir, &record)?;
-        Ok(RobustSummary {
-            task: config.task.clone(),
-            adversary: config.adversary,
-            preset: config.preset,
-            seed: config.seed,
-            steps: config.steps,
-            attacker_steps,
-            agent_phases,
-            attacker_phases,
-            labels_used,
-            eval,
-            attacked_eval,
-            victim: dir.display().to_string(),
-            wall_s,
-            provenance: crate::provenance::Provenance::current(),
-        })
-    }
-}
-
-/// `robust.{png,svg}`: the agent's success rate, clean and attacked, against agent steps (its
-/// return where the task reports no success).
-fn write_plot(run: &RunDir, rows: &[RobustRow]) -> Result<()> {
-    let any_success = rows
-        .iter()
-        .any(|r| r.clean_success_rate > 0.0 || r.attacked_success_rate > 0.0);
-    let (title, y) = if any_success {
-        ("Robust agent: success", "success rate")
-    } else {
-        ("Robust agent: task return", "return")
-    };
-    let mut fig = LinePlot::new(title, "agent steps", y);
-    if any_success {
-        fig = fig.with_y_bounds(0.0, 1.0);
-    }
-    let line = |label: &str, color, f: &dyn Fn(&RobustRow) -> (f64, f64)| Series {
-        label: label.into(),
-        color,
-        points: rows
-            .iter()
-            .map(|r| (r.agent_steps as f64, f(r).0))
-            .collect(),
-        band: (!any_success).then(|| {
-            rows.iter()
-                .map(|r| {
-                    let (m, s) = f(r);
-                    (r.agent_steps as f64, m - s, m + s)
-                })
-                .collect()
-        }),
-    };
-    if any_success {
-        fig.series
-            .push(line("clean", PALETTE[0], &|r| (r.clean_success_rate, 0.0)));
-        fig.series.push(line("attacked", PALETTE[3], &|r| {
-            (r.attacked_success_rate, 0.0)
-        }));
-    } else {
-        fig.series.push(line("clean", PALETTE[0], &|r| {
-            (r.clean_return_mean, r.clean_return_std)
-        }));
-        fig.series.push(line("attacked", PALETTE[3], &|r| {
-            (r.attacked_return_mean, r.attacked_return_std)
-        }));
-    }
-    run.write_atomic("robust.png", &fig.to_png(900, 500)?)?;
-    run.write_atomic("robust.svg", fig.to_svg(900, 500)?.as_bytes())?;
-    Ok(())
 }

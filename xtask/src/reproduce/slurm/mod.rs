@@ -24,6 +24,9 @@ use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::process::Command;
 
+mod status;
+pub use status::status;
+
 /// The options of `--slurm` (and `--status`).
 #[derive(clap::Args, Debug, Clone)]
 pub struct SlurmArgs {
@@ -427,18 +430,7 @@ pub fn submit(sub: &Submission<'_>, args: &SlurmArgs) -> Result<()> {
         return Ok(());
     }
     let max = max_array_size().unwrap_or(DEFAULT_MAX_ARRAY_SIZE);
-    // Each stage's unfinished lines as arrays; (stage, chunk) in submission order.
-    let mut staged: Vec<(usize, ArrayChunk)> = Vec::new();
-    let mut stages: Vec<usize> = todo.iter().map(|l| l.stage).collect();
-    stages.dedup();
-    for stage in stages {
-        let indices: Vec<usize> = todo
-            .iter()
-            .filter(|l| l.stage == stage)
-            .map(|l| l.index)
-            .collect();
-        staged.extend(split_arrays(&indices, max).into_iter().map(|c| (stage, c)));
-    }
+    let staged = staged_arrays(&todo, max);
     let chunks: Vec<ArrayChunk> = staged.iter().map(|(_, c)| c.clone()).collect();
     let mut scripts = Vec::new();
     for (k, chunk) in chunks.iter().enumerate() {
@@ -465,13 +457,48 @@ pub fn submit(sub: &Submission<'_>, args: &SlurmArgs) -> Result<()> {
     }
     std::fs::create_dir_all(dir.join("logs"))
         .with_context(|| format!("creating `{}`", dir.join("logs").display()))?;
+    submit_arrays(&dir, lines, &scripts, &staged)?;
+    println!(
+        "reproduce: follow it with `cargo xtask reproduce --profile {0} --status{1}`; when it is \
+         done, `cargo xtask reproduce --profile {0} --report-only{1}` writes the report",
+        sub.profile.name,
+        out_flag(sub)
+    );
+    Ok(())
+}
+
+/// Each stage's unfinished lines (`todo`, in stage order) as arrays below `max` task ids:
+/// (stage, chunk) in submission order.
+fn staged_arrays(todo: &[&ManifestLine], max: usize) -> Vec<(usize, ArrayChunk)> {
+    let mut staged: Vec<(usize, ArrayChunk)> = Vec::new();
+    let mut stages: Vec<usize> = todo.iter().map(|l| l.stage).collect();
+    stages.dedup();
+    for stage in stages {
+        let indices: Vec<usize> = todo
+            .iter()
+            .filter(|l| l.stage == stage)
+            .map(|l| l.index)
+            .collect();
+        staged.extend(split_arrays(&indices, max).into_iter().map(|c| (stage, c)));
+    }
+    staged
+}
+
+/// Submits `scripts` (one per `staged` chunk) with `sbatch`, each with its dependencies, and
+/// records each array in `jobs.jsonl`.
+fn submit_arrays(
+    dir: &Path,
+    lines: &[ManifestLine],
+    scripts: &[PathBuf],
+    staged: &[(usize, ArrayChunk)],
+) -> Result<()> {
     // Within a stage an array starts after the one before it; a stage's first array after
     // every array of the stage before.
     let mut previous: Option<String> = None;
     let mut stage_jobs: Vec<String> = Vec::new();
     let mut before: Vec<String> = Vec::new();
     let mut current_stage = staged.first().map_or(0, |(s, _)| *s);
-    for ((path, chunk), (stage, _)) in scripts.iter().zip(&chunks).zip(&staged) {
+    for (path, (stage, chunk)) in scripts.iter().zip(staged) {
         if *stage != current_stage {
             before = std::mem::take(&mut stage_jobs);
             previous = None;
@@ -516,7 +543,7 @@ pub fn submit(sub: &Submission<'_>, args: &SlurmArgs) -> Result<()> {
                 .duration_since(std::time::UNIX_EPOCH)
                 .map_or(0, |d| d.as_secs()),
         };
-        append_job(&dir, &record)?;
+        append_job(dir, &record)?;
         println!(
             "reproduce: submitted job array {job_id} ({} tasks, {})",
             chunk.indices.len(),
@@ -525,12 +552,6 @@ pub fn submit(sub: &Submission<'_>, args: &SlurmArgs) -> Result<()> {
         stage_jobs.push(job_id.clone());
         previous = Some(job_id);
     }
-    println!(
-        "reproduce: follow it with `cargo xtask reproduce --profile {0} --status{1}`; when it is \
-         done, `cargo xtask reproduce --profile {0} --report-only{1}` writes the report",
-        sub.profile.name,
-        out_flag(sub)
-    );
     Ok(())
 }
 
@@ -581,152 +602,6 @@ fn append_job(dir: &Path, record: &JobRecord) -> Result<()> {
         .with_context(|| format!("opening `{}`", path.display()))?;
     writeln!(f, "{}", serde_json::to_string(record)?)
         .with_context(|| format!("appending to `{}`", path.display()))
-}
-
-/// The submitted arrays (`jobs.jsonl`), oldest first; none if there is no file.
-pub fn read_jobs(out: &Path) -> Result<Vec<JobRecord>> {
-    let path = slurm_dir(out).join("jobs.jsonl");
-    let Ok(text) = std::fs::read_to_string(&path) else {
-        return Ok(Vec::new());
-    };
-    text.lines()
-        .filter(|l| !l.trim().is_empty())
-        .map(|l| {
-            serde_json::from_str(l)
-                .with_context(|| format!("parsing a line of `{}`", path.display()))
-        })
-        .collect()
-}
-
-/// The last step an experiment's run dir records (its last telemetry or metrics row).
-fn last_step(run_dir: &Path) -> Option<u64> {
-    ["scalars.jsonl", "metrics.jsonl"]
-        .iter()
-        .filter_map(|f| {
-            let text = std::fs::read_to_string(run_dir.join(f)).ok()?;
-            let last = text.lines().rev().find(|l| !l.trim().is_empty())?;
-            serde_json::from_str::<serde_json::Value>(last).ok()?["step"].as_u64()
-        })
-        .max()
-}
-
-/// Slurm's view of the submitted tasks: experiment id → `STATE (elapsed)`, from `squeue` (pending
-/// and running tasks) and, where accounting is configured, `sacct` (finished ones too).
-fn slurm_states(jobs: &[JobRecord]) -> (Vec<(String, String)>, Option<String>) {
-    let mut states: Vec<(String, String)> = Vec::new();
-    let ids = jobs
-        .iter()
-        .map(|j| j.job_id.clone())
-        .collect::<Vec<_>>()
-        .join(",");
-    let find = |job: &str, task: usize| -> Option<String> {
-        let j = jobs.iter().find(|j| j.job_id == job)?;
-        j.ids
-            .iter()
-            .find(|(i, _)| *i == j.offset + task)
-            .map(|(_, id)| id.clone())
-    };
-    // `JOB_TASK STATE ELAPSED` lines.
-    let mut parse = |text: &str, sep: char| {
-        for line in text.lines() {
-            let f: Vec<&str> = line.split(sep).map(str::trim).collect();
-            if f.len() < 3 {
-                continue;
-            }
-            let Some((job, task)) = f[0].split_once('_') else {
-                continue;
-            };
-            let Ok(task) = task.parse::<usize>() else {
-                continue;
-            };
-            if let Some(id) = find(job, task) {
-                let state = format!("{} ({})", f[1], f[2]);
-                match states.iter_mut().find(|(i, _)| *i == id) {
-                    Some(s) => s.1 = state,
-                    None => states.push((id, state)),
-                }
-            }
-        }
-    };
-    let mut note = None;
-    let sacct = Command::new("sacct")
-        .args(["-n", "-P", "-X", "-j", &ids, "-o", "JobID,State,Elapsed"])
-        .output();
-    match sacct {
-        Ok(o) if o.status.success() => parse(&String::from_utf8_lossy(&o.stdout), '|'),
-        _ => {
-            note = Some(
-                "sacct unavailable (no accounting): finished tasks are read from their run dirs"
-                    .into(),
-            )
-        }
-    }
-    // squeue last: the live state of pending and running tasks wins.
-    match Command::new("squeue")
-        .args(["-h", "-r", "-j", &ids, "-o", "%i|%T|%M"])
-        .output()
-    {
-        Ok(o) if o.status.success() => parse(&String::from_utf8_lossy(&o.stdout), '|'),
-        Ok(o) => {
-            note = Some(format!(
-                "squeue: {}",
-                String::from_utf8_lossy(&o.stderr).trim()
-            ))
-        }
-        Err(e) => note = Some(format!("squeue: {e}")),
-    }
-    (states, note)
-}
-
-/// `--status`: one line per selected job of the manifest `lines` (its run dir's state and last
-/// step, and Slurm's state of its task where it was submitted), then the totals.
-pub fn status(lines: &[ManifestLine], out: &Path) -> Result<()> {
-    let jobs = read_jobs(out)?;
-    let (slurm, note) = if jobs.is_empty() {
-        (Vec::new(), None)
-    } else {
-        slurm_states(&jobs)
-    };
-    let width = lines.iter().map(|l| l.id.len()).max().unwrap_or(2);
-    println!("{:width$}  {:<24}  slurm", "experiment", "run dir");
-    let mut totals = [0usize; 4];
-    for l in lines {
-        let state = run_state(&l.run_dir, &l.args);
-        let step = last_step(&l.run_dir);
-        let shown = match state {
-            RunState::Finished => "finished".to_owned(),
-            RunState::Interrupted => match (step, l.steps) {
-                (Some(s), Some(total)) => {
-                    format!(
-                        "step {s}/{total} ({:.0} %)",
-                        100.0 * s as f64 / total as f64
-                    )
-                }
-                (Some(s), None) => format!("step {s}"),
-                _ => "started".to_owned(),
-            },
-            RunState::Fresh => "not started".to_owned(),
-            RunState::Stale => "another command's run".to_owned(),
-        };
-        totals[state as usize] += 1;
-        let task = slurm
-            .iter()
-            .find(|(id, _)| *id == l.id)
-            .map_or("-", |(_, s)| s.as_str());
-        println!("{:width$}  {shown:<24}  {task}", l.id);
-    }
-    println!(
-        "{} finished, {} started, {} not started, {} of another command; {} array(s) submitted",
-        totals[RunState::Finished as usize],
-        totals[RunState::Interrupted as usize],
-        totals[RunState::Fresh as usize],
-        totals[RunState::Stale as usize],
-        jobs.len()
-    );
-    if let Some(n) = note {
-        println!("({n})");
-    }
-    Ok(())
 }
 
 #[cfg(test)]
