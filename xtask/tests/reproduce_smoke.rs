@@ -5,7 +5,7 @@
 
 mod common;
 
-use common::{battle_bin, read_json, xtask};
+use common::{ReproduceDirs, read_json, strs, xtask};
 use serde_json::Value;
 use std::process::Command;
 
@@ -23,28 +23,10 @@ fn png_size(bytes: &[u8]) -> (u32, u32) {
 
 #[test]
 fn smoke_profile_reports_every_cell_and_plot_from_real_runs() {
-    let tmp = tempfile::tempdir().unwrap();
-    let out = tmp.path().join("out");
-    let victims = tmp.path().join("victims");
-    let battle = battle_bin();
-    let (out_s, victims_s, battle_s) = (
-        out.to_str().unwrap(),
-        victims.to_str().unwrap(),
-        battle.to_str().unwrap(),
-    );
-    let common = [
-        "reproduce",
-        "--profile",
-        "smoke",
-        "--out",
-        out_s,
-        "--victims",
-        victims_s,
-        "--battle-bin",
-        battle_s,
-        "--jobs",
-        "2",
-    ];
+    let d = ReproduceDirs::new();
+    let (out, victims) = (&d.out, &d.victims);
+    let owned = d.args("smoke");
+    let common = strs(&owned);
 
     // Without victims and without --train-missing-victims: a clear error naming the files.
     let o = xtask(&common);
@@ -227,7 +209,7 @@ fn smoke_profile_reports_every_cell_and_plot_from_real_runs() {
 
     // Interrupted runs: one killed after its checkpoint at step 1000 is resumed from it; one
     // whose checkpoint is corrupt is restarted from step 0. Both end as the uninterrupted runs.
-    let out2 = tmp.path().join("out2");
+    let out2 = d.tmp.path().join("out2");
     let mut args2 = common.to_vec();
     let out2_s = out2.to_str().unwrap();
     args2[4] = out2_s;

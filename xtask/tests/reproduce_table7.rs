@@ -6,7 +6,7 @@
 
 mod common;
 
-use common::{battle_bin, read_json, xtask_ok};
+use common::{ReproduceDirs, read_json, strs, xtask_ok};
 use serde_json::Value;
 use std::path::Path;
 
@@ -29,28 +29,10 @@ fn eval_of(runs: &Path, id: &str) -> (f64, f64) {
 
 #[test]
 fn table7_smoke_reports_every_cell_from_its_chain_of_real_runs() {
-    let tmp = tempfile::tempdir().unwrap();
-    let out = tmp.path().join("out");
-    let victims = tmp.path().join("victims");
-    let battle = battle_bin();
-    let (out_s, victims_s, battle_s) = (
-        out.to_str().unwrap(),
-        victims.to_str().unwrap(),
-        battle.to_str().unwrap(),
-    );
-    let common = [
-        "reproduce",
-        "--profile",
-        "table7-smoke",
-        "--out",
-        out_s,
-        "--victims",
-        victims_s,
-        "--battle-bin",
-        battle_s,
-        "--jobs",
-        "2",
-    ];
+    let d = ReproduceDirs::new();
+    let (out, victims) = (&d.out, &d.victims);
+    let owned = d.args("table7-smoke");
+    let common = strs(&owned);
     let mut list = common.to_vec();
     list.push("--list");
     let ids = String::from_utf8_lossy(&xtask_ok(&list).stdout).into_owned();

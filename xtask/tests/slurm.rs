@@ -49,10 +49,20 @@ fn run(cmd: &mut Command) -> String {
 
 /// The common arguments of a `reproduce` invocation of the smoke profile into `out`.
 fn reproduce<'a>(out: &'a str, victims: &'a str, battle: &'a str) -> Vec<&'a str> {
+    reproduce_profile("smoke", out, victims, battle)
+}
+
+/// The common arguments of a `reproduce` invocation of `profile` into `out`.
+fn reproduce_profile<'a>(
+    profile: &'a str,
+    out: &'a str,
+    victims: &'a str,
+    battle: &'a str,
+) -> Vec<&'a str> {
     vec![
         "reproduce",
         "--profile",
-        "smoke",
+        profile,
         "--out",
         out,
         "--victims",
@@ -227,6 +237,14 @@ impl Dirs {
     }
 }
 
+/// The local reference run of `profile` into `d`'s `local/`, throwaway victims into `victims/`.
+fn local_run(d: &Dirs, profile: &str) {
+    let (local, victims) = (d.path("local"), d.path("victims"));
+    let mut args = reproduce_profile(profile, &local, &victims, &d.battle);
+    args.extend(["--jobs", "2", "--train-missing-victims", "600"]);
+    xtask_ok(&args);
+}
+
 #[test]
 fn the_smoke_profile_as_slurm_arrays_reports_the_numbers_of_a_local_run() {
     let _serial = SERIAL.lock().unwrap_or_else(|e| e.into_inner());
@@ -235,9 +253,7 @@ fn the_smoke_profile_as_slurm_arrays_reports_the_numbers_of_a_local_run() {
     }
     let d = Dirs::new();
     let (local, slurm, victims) = (d.path("local"), d.path("slurm"), d.path("victims"));
-    let mut args = reproduce(&local, &victims, &d.battle);
-    args.extend(["--jobs", "2", "--train-missing-victims", "600"]);
-    xtask_ok(&args);
+    local_run(&d, "smoke");
 
     let mut args = reproduce(&slurm, &victims, &d.battle);
     args.extend(["--slurm", "--max-parallel", "2", "--time", "00:30:00"]);
@@ -292,13 +308,9 @@ fn table7_as_staged_slurm_arrays_reports_the_numbers_of_a_local_run() {
     }
     let d = Dirs::new();
     let (local, slurm, victims) = (d.path("local"), d.path("slurm"), d.path("victims"));
-    let mut args = reproduce(&local, &victims, &d.battle);
-    args[2] = "table7-smoke";
-    args.extend(["--jobs", "2", "--train-missing-victims", "600"]);
-    xtask_ok(&args);
+    local_run(&d, "table7-smoke");
 
-    let mut args = reproduce(&slurm, &victims, &d.battle);
-    args[2] = "table7-smoke";
+    let mut args = reproduce_profile("table7-smoke", &slurm, &victims, &d.battle);
     let mut report = args.clone();
     args.extend(["--slurm", "--max-parallel", "2", "--time", "00:30:00"]);
     xtask_ok(&args);

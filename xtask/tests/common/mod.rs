@@ -53,3 +53,52 @@ pub fn read_json(path: &Path) -> Value {
         std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
     serde_json::from_str(&text).unwrap_or_else(|e| panic!("parsing {}: {e}", path.display()))
 }
+
+/// A temporary `out/` and `victims/` for one `cargo xtask reproduce` test.
+pub struct ReproduceDirs {
+    /// Removed with the value.
+    pub tmp: tempfile::TempDir,
+    /// `--out`.
+    pub out: PathBuf,
+    /// `--victims`.
+    pub victims: PathBuf,
+    /// `--battle-bin`.
+    pub battle: PathBuf,
+}
+
+impl ReproduceDirs {
+    /// New, empty dirs and the `battle` binary.
+    pub fn new() -> Self {
+        let tmp = tempfile::tempdir().unwrap();
+        ReproduceDirs {
+            out: tmp.path().join("out"),
+            victims: tmp.path().join("victims"),
+            battle: battle_bin(),
+            tmp,
+        }
+    }
+
+    /// `reproduce --profile PROFILE --out … --victims … --battle-bin … --jobs 2`.
+    pub fn args(&self, profile: &str) -> Vec<String> {
+        let path = |p: &Path| p.to_str().unwrap().to_owned();
+        [
+            "reproduce".into(),
+            "--profile".into(),
+            profile.to_owned(),
+            "--out".into(),
+            path(&self.out),
+            "--victims".into(),
+            path(&self.victims),
+            "--battle-bin".into(),
+            path(&self.battle),
+            "--jobs".into(),
+            "2".into(),
+        ]
+        .to_vec()
+    }
+}
+
+/// `args` as `&str`s, for [`xtask`].
+pub fn strs(args: &[String]) -> Vec<&str> {
+    args.iter().map(String::as_str).collect()
+}
