@@ -528,3 +528,46 @@ fn init_fine_tunes_a_trained_agent() {
     assert_ne!(actor(&tuned), actor(&scratch));
     assert_eq!(actor(&scratch), actor(run), "the from-scratch run repeats");
 }
+
+/// `scalars.jsonl`: rows inside agent phases carry the agent's SAC losses and training returns
+/// (`agent/…`); rows inside attacker phases carry π_θ's (`sac/…`) and none of the agent's.
+#[test]
+fn telemetry_shows_the_agent_in_agent_phases_and_the_attacker_in_attacker_phases() {
+    let (run, _) = reference();
+    let text = std::fs::read_to_string(run.join("scalars.jsonl")).unwrap();
+    let rows: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let row = |step: u64| {
+        rows.iter()
+            .find(|r| r["step"].as_u64() == Some(step))
+            .unwrap_or_else(|| panic!("no row at step {step}"))
+    };
+    let has = |step: u64, key: &str| {
+        let v = &row(step)[key];
+        assert!(
+            v.is_null() || v.as_f64().unwrap().is_finite(),
+            "{key} at {step}: {v}"
+        );
+        !v.is_null()
+    };
+    // Run steps 0–200 and 400–600 are agent phases, 200–400 an attacker phase; the agent
+    // updates from its step 100.
+    for step in [200, 500] {
+        for key in [
+            "agent/sac/critic_loss",
+            "agent/sac/temp",
+            "agent/train/episode_return",
+        ] {
+            assert!(has(step, key), "no {key} at step {step}");
+        }
+        assert!(!has(step, "sac/critic_loss"), "π_θ's losses at step {step}");
+    }
+    // π_θ's updates start at attacker step 110 (run step 310).
+    assert!(has(400, "sac/critic_loss"), "no π_θ losses at step 400");
+    assert!(
+        !has(400, "agent/sac/critic_loss"),
+        "agent losses at step 400"
+    );
+}

@@ -19,6 +19,7 @@ use crate::open_episode::OpenEpisode;
 use crate::policy::{ActMode, Policy};
 use crate::replay_buffer::{ReplayBatch, ReplayBuffer};
 use crate::sac::{SacAgent, SacConfig, UpdateStats};
+use crate::scalars::ScalarLog;
 use crate::seeding::{RngState, Stream, derive_seed, stream_rng};
 use envs::{Env, Info};
 use rand_chacha::ChaCha8Rng;
@@ -215,6 +216,9 @@ struct LoopState {
     /// Whether `warm_start.safetensors` holds an online behaviour-cloning regulariser.
     #[serde(default)]
     online_bc: bool,
+    /// The open window of [`SacTrainer::take_scalars`] ([`ScalarLog::rows`]).
+    #[serde(default)]
+    scalars: Vec<(String, u64, u64)>,
 }
 
 /// A resumable SAC training run: [`run_until`](Self::run_until) a step, [`save`](Self::save),
@@ -246,6 +250,8 @@ pub struct SacTrainer {
     regulariser: Option<Box<warm_start::Regulariser>>,
     /// Transitions the warm start stored in the replay buffer before step 0.
     warm_start_rows: u64,
+    /// The updates' losses and the episodes' returns since the last [`take_scalars`](Self::take_scalars).
+    scalars: ScalarLog,
 }
 
 impl SacTrainer {
@@ -290,6 +296,7 @@ impl SacTrainer {
             wall_before: 0.0,
             regulariser: None,
             warm_start_rows: 0,
+            scalars: ScalarLog::new(),
         })
     }
 
@@ -334,6 +341,13 @@ impl SacTrainer {
     /// the run).
     pub fn agent_mut(&mut self) -> &mut SacAgent {
         &mut self.agent
+    }
+
+    /// The means of the updates' losses (`sac/…`, as [`ScalarLog::record_sac`] names them) and of
+    /// the finished training episodes' returns (`train/episode_return`) since the last call,
+    /// sorted by name. The window is saved with the run, so a resumed run gives the same means.
+    pub fn take_scalars(&mut self) -> Vec<(String, f64)> {
+        self.scalars.take_means()
     }
 
     /// The replay buffer.
@@ -466,7 +480,9 @@ impl SacTrainer {
     fn update(&mut self) -> Result<()> {
         self.buffer
             .sample_into(&mut self.sampler_rng, &mut self.batch)?;
-        self.report.last_update = Some(self.agent.update(&self.batch, self.step)?);
+        let stats = self.agent.update(&self.batch, self.step)?;
+        self.scalars.record_sac(&stats);
+        self.report.last_update = Some(stats);
         if let Some(r) = &mut self.regulariser {
             r.after_update(&mut self.agent)?;
         }
@@ -512,6 +528,8 @@ impl SacTrainer {
         if s.done() {
             self.done = true;
             self.report.episode_returns.push(self.episode_return);
+            self.scalars
+                .record("train/episode_return", self.episode_return);
             progress(&TrainProgress {
                 step: self.step,
                 episodes: self.report.episode_returns.len() as u64,
@@ -581,6 +599,7 @@ impl SacTrainer {
             report: self.report(),
             warm_start_rows: self.warm_start_rows,
             online_bc: self.regulariser.is_some(),
+            scalars: self.scalars.rows(),
         }
     }
 
@@ -648,6 +667,8 @@ impl SacTrainer {
         self.wall_before = state.report.wall_s;
         self.report = state.report;
         self.warm_start_rows = state.warm_start_rows;
+        self.scalars =
+            ScalarLog::from_rows(state.scalars).map_err(|_| "a `scalars` row with a count of 0")?;
         Ok(())
     }
 }

@@ -87,15 +87,33 @@ impl ScalarLog {
             .collect()
     }
 
-    /// Writes the open window under `key` (sums as their exact bits).
-    pub fn save_state(&self, state: &mut StateDict, key: &str) -> Result<()> {
-        let rows: Vec<(&str, u64, u64)> = self
-            .window
+    /// The open window as `(name, sum's bits, count)` rows, sorted by name: exact, and
+    /// serialisable by any serde format.
+    pub fn rows(&self) -> Vec<(String, u64, u64)> {
+        self.window
             .iter()
-            .map(|(n, m)| (n.as_str(), m.sum.to_bits(), m.count))
-            .collect();
+            .map(|(n, m)| (n.clone(), m.sum.to_bits(), m.count))
+            .collect()
+    }
+
+    /// The log whose open window is `rows` ([`rows`](ScalarLog::rows)); the error names a row
+    /// with a count of 0, which no window holds.
+    pub fn from_rows(rows: Vec<(String, u64, u64)>) -> std::result::Result<Self, String> {
+        let mut window = BTreeMap::new();
+        for (name, bits, count) in rows {
+            if count == 0 {
+                return Err(format!("`{name}` has a count of 0"));
+            }
+            let sum = f64::from_bits(bits);
+            window.insert(name, Mean { sum, count });
+        }
+        Ok(ScalarLog { window })
+    }
+
+    /// Writes the open window under `key` ([`rows`](ScalarLog::rows)).
+    pub fn save_state(&self, state: &mut StateDict, key: &str) -> Result<()> {
         state
-            .put_value(key, &rows)
+            .put_value(key, &self.rows())
             .map_err(|e| RlError::checkpoint("<state>", e))
     }
 
@@ -106,21 +124,10 @@ impl ScalarLog {
         if !state.contains(key) {
             return Ok(());
         }
-        let rows: Vec<(String, u64, u64)> = state
+        let rows = state
             .value(key)
             .map_err(|e| RlError::checkpoint(state.origin(), e))?;
-        for (name, bits, count) in rows {
-            if count == 0 {
-                return Err(RlError::config(key, format!("`{name}` has a count of 0")));
-            }
-            self.window.insert(
-                name,
-                Mean {
-                    sum: f64::from_bits(bits),
-                    count,
-                },
-            );
-        }
+        *self = Self::from_rows(rows).map_err(|reason| RlError::config(key, reason))?;
         Ok(())
     }
 }
@@ -193,5 +200,17 @@ mod tests {
             empty.is_empty(),
             "a state without the key is an empty window"
         );
+    }
+
+    #[test]
+    fn rows_round_trip_and_a_count_of_zero_is_refused() {
+        let mut log = ScalarLog::new();
+        log.record("b", 0.1 + 0.2);
+        log.record("a", -3.0);
+        let rows = log.rows();
+        assert_eq!(rows[0].0, "a");
+        assert_eq!(ScalarLog::from_rows(rows).unwrap(), log);
+        let e = ScalarLog::from_rows(vec![("x".into(), 0, 0)]).unwrap_err();
+        assert!(e.contains("`x` has a count of 0"), "{e}");
     }
 }

@@ -271,11 +271,12 @@ impl RobustConfig {
     }
 
     /// Writes the values robust-train sets into the `attack` section, so that `config.toml`
-    /// shows what the attacker runs (and [`RobustConfig::validate`] accepts it again).
+    /// shows what the attacker runs (and [`RobustConfig::validate`] accepts it again). The seed
+    /// stays at its default, 0 (derived): a derived seed may exceed TOML's integers (i64), and
+    /// `config.toml` must be readable by `--config`.
     pub fn fill_attack_section(&mut self) {
         let a = self.attack_config();
         self.attack.task = a.task;
-        self.attack.seed = a.seed;
         self.attack.method = a.method;
         self.attack.steps = a.steps;
         self.attack.fill_section_budgets();
@@ -582,5 +583,33 @@ mod tests {
         let mut c = config(&base);
         c.fill_attack_section();
         c.validate().unwrap();
+    }
+
+    /// `config.toml` is read back by `--config` to the same config, for seeds whose attacker seed
+    /// exceeds TOML's integers (i64) and seeds whose does not.
+    #[test]
+    fn the_written_config_is_read_back_by_config() {
+        let dir = std::env::temp_dir().join(format!("robust-config-{}", std::process::id()));
+        let mut large = 0;
+        for seed in 0..6u64 {
+            let mut c = config(&["steps=20000", &format!("seed={seed}")]);
+            large += u64::from(c.attacker_seed() > i64::MAX as u64);
+            c.fill_attack_section();
+            let run = crate::RunDir::create(dir.join(seed.to_string()), false).unwrap();
+            let path = run.write_config(&c).unwrap();
+            let back: RobustConfig = crate::config::resolve(Some(&path), &[], None).unwrap();
+            back.validate().unwrap();
+            assert_eq!(
+                serde_json::to_value(&back).unwrap(),
+                serde_json::to_value(&c).unwrap()
+            );
+            assert_eq!(back.attack_config().seed, c.attacker_seed());
+        }
+        // Both kinds of seed were met.
+        assert!(
+            (1..6).contains(&large),
+            "{large} of 6 attacker seeds exceed i64"
+        );
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -27,6 +27,11 @@
 //! victims, so a resume can replay the open episode. With fixed-length episodes dividing the
 //! phase lengths (pendulum 200, the Sawyer tasks 500) every phase is exactly its nominal length.
 //!
+//! **Telemetry.** Rows of `scalars.jsonl` every `telemetry.every` run steps: the schedule
+//! (`robust/…`), in agent phases the agent's SAC losses and training-episode returns
+//! (`agent/sac/…`, `agent/train/episode_return`, means since the last agent row), and in attacker
+//! phases the attacker's (π_θ's `sac/…`, the reward model's `reward/…`, the attack's).
+//!
 //! **Metrics.** After every agent phase (and after the official preset's final attacker phase)
 //! the agent is evaluated deterministically for `eval_episodes` episodes on the task's reward,
 //! clean and under the current attacker (its mode, built on the current agent): one row of
@@ -481,6 +486,8 @@ impl Robust<'_> {
             let g = self.global_step();
             let scalars = steps.row_due(g).then(|| {
                 let mut s = self.pebble.take_scalars();
+                let agent = self.trainer.take_scalars().into_iter();
+                s.extend(agent.map(|(name, v)| (format!("agent/{name}"), v)));
                 s.extend(self.schedule_scalars());
                 s
             });
