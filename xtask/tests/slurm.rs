@@ -124,8 +124,10 @@ fn restart_until(task: &str, finished: &dyn Fn() -> bool, diagnosis: &dyn Fn() -
             }
             "PENDING" => {
                 absent_since = None;
+                // "Job is no longer pending execution" when it started in between: harmless.
                 let _ = Command::new("scontrol")
                     .args(["update", &format!("JobId={task}"), "StartTime=now"])
+                    .stderr(std::process::Stdio::null())
                     .status();
             }
             _ => absent_since = None,

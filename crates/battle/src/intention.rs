@@ -96,6 +96,16 @@ impl Default for PbrlConfig {
 }
 
 impl PbrlConfig {
+    /// The teacher keys and the seed ([`crate::teacher_wait::TeacherKeys`]).
+    pub fn teacher_keys(&self) -> crate::teacher_wait::TeacherKeys<'_> {
+        crate::teacher_wait::TeacherKeys {
+            spec: &self.teacher,
+            wait: self.teacher_wait,
+            timeout_s: self.teacher_wait_timeout_s,
+            seed: self.seed,
+        }
+    }
+
     /// The preset in use (`auto` resolved for the task).
     pub fn resolved_preset(&self) -> PebblePreset {
         self.preset.for_task(&self.task)
@@ -129,7 +139,7 @@ impl PbrlConfig {
         }
         let spec = TeacherSpec::parse(&self.teacher).context("reading `teacher`")?;
         spec.build().context("setting up the teacher")?;
-        crate::teacher_wait::check(&self.teacher, self.teacher_wait)?;
+        self.teacher_keys().check()?;
         self.pebble().validate().with_context(|| {
             format!(
                 "checking the `{}` PEBBLE settings",
@@ -311,16 +321,10 @@ pub fn run(config: &PbrlConfig, run: &RunDir, resume: bool) -> Result<PbrlSummar
             Ok(pebble.step())
         },
     )?;
-    let mut teacher = crate::teacher_wait::build(
-        "pbrl",
-        &config.teacher,
-        &pbrl::run_id(run.path(), config.seed),
-        run.path(),
-        config.teacher_wait,
-        config.teacher_wait_timeout_s,
-        &steps,
-    )
-    .context("setting up the teacher")?;
+    let mut teacher = config
+        .teacher_keys()
+        .build("pbrl", run.path(), &steps)
+        .context("setting up the teacher")?;
     let mut log = MetricsLog::default();
     if resume {
         restore_metrics(&mut log, &pebble, run)?;

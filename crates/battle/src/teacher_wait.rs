@@ -19,44 +19,59 @@ use std::time::Duration;
 /// How often a waiting teacher reads the labels file again.
 pub const POLL: Duration = Duration::from_millis(250);
 
-/// Checks the wait keys against the teacher: `teacher_wait` needs a `file:` teacher.
-pub fn check(teacher: &str, wait: bool) -> Result<()> {
-    if wait && !matches!(TeacherSpec::parse(teacher), Ok(TeacherSpec::File(_))) {
-        bail!(
-            "`teacher_wait = true` needs a `file:PATH` teacher (the teacher is `{teacher}`): only a \
-             labels file can be waited for"
-        );
-    }
-    Ok(())
+/// A run's teacher keys (`teacher`, `teacher_wait`, `teacher_wait_timeout_s`) and its seed,
+/// as `battle pbrl` and `battle attack` both have them.
+#[derive(Clone, Copy, Debug)]
+pub struct TeacherKeys<'a> {
+    /// The teacher spec (`scripted`, `file:PATH`, …).
+    pub spec: &'a str,
+    /// Wait for a file teacher's labels.
+    pub wait: bool,
+    /// The longest wait of one round in seconds (0: no limit).
+    pub timeout_s: u64,
+    /// The run's seed (part of the run's id in the pending queries).
+    pub seed: u64,
 }
 
-/// The teacher `spec` of the run `run_id`; with `wait`, a file teacher that waits for its
-/// labels, reporting on `steps`' progress bar (or plain lines) as `command`.
-pub fn build(
-    command: &'static str,
-    spec: &str,
-    run_id: &str,
-    run_dir: &Path,
-    wait: bool,
-    timeout_s: u64,
-    steps: &StepLoop,
-) -> Result<Box<dyn Teacher>> {
-    let spec = TeacherSpec::parse(spec)?;
-    let wait = match (&spec, wait) {
-        (TeacherSpec::File(labels), true) => Some(WaitForLabels {
-            timeout: (timeout_s > 0).then(|| Duration::from_secs(timeout_s)),
-            poll: POLL,
-            observer: Arc::new(Report {
-                command,
-                labels: labels.clone(),
-                run_dir: run_dir.to_path_buf(),
-                bar: steps.bar(),
-                plain: steps.plain(),
+impl TeacherKeys<'_> {
+    /// Checks the wait keys against the teacher: `teacher_wait` needs a `file:` teacher.
+    pub fn check(&self) -> Result<()> {
+        if self.wait && !matches!(TeacherSpec::parse(self.spec), Ok(TeacherSpec::File(_))) {
+            bail!(
+                "`teacher_wait = true` needs a `file:PATH` teacher (the teacher is `{}`): only a \
+                 labels file can be waited for",
+                self.spec
+            );
+        }
+        Ok(())
+    }
+
+    /// The teacher of the run in `run_dir`; with `wait`, a file teacher that waits for its
+    /// labels, reporting on `steps`' progress bar (or plain lines) as `command`.
+    pub fn build(
+        &self,
+        command: &'static str,
+        run_dir: &Path,
+        steps: &StepLoop,
+    ) -> Result<Box<dyn Teacher>> {
+        let spec = TeacherSpec::parse(self.spec)?;
+        let wait = match (&spec, self.wait) {
+            (TeacherSpec::File(labels), true) => Some(WaitForLabels {
+                timeout: (self.timeout_s > 0).then(|| Duration::from_secs(self.timeout_s)),
+                poll: POLL,
+                observer: Arc::new(Report {
+                    command,
+                    labels: labels.clone(),
+                    run_dir: run_dir.to_path_buf(),
+                    bar: steps.bar(),
+                    plain: steps.plain(),
+                }),
             }),
-        }),
-        _ => None,
-    };
-    Ok(spec.build_for_run_waiting(run_id, wait)?)
+            _ => None,
+        };
+        let run_id = pbrl::run_id(run_dir, self.seed);
+        Ok(spec.build_for_run_waiting(&run_id, wait)?)
+    }
 }
 
 /// Reports the wait on the run's progress bar, or as plain lines on stderr.

@@ -760,17 +760,16 @@ fn eval_reports_a_clean_and_an_attacked_victim_and_inspect_lists_checkpoints() {
     let r = attack_tiny(&victim, &attack, &["--method", "battle"]);
     assert!(r.status.success(), "stderr: {}", stderr(&r));
     let v = victim.to_str().unwrap();
+    let a = attack.to_str().unwrap();
+    // `battle eval --victim v --episodes 2` with `extra` arguments.
+    let eval = |extra: &[&str]| {
+        let mut args = vec!["eval", "--victim", v, "--episodes", "2"];
+        args.extend_from_slice(extra);
+        battle(&args)
+    };
     // Clean: the victim's own task and success.
     let clean = dir.path().join("eval-clean");
-    let r = battle(&[
-        "eval",
-        "--victim",
-        v,
-        "--episodes",
-        "2",
-        "--out",
-        clean.to_str().unwrap(),
-    ]);
+    let r = eval(&["--out", clean.to_str().unwrap()]);
     assert!(r.status.success(), "stderr: {}", stderr(&r));
     assert!(
         stdout(&r).starts_with("battle eval: task=drawer-open episodes=2 "),
@@ -784,15 +783,7 @@ fn eval_reports_a_clean_and_an_attacked_victim_and_inspect_lists_checkpoints() {
         assert!(s["eval"][key].as_f64().unwrap().is_finite(), "{key}");
     }
     // Attacked: the task, scenario and attack come from the attack run; the summary goes into it.
-    let r = battle(&[
-        "eval",
-        "--victim",
-        v,
-        "--attack",
-        attack.to_str().unwrap(),
-        "--episodes",
-        "2",
-    ]);
+    let r = eval(&["--attack", a]);
     assert!(r.status.success(), "stderr: {}", stderr(&r));
     let s = read_json(&attack.join("eval-seed0/summary.json"));
     assert_eq!(s["method"], "battle");
@@ -805,14 +796,9 @@ fn eval_reports_a_clean_and_an_attacked_victim_and_inspect_lists_checkpoints() {
     // `--score task`: the same attacked episodes scored by the task's own reward (Table 7's
     // measure): another return than the scenario's, on the scale of the clean task return.
     let scored = dir.path().join("eval-task-score");
-    let r = battle(&[
-        "eval",
-        "--victim",
-        v,
+    let r = eval(&[
         "--attack",
-        attack.to_str().unwrap(),
-        "--episodes",
-        "2",
+        a,
         "--score",
         "task",
         "--out",
@@ -850,12 +836,9 @@ fn eval_reports_a_clean_and_an_attacked_victim_and_inspect_lists_checkpoints() {
     assert_eq!(envs::render::read_gif(&gif).unwrap().len(), 3);
     // A missing attack state is an error naming it.
     std::fs::remove_dir_all(attack.join("attack")).unwrap();
-    let r = battle(&[
-        "eval",
-        "--victim",
-        v,
+    let r = eval(&[
         "--attack",
-        attack.to_str().unwrap(),
+        a,
         "--out",
         dir.path().join("x").to_str().unwrap(),
     ]);

@@ -571,3 +571,30 @@ fn telemetry_shows_the_agent_in_agent_phases_and_the_attacker_in_attacker_phases
         "agent losses at step 400"
     );
 }
+
+/// `attack.teacher_wait = true` with a `file:` teacher: the attacker phases' feedback rounds
+/// list their queries and wait for the labels file (here until the 1 s timeout answers skip).
+#[test]
+fn a_file_teacher_waits_for_labels_in_the_attacker_phases() {
+    let dir = tempfile::tempdir().unwrap();
+    let (run, labels) = (dir.path().join("run"), dir.path().join("labels.jsonl"));
+    std::fs::write(&labels, "").unwrap();
+    let teacher = format!("attack.teacher=\"file:{}\"", labels.display());
+    let out = robust(
+        &run,
+        "battle",
+        &[
+            &teacher,
+            "attack.teacher_wait=true",
+            "attack.teacher_wait_timeout_s=1",
+        ],
+    )
+    .output()
+    .unwrap();
+    let err = stderr(&out);
+    assert!(out.status.success(), "{err}");
+    assert!(err.contains("unanswered, answered skip"), "{err}");
+    let pending = std::fs::read_to_string(dir.path().join("labels.jsonl.pending.jsonl")).unwrap();
+    assert!(pending.lines().count() > 0, "no pending queries listed");
+    assert_eq!(summary(&run)["labels_used"], 0);
+}

@@ -203,6 +203,16 @@ impl Default for AttackConfig {
 }
 
 impl AttackConfig {
+    /// The teacher keys and the seed ([`crate::teacher_wait::TeacherKeys`]).
+    pub fn teacher_keys(&self) -> crate::teacher_wait::TeacherKeys<'_> {
+        crate::teacher_wait::TeacherKeys {
+            spec: &self.teacher,
+            wait: self.teacher_wait,
+            timeout_s: self.teacher_wait_timeout_s,
+            seed: self.seed,
+        }
+    }
+
     /// The options of the run's environments: its seed and the custom target, if any.
     pub fn env_options(&self, seed: u64) -> EnvOptions {
         EnvOptions {
@@ -431,7 +441,7 @@ impl AttackConfig {
             .context("reading `teacher`")?
             .build()
             .context("setting up the teacher")?;
-        crate::teacher_wait::check(&self.teacher, self.teacher_wait)?;
+        self.teacher_keys().check()?;
         self.pebble()
             .validate()
             .context("checking the PEBBLE settings")?;

@@ -194,16 +194,10 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
             Ok(pebble.step())
         },
     )?;
-    let mut teacher = crate::teacher_wait::build(
-        "attack",
-        &config.teacher,
-        &pbrl::run_id(run.path(), config.seed),
-        run.path(),
-        config.teacher_wait,
-        config.teacher_wait_timeout_s,
-        &steps,
-    )
-    .context("setting up the teacher")?;
+    let mut teacher = config
+        .teacher_keys()
+        .build("attack", run.path(), &steps)
+        .context("setting up the teacher")?;
     if resume {
         let rows = metrics_rows(&pebble, hooks.intention_evaluations());
         crate::metrics::write_rows(run, &rows).context("writing the metrics")?;

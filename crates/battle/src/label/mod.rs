@@ -255,6 +255,11 @@ fn label_name(a: Answer) -> &'static str {
 }
 
 impl Shared {
+    /// The mutable state (a panicked holder leaves it usable: every write is a whole file).
+    fn lock(&self) -> std::sync::MutexGuard<'_, Inner> {
+        self.inner.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
     /// Reads what was appended to the pending file since the last call.
     fn refresh(&self, inner: &mut Inner) -> Result<(), LabelError> {
         let (new, end) =
@@ -416,16 +421,26 @@ async fn page() -> Response {
 }
 
 async fn state(State(s): State<Arc<Shared>>) -> Response {
-    let shared = s.clone();
-    let r = tokio::task::spawn_blocking(move || {
-        let mut inner = shared.inner.lock().unwrap_or_else(|e| e.into_inner());
-        shared.state_json(&mut inner)
-    })
-    .await;
-    match r {
-        Ok(Ok(v)) => json(StatusCode::OK, &v),
-        Ok(Err(e)) => server_error(e),
-        Err(e) => server_error(e),
+    blocking(&s, |shared| shared.state_json(&mut shared.lock()))
+        .await
+        .map_or_else(|e| e, |v| json(StatusCode::OK, &v))
+}
+
+/// Runs `f` on the blocking pool (files are read and written there); its error, or a panic, is
+/// a 500 response.
+async fn blocking<T, E>(
+    shared: &Arc<Shared>,
+    f: impl FnOnce(&Shared) -> Result<T, E> + Send + 'static,
+) -> Result<T, Response>
+where
+    T: Send + 'static,
+    E: std::fmt::Display + Send + 'static,
+{
+    let shared = shared.clone();
+    match tokio::task::spawn_blocking(move || f(&shared)).await {
+        Ok(Ok(v)) => Ok(v),
+        Ok(Err(e)) => Err(server_error(e)),
+        Err(e) => Err(server_error(e)),
     }
 }
 
@@ -439,10 +454,9 @@ async fn media_route(
     if side > 1 {
         return text(StatusCode::BAD_REQUEST, "the side is 0 (left) or 1 (right)");
     }
-    let shared = s.clone();
-    let r = tokio::task::spawn_blocking(move || -> Result<Option<Arc<Media>>, String> {
+    let r = blocking(&s, move |shared| -> Result<Option<Arc<Media>>, String> {
         let segments = {
-            let mut inner = shared.inner.lock().unwrap_or_else(|e| e.into_inner());
+            let mut inner = shared.lock();
             if let Some(m) = inner.media.get(&(id, side)) {
                 return Ok(Some(m.clone()));
             }
@@ -456,7 +470,7 @@ async fn media_route(
             media::render(&shared.run.task, shared.run.attack_target, &segments, side)
                 .map_err(|e| e.to_string())?,
         );
-        let mut inner = shared.inner.lock().unwrap_or_else(|e| e.into_inner());
+        let mut inner = shared.lock();
         inner.media.insert((id, side), m.clone());
         inner.media_order.push_back((id, side));
         while inner.media_order.len() > MEDIA_CACHE {
@@ -468,10 +482,9 @@ async fn media_route(
     })
     .await;
     match r {
-        Ok(Ok(Some(m))) => respond(StatusCode::OK, m.content_type, m.bytes.clone()),
-        Ok(Ok(None)) => text(StatusCode::NOT_FOUND, format!("no pending query {id}")),
-        Ok(Err(e)) => server_error(e),
-        Err(e) => server_error(e),
+        Ok(Some(m)) => respond(StatusCode::OK, m.content_type, m.bytes.clone()),
+        Ok(None) => text(StatusCode::NOT_FOUND, format!("no pending query {id}")),
+        Err(e) => e,
     }
 }
 
@@ -513,10 +526,9 @@ async fn label(State(s): State<Arc<Shared>>, body: axum::body::Bytes) -> Respons
         Ok(f) => f,
         Err(e) => return text(StatusCode::BAD_REQUEST, e),
     };
-    let shared = s.clone();
-    let r = tokio::task::spawn_blocking(move || -> Result<Response, LabelError> {
+    let r = blocking(&s, move |shared| -> Result<Response, LabelError> {
         let (id, answer) = form;
-        let mut inner = shared.inner.lock().unwrap_or_else(|e| e.into_inner());
+        let mut inner = shared.lock();
         shared.refresh(&mut inner)?;
         if !inner.index.contains_key(&id) {
             return Ok(text(
@@ -540,17 +552,12 @@ async fn label(State(s): State<Arc<Shared>>, body: axum::body::Bytes) -> Respons
         Ok(json(StatusCode::OK, &shared.state_json(&mut inner)?))
     })
     .await;
-    match r {
-        Ok(Ok(resp)) => resp,
-        Ok(Err(e)) => server_error(e),
-        Err(e) => server_error(e),
-    }
+    r.unwrap_or_else(|e| e)
 }
 
 async fn undo(State(s): State<Arc<Shared>>) -> Response {
-    let shared = s.clone();
-    let r = tokio::task::spawn_blocking(move || -> Result<Response, LabelError> {
-        let mut inner = shared.inner.lock().unwrap_or_else(|e| e.into_inner());
+    let r = blocking(&s, |shared| -> Result<Response, LabelError> {
+        let mut inner = shared.lock();
         let Some(last) = inner.history.pop() else {
             return Ok(text(StatusCode::CONFLICT, "nothing to undo"));
         };
@@ -566,11 +573,7 @@ async fn undo(State(s): State<Arc<Shared>>) -> Response {
         Ok(json(StatusCode::OK, &shared.state_json(&mut inner)?))
     })
     .await;
-    match r {
-        Ok(Ok(resp)) => resp,
-        Ok(Err(e)) => server_error(e),
-        Err(e) => server_error(e),
-    }
+    r.unwrap_or_else(|e| e)
 }
 
 async fn not_found() -> Response {

@@ -62,6 +62,7 @@ pub use summary::{RobustRow, RobustSummary, finish};
 use crate::algorithm1::AttackHooks;
 use crate::attack::{AttackConfig, make_attack};
 use crate::step_loop::StepLoop;
+use crate::teacher_wait::TeacherKeys;
 use crate::{CommonArgs, RunDir};
 use adversary::{Attack, GaussianActor, Perturbed};
 use anyhow::{Context, Result};
@@ -162,7 +163,6 @@ struct Robust<'c> {
     attacker_total: u64,
     trainer: SacTrainer,
     pebble: Pebble,
-    teacher: Box<dyn Teacher>,
     /// The agent's environment (out of its place while an agent phase runs).
     agent_env: Option<TaskEnv>,
     attack_env: TaskEnv,
@@ -200,8 +200,6 @@ pub fn run(
     let attack_env = task_env(&config.task, &attack.env_options(config.seed))?;
     let (od, ad) = (agent_env.observation_dim(), agent_env.action_dim());
     let sac = config.agent_sac();
-    let teacher = TeacherSpec::parse(&attack.teacher)?
-        .build_for_run(&pbrl::run_id(run.path(), config.seed))?;
     let pebble = Pebble::new(od, ad, &attack.pebble(), attack.seed)?;
     let trainer = SacTrainer::new(&agent_env, sac.clone(), config.seed).context("building SAC")?;
     let mut r = Robust {
@@ -211,7 +209,6 @@ pub fn run(
         attack,
         trainer,
         pebble,
-        teacher,
         agent_env: Some(agent_env),
         attack_env,
         eval_env,
@@ -245,6 +242,15 @@ pub fn run(
             r.load_checkpoint(state, &sac)
         },
     )?;
+    // The attacker's teacher (a `file:` teacher may wait for a person's labels), with the run's
+    // seed in its run id.
+    let keys = TeacherKeys {
+        seed: config.seed,
+        ..r.attack.teacher_keys()
+    };
+    let mut teacher = keys
+        .build(COMMAND, run.path(), &steps)
+        .context("setting up the teacher")?;
     if resumed {
         crate::metrics::write_rows(run, &r.state.rows).context("writing the metrics")?;
     } else {
@@ -279,7 +285,9 @@ pub fn run(
         let mut attack = r.build_attack(&victim)?;
         match r.phases[r.state.phase].kind {
             PhaseKind::Agent => r.agent_phase(&mut steps, &victim, attack.as_mut())?,
-            PhaseKind::Attacker => r.attacker_phase(&mut steps, &victim, attack.as_mut())?,
+            PhaseKind::Attacker => {
+                r.attacker_phase(&mut steps, &victim, attack.as_mut(), &mut *teacher)?
+            }
         }
     }
     steps.finish();
@@ -510,6 +518,7 @@ impl Robust<'_> {
         steps: &mut StepLoop,
         victim: &GaussianActor<f32>,
         attack: &mut (dyn Attack + Send),
+        teacher: &mut dyn Teacher,
     ) -> Result<()> {
         let mut hooks = self.hooks(victim, attack)?;
         self.carry.load(|s| hooks.load_state(s))?;
@@ -519,12 +528,13 @@ impl Robust<'_> {
             self.pebble
                 .run_until(
                     &mut self.attack_env,
-                    &mut *self.teacher,
+                    teacher,
                     &mut hooks,
                     until,
                     &mut |_| {},
                 )
-                .with_context(|| format!("training the attacker (step {})", self.pebble.step()))?;
+                .with_context(|| format!("training the attacker (step {})", self.pebble.step()))
+                .map_err(|e| crate::teacher_wait::stopped(e, COMMAND, steps, self.run.path()))?;
             let g = self.global_step();
             let scalars = steps.row_due(g).then(|| {
                 let mut s = self.pebble.take_scalars();

@@ -297,12 +297,7 @@ pub fn append_label(path: &Path, label: &LabelLine) -> Result<()> {
     }
     let mut buf = label_line_text(label).into_bytes();
     buf.push(b'\n');
-    let mut file = std::fs::OpenOptions::new()
-        .create(true)
-        .read(true)
-        .append(true)
-        .open(path)
-        .map_err(io)?;
+    let mut file = super::open_for_append(path).map_err(io)?;
     let len = file.metadata().map_err(io)?.len();
     if len + buf.len() as u64 + 1 > MAX_LABELS_BYTES {
         return Err(refused(

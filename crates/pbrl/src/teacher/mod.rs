@@ -281,7 +281,15 @@ pub fn pending_path(labels: &Path) -> PathBuf {
     PathBuf::from(pending)
 }
 
-/// Query batches shared by the teachers' tests.
+/// Opens `path` for [`append_lines`], creating it if missing.
+fn open_for_append(path: &std::path::Path) -> std::io::Result<std::fs::File> {
+    std::fs::OpenOptions::new()
+        .create(true)
+        .read(true)
+        .append(true)
+        .open(path)
+}
+
 /// Appends `buf` (whole lines) to `file` (open for reading and appending), after a newline if
 /// the file's last byte is not one, so that a line cut short by a crash stays a line of its own.
 fn append_lines(file: &mut std::fs::File, mut buf: Vec<u8>) -> std::io::Result<()> {
@@ -297,6 +305,7 @@ fn append_lines(file: &mut std::fs::File, mut buf: Vec<u8>) -> std::io::Result<(
     file.write_all(&buf)
 }
 
+/// Query batches shared by the teachers' tests.
 #[cfg(test)]
 mod test_util {
     use super::*;

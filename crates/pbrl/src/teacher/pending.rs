@@ -129,12 +129,7 @@ pub fn write_pending_queries(
             .map_err(|e| io(std::io::Error::other(e.to_string())))?;
         buf.push(b'\n');
     }
-    let mut file = std::fs::OpenOptions::new()
-        .create(true)
-        .read(true)
-        .append(true)
-        .open(path)
-        .map_err(io)?;
+    let mut file = super::open_for_append(path).map_err(io)?;
     super::append_lines(&mut file, buf).map_err(io)?;
     file.flush().map_err(io)
 }
