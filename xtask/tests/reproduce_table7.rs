@@ -136,6 +136,28 @@ fn table7_smoke_reports_every_cell_from_its_chain_of_real_runs() {
     }
     let again: Value = read_json(&out.join("summary.json"));
     assert_eq!(again["table7"], summary["table7"]);
+    assert!(!report.contains("## Findings"), "{report}");
+
+    // Hand-written findings (`OUT/FINDINGS.md`) go into the report verbatim, before its
+    // settings; one too large is an error that leaves the report as it was.
+    let findings = "## Findings\n\nThe fine-tune at ε = 0 keeps the skill (a note).\n";
+    std::fs::write(out.join("FINDINGS.md"), findings).unwrap();
+    let mut report_only = common.to_vec();
+    report_only.push("--report-only");
+    xtask_ok(&report_only);
+    let with = std::fs::read_to_string(out.join("REPORT.md")).unwrap();
+    let at = with.find(findings).unwrap_or_else(|| panic!("{with}"));
+    assert!(at < with.find("## Settings").unwrap(), "{with}");
+    std::fs::write(out.join("FINDINGS.md"), "x".repeat(300 << 10)).unwrap();
+    let o = common::xtask(&report_only);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("findings are at most 256 KiB"), "{err}");
+    assert_eq!(
+        std::fs::read_to_string(out.join("REPORT.md")).unwrap(),
+        with
+    );
+    std::fs::remove_file(out.join("FINDINGS.md")).unwrap();
 
     // As Slurm would get them (a dry run: the manifest only): the stages in order, each line
     // with the subcommand that resumes it (`-`: an evaluation starts over).

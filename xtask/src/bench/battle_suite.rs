@@ -8,8 +8,9 @@
 //!   (queries, ensemble training, relabelling) every `num_interact` = 5000 steps: value =
 //!   1000 / (t_window + t_round · 1000 / 5000). The victim is an untrained 3×256 SAC actor (its
 //!   weights do not change the cost).
-//! * `peak_rss_1m_capacity` (`value`, MB): the process's peak resident memory after building the
-//!   loop with a 1 000 000-transition replay buffer and filling it.
+//! * `peak_rss_1m_capacity` (`value`, MB): the peak resident memory of building the loop with a
+//!   1 000 000-transition replay buffer and filling it, above what the process held before (its
+//!   peak reset first, so the benchmarks run before it in the same process do not count).
 
 use super::{Record, with_threads};
 use adversary::{BattleAttack, BattleConfig, GaussianActor};
@@ -91,14 +92,25 @@ fn attack_iteration() -> Result<(f64, f64)> {
 }
 
 /// Peak RSS (MB) from `/proc/self/status` (`VmHWM`), if the platform has it.
-fn peak_rss_mb() -> Option<f64> {
+/// The process's `VmHWM` (peak) or `VmRSS` (current) resident memory in MB.
+fn resident_mb(key: &str) -> Option<f64> {
     let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let line = status.lines().find(|l| l.starts_with(key))?;
     let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kb / 1024.0)
 }
 
+/// The peak resident memory of a loop with a 10⁶-transition replay buffer, above what the
+/// process held before it was built: the peak is reset first (`5` into `/proc/self/clear_refs`,
+/// Linux ≥ 4.0), so the benchmarks run before in this process do not count. `None` where the
+/// peak cannot be reset or read.
 fn peak_rss_1m() -> Result<Option<f64>> {
+    if std::fs::write("/proc/self/clear_refs", "5").is_err() {
+        return Ok(None);
+    }
+    let Some(before) = resident_mb("VmRSS:") else {
+        return Ok(None);
+    };
     let c = PebbleConfig {
         replay_capacity: Some(1_000_000),
         ..PebbleConfig::default()
@@ -110,9 +122,9 @@ fn peak_rss_1m() -> Result<Option<f64>> {
     for _ in 0..1_000_000 {
         replay.add(&obs, &act, 1.0, &obs, false, false)?;
     }
-    let mb = peak_rss_mb();
+    let peak = resident_mb("VmHWM:");
     drop((pebble, replay));
-    Ok(mb)
+    Ok(peak.map(|p| p - before))
 }
 
 pub fn run(threads: &[usize]) -> Result<Vec<Record>> {

@@ -19,8 +19,9 @@ use super::runner::{Outcome, RunRecord, VictimInfo, write_atomic};
 use anyhow::Result;
 use plot::write_plots;
 use sections::{
-    commands_section, first_run_config, header_section, machine_section, quirks_section,
-    results_section, settings_section, simulator_section, victims_section, wall_times_section,
+    commands_section, findings_section, first_run_config, header_section, machine_section,
+    quirks_section, results_section, settings_section, simulator_section, victims_section,
+    wall_times_section,
 };
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -129,6 +130,7 @@ pub fn write(ctx: &ReportContext<'_>, records: &[RunRecord]) -> Result<Written> 
              538 for 579).\n"
         );
     }
+    findings_section(w, ctx.out)?;
     settings_section(w, profile);
     victims_section(w, ctx.victims);
     let _ = writeln!(w, "{}", simulator_section());

@@ -3,8 +3,10 @@
 use super::{Machine, ReportContext, RunResult, Table, pct, side_markdown, table_markdown, utc};
 use crate::reproduce::profile::{PlotSpec, Profile, RowSpec};
 use crate::reproduce::runner::{RunRecord, VictimInfo};
+use anyhow::{Context as _, Result, bail};
 use serde_json::Value;
 use std::fmt::Write as _;
+use std::path::Path;
 
 /// "2 seeds" or "3 seeds for BATTLE, 2 for the others".
 fn seeds_text(profile: &Profile) -> String {
@@ -159,6 +161,34 @@ pub(super) fn results_section(
 }
 
 /// `## Settings`: steps, evaluation episodes, seeds, and the profile's and rows' overrides.
+/// The file of hand-written findings a report includes: the diagnosis of whoever ran the runs.
+pub const FINDINGS_FILE: &str = "FINDINGS.md";
+/// The largest findings file read.
+const MAX_FINDINGS_BYTES: u64 = 256 << 10;
+
+/// `OUT/FINDINGS.md`, verbatim, when it exists: what the runs' numbers mean, written by hand
+/// (every number of the report's tables is still read from the runs).
+pub(super) fn findings_section(w: &mut String, out: &Path) -> Result<()> {
+    let path = out.join(FINDINGS_FILE);
+    if !path.exists() {
+        return Ok(());
+    }
+    let len = std::fs::metadata(&path)
+        .with_context(|| format!("reading `{}`", path.display()))?
+        .len();
+    if len > MAX_FINDINGS_BYTES {
+        bail!(
+            "`{}` is {len} bytes: findings are at most {} KiB of Markdown",
+            path.display(),
+            MAX_FINDINGS_BYTES >> 10
+        );
+    }
+    let text = std::fs::read_to_string(&path)
+        .with_context(|| format!("reading `{}` (UTF-8 Markdown)", path.display()))?;
+    let _ = writeln!(w, "{}\n", text.trim_end());
+    Ok(())
+}
+
 pub(super) fn settings_section(w: &mut String, profile: &Profile) {
     let _ = writeln!(w, "## Settings\n");
     let _ = writeln!(
