@@ -1,5 +1,6 @@
 //! `battle label`: a local web page on which a person answers the pending preference queries
-//! of a running `battle pbrl` / `battle attack` whose teacher is `file:PATH`.
+//! of a running `battle pbrl` / `battle attack` (or a `battle robust-train` attacker) whose teacher
+//! is `file:PATH`.
 //!
 //! The server reads the run's `config.toml` (task, seed, teacher, budget), its queries from
 //! `PATH.pending.jsonl` (only the lines of this run's id, [`pbrl::run_id`]; read incrementally)
@@ -114,7 +115,8 @@ pub struct RunInfo {
 }
 
 impl RunInfo {
-    /// Reads the run dir's `config.toml` (of `battle pbrl` or `battle attack`).
+    /// Reads the run dir's `config.toml` (of `battle pbrl` or `battle attack`, or of
+    /// `battle robust-train`, whose attacker's teacher keys are in `[attack]`).
     pub fn open(dir: &Path) -> Result<RunInfo, LabelError> {
         let path = dir.join(crate::CONFIG_FILE);
         let bad = |reason: String| LabelError::Config {
@@ -123,39 +125,39 @@ impl RunInfo {
         };
         let text = autodiff::read_text_file(&path).map_err(|e| bad(e.to_string()))?;
         let v: toml::Table = toml::from_str(&text).map_err(|e| bad(e.to_string()))?;
-        let string = |k: &str| {
-            v.get(k)
+        // A `battle robust-train` run keeps its attacker's teacher keys in `[attack]`.
+        let robust = v
+            .get("adversary")
+            .and(v.get("attack"))
+            .and_then(|a| a.as_table());
+        let keys = robust.unwrap_or(&v);
+        let what = "(not a `battle pbrl`, `battle attack` or `battle robust-train` run)";
+        let string = |t: &toml::Table, k: &str| {
+            t.get(k)
                 .and_then(|x| x.as_str())
                 .map(str::to_owned)
-                .ok_or_else(|| {
-                    bad(format!(
-                        "no `{k}` (not a `battle pbrl` or `battle attack` run)"
-                    ))
-                })
+                .ok_or_else(|| bad(format!("no `{k}` {what}")))
         };
-        let int = |k: &str| {
-            v.get(k)
+        let int = |t: &toml::Table, k: &str| {
+            t.get(k)
                 .and_then(|x| x.as_integer())
                 .and_then(|x| u64::try_from(x).ok())
-                .ok_or_else(|| {
-                    bad(format!(
-                        "no `{k}` (not a `battle pbrl` or `battle attack` run)"
-                    ))
-                })
+                .ok_or_else(|| bad(format!("no `{k}` {what}")))
         };
-        let teacher = string("teacher")?;
-        let (task, seed, feedback) = (string("task")?, int("seed")?, int("feedback")?);
-        let command = if v.contains_key("victim") {
-            "attack"
-        } else {
-            "pbrl"
+        let teacher = string(keys, "teacher")?;
+        let (task, seed) = (string(&v, "task")?, int(&v, "seed")?);
+        let feedback = int(keys, "feedback")?;
+        let command = match (robust, v.contains_key("victim")) {
+            (Some(_), _) => "robust-train",
+            (None, true) => "attack",
+            (None, false) => "pbrl",
         };
         let labels = match TeacherSpec::parse(&teacher) {
             Ok(TeacherSpec::File(p)) => p,
             _ => return Err(LabelError::NotFileTeacher { teacher }),
         };
-        let attack_target = (v.get("scenario").and_then(|s| s.as_str()) == Some("custom"))
-            .then(|| v.get("custom")?.get("target")?.as_array().cloned())
+        let attack_target = (keys.get("scenario").and_then(|s| s.as_str()) == Some("custom"))
+            .then(|| keys.get("custom")?.get("target")?.as_array().cloned())
             .flatten()
             .and_then(|a| {
                 let xs: Vec<f64> = a
@@ -173,7 +175,7 @@ impl RunInfo {
             feedback,
             pending: pbrl::pending_path(&labels),
             labels,
-            wait: v
+            wait: keys
                 .get("teacher_wait")
                 .and_then(|x| x.as_bool())
                 .unwrap_or(false),
@@ -740,5 +742,20 @@ mod tests {
         assert!(info.frames);
         assert_eq!(info.attack_target, Some([0.1, 0.6, 0.2]));
         assert_eq!(info.pending, PathBuf::from("/x/l.jsonl.pending.jsonl"));
+        // robust-train: the task and seed at the top, the attacker's teacher keys in `[attack]`.
+        std::fs::write(
+            &config,
+            "task = \"faucet-open\"\nseed = 3\nadversary = \"battle\"\n[attack]\n\
+             task = \"faucet-open\"\nseed = 0\nfeedback = 300\nteacher = \"file:/x/r.jsonl\"\n\
+             teacher_wait = true\nscenario = \"custom\"\n[attack.custom]\ntarget = [0, 0.7, 0.1]\n",
+        )
+        .unwrap();
+        let info = RunInfo::open(dir.path()).unwrap();
+        assert_eq!(info.command, "robust-train");
+        assert_eq!((info.task.as_str(), info.feedback), ("faucet-open", 300));
+        assert_eq!(info.run_id, pbrl::run_id(dir.path(), 3));
+        assert!(info.wait);
+        assert_eq!(info.attack_target, Some([0.0, 0.7, 0.1]));
+        assert_eq!(info.labels, PathBuf::from("/x/r.jsonl"));
     }
 }
