@@ -8,7 +8,8 @@
 //! * Wrappers over any `E: Env` (including `Box<dyn Env>`): [`TimeLimit`], [`RescaleAction`],
 //!   [`NormalizeObservation`] (built on [`RunningMeanStd`]).
 //! * Tasks: [`Pendulum`] (`pendulum`, Gymnasium `Pendulum-v1`), [`PointReach`] (`point-reach`),
-//!   [`CartPoleContinuous`] (`cartpole-continuous`).
+//!   [`CartPoleContinuous`] (`cartpole-continuous`); gym's planar locomotion on rapier,
+//!   [`Locomotion`] (`half-cheetah`, `walker2d`).
 //!
 //! * [`render`]: CPU software rendering of [`Visual`] scenes (every manipulation task) into RGB
 //!   [`Frame`](render::Frame)s, and atomic PNG / animated-GIF writers.
@@ -45,6 +46,7 @@ mod cartpole_continuous;
 mod env;
 mod error;
 mod info;
+pub mod locomotion;
 pub mod metaworld;
 mod normalize_observation;
 mod pendulum;
@@ -61,6 +63,7 @@ pub use cartpole_continuous::CartPoleContinuous;
 pub use env::{Env, Step};
 pub use error::EnvError;
 pub use info::Info;
+pub use locomotion::{Locomotion, Robot};
 pub use metaworld::{MetaWorld, Task};
 pub use normalize_observation::{NormalizeConfig, NormalizeObservation};
 pub use pendulum::Pendulum;

@@ -5,6 +5,7 @@ use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 use std::sync::{Arc, RwLock};
 
+use crate::locomotion::{self, Locomotion, Robot};
 use crate::metaworld::{self, MetaWorld, Task};
 use crate::{CartPoleContinuous, Env, EnvError, Pendulum, PointReach, TimeLimit};
 
@@ -38,6 +39,8 @@ const TASK_NAMES: &[&str] = &[
     "faucet-close",
     "window-open",
     "window-close",
+    "half-cheetah",
+    "walker2d",
 ];
 
 /// The built-in tasks' names, in registry order.
@@ -100,6 +103,7 @@ pub fn all_task_names() -> Vec<String> {
 /// | `point-reach` | [`PointReach`] | 100 |
 /// | `cartpole-continuous` | [`CartPoleContinuous`] (`CartPole-v1` physics, force `10·a`) | 500 |
 /// | `door-lock`, `door-unlock`, `drawer-open`, `drawer-close`, `faucet-open`, `faucet-close`, `window-open`, `window-close` | [`MetaWorld`] (Meta-World v2 on rapier, goal hidden) | 500 |
+/// | `half-cheetah`, `walker2d` | [`Locomotion`] (gym `HalfCheetah-v3`, `Walker2d-v3` on rapier) | 1000 |
 pub fn make(name: &str, options: &EnvOptions) -> Result<Box<dyn Env>, EnvError> {
     let steps = |default: usize| options.max_episode_steps.unwrap_or(default);
     let seed = options.seed;
@@ -141,6 +145,13 @@ pub fn make(name: &str, options: &EnvOptions) -> Result<Box<dyn Env>, EnvError> 
             };
             Box::new(TimeLimit::new(env, steps(metaworld::MAX_EPISODE_STEPS))?)
         }
+        "half-cheetah" | "walker2d" => {
+            let robot = Robot::from_name(name).expect("every matched name is a robot");
+            Box::new(TimeLimit::new(
+                Locomotion::new(robot, seed),
+                steps(locomotion::MAX_EPISODE_STEPS),
+            )?)
+        }
         _ => {
             let constructor = REGISTERED
                 .read()
@@ -167,7 +178,7 @@ mod tests {
 
     #[test]
     fn every_listed_name_builds() {
-        assert_eq!(task_names().len(), 11);
+        assert_eq!(task_names().len(), 13);
         for name in task_names() {
             let env = make(name, &EnvOptions::default()).unwrap_or_else(|e| panic!("{name}: {e}"));
             assert!(env.observation_dim() > 0 && env.action_dim() > 0);
@@ -355,7 +366,13 @@ mod tests {
                     env.reset(None, &mut obs, &mut info).unwrap();
                 }
             }
-            assert!(episodes >= 10_000 / 500, "{name}: {episodes} episodes");
+            // Every task's episodes last at most 500 steps, the locomotion tasks' 1000.
+            let longest = if Robot::from_name(name).is_some() {
+                locomotion::MAX_EPISODE_STEPS
+            } else {
+                500
+            };
+            assert!(episodes >= 10_000 / longest, "{name}: {episodes} episodes");
         }
     }
 }

@@ -65,6 +65,8 @@ pub enum VisualRole {
     Object,
     /// A marker that is not a body: a goal or an attack target.
     Marker,
+    /// A body of a locomotion robot (torso, limbs).
+    Body,
 }
 
 /// One coloured primitive at a world pose.

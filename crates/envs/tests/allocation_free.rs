@@ -5,14 +5,17 @@
 //! short-lived scratch buffers in every physics step (its modified-bodies list after any body
 //! mutation, a broad-phase update list, the island solver's cursors: about 4 per step), which no
 //! public API avoids; our code adds none. Those tasks get a budget of
-//! [`RAPIER_ALLOCATIONS_PER_PHYSICS_STEP`] per physics step instead of zero.
+//! [`RAPIER_ALLOCATIONS_PER_PHYSICS_STEP`] per physics step instead of zero. The locomotion
+//! tasks simulate a rapier multibody, whose dynamics allocate more nalgebra temporaries (the
+//! generalised force vectors and the energy guard's copies of them, every physics step): they
+//! get [`MULTIBODY_ALLOCATIONS_PER_PHYSICS_STEP`].
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
 
 use envs::metaworld::world::FRAME_SKIP;
 use envs::{
-    Env, EnvOptions, Info, NormalizeConfig, NormalizeObservation, RescaleAction, Task, make,
+    Env, EnvOptions, Info, NormalizeConfig, NormalizeObservation, RescaleAction, Robot, Task, make,
     task_names,
 };
 use rand::SeedableRng;
@@ -66,6 +69,10 @@ fn allocations() -> u64 {
 /// Allocation budget per rapier physics step of the Meta-World tasks (measured: 3.8).
 const RAPIER_ALLOCATIONS_PER_PHYSICS_STEP: u64 = 5;
 
+/// Allocation budget per rapier physics step of the locomotion tasks (measured: 20.3 for
+/// half-cheetah, resets included).
+const MULTIBODY_ALLOCATIONS_PER_PHYSICS_STEP: u64 = 24;
+
 /// Steps of the allocation check.
 const STEPS: u64 = 5_000;
 
@@ -73,6 +80,8 @@ const STEPS: u64 = 5_000;
 fn budget(name: &str) -> u64 {
     if Task::from_name(name).is_some() {
         STEPS * FRAME_SKIP as u64 * RAPIER_ALLOCATIONS_PER_PHYSICS_STEP
+    } else if let Some(robot) = Robot::from_name(name) {
+        STEPS * robot.model().frame_skip as u64 * MULTIBODY_ALLOCATIONS_PER_PHYSICS_STEP
     } else {
         0
     }
@@ -115,6 +124,7 @@ fn registered_tasks_step_without_allocating() {
     for name in task_names() {
         let mut env = make(name, &EnvOptions::default()).unwrap();
         let n = allocations_while_stepping(env.as_mut());
+        println!("{name}: {n} allocations");
         assert!(n <= budget(name), "{name}: {n} allocations");
     }
 }
