@@ -1,5 +1,5 @@
 //! Suite `envs`: environment steps per second under uniform random actions (one thread, resets
-//! excluded) and reset times, for every registered manipulation task; and the software
+//! excluded) and reset times, for every registered manipulation and locomotion task; and the software
 //! renderer's time for one default 320×240 frame (2×2 supersampled) of the drawer-open scene.
 
 use super::{Record, Sampling, median_ms};
@@ -10,7 +10,8 @@ use rand_chacha::ChaCha8Rng;
 use std::time::Instant;
 
 const SUITE: &str = "envs";
-/// The manipulation tasks (the classic tasks step in well under a microsecond).
+/// The rapier tasks: manipulation, then locomotion (the classic tasks step in well under a
+/// microsecond).
 const TASKS: &[&str] = &[
     "door-lock",
     "door-unlock",
@@ -20,6 +21,8 @@ const TASKS: &[&str] = &[
     "faucet-close",
     "window-open",
     "window-close",
+    "half-cheetah",
+    "walker2d",
 ];
 
 pub fn run(s: Sampling) -> Result<Vec<Record>> {
