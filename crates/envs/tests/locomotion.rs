@@ -446,3 +446,35 @@ fn bad_input_is_a_typed_error() {
     ));
     assert_eq!(*env.qpos(), before, "a rejected action changes nothing");
 }
+
+#[test]
+fn the_robot_is_drawn_by_the_tracking_camera() {
+    use envs::render::{RenderConfig, Renderer};
+    use envs::{Visual, VisualRole};
+    for robot in Robot::ALL {
+        let mut env = Locomotion::new(robot, 0);
+        let (mut obs, mut info) = ([0.0f32; OBS_DIM], Info::new());
+        env.reset(Some(0), &mut obs, &mut info).unwrap();
+        let mut shapes = Vec::new();
+        env.visual_shapes(&mut shapes);
+        let capsules: usize = robot.model().links.iter().map(|l| l.capsules.len()).sum();
+        let bodies = shapes.iter().filter(|s| s.role == VisualRole::Body).count();
+        assert_eq!(bodies, capsules, "{robot:?}: one shape per capsule");
+        let config = RenderConfig {
+            camera: env.tracking_camera(),
+            ..RenderConfig::default()
+        };
+        let mut renderer = Renderer::new(config).unwrap();
+        let robot_only: Vec<_> = shapes
+            .iter()
+            .copied()
+            .filter(|s| s.role == VisualRole::Body)
+            .collect();
+        let mut frame = envs::render::Frame::filled(1, 1, [0; 3]);
+        renderer.render_shapes(&robot_only, &mut frame);
+        assert_eq!((frame.width(), frame.height()), (320, 240));
+        let drawn = frame.count_not(config.background);
+        // The robot (about 1 m long, 4 m away) covers a few percent of the 320×240 frame.
+        assert!(drawn > 1000, "{robot:?}: {drawn} robot pixels");
+    }
+}
