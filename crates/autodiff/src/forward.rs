@@ -4,7 +4,7 @@
 
 use crate::float::Float;
 use crate::op::Op;
-use crate::ops::{elementwise, layout, matmul, reduce};
+use crate::ops::{elementwise, layout, matmul, reduce, rowwise};
 use crate::shape::Shape;
 use crate::tape::Node;
 
@@ -34,5 +34,7 @@ pub(crate) fn jvp<T: Float>(
         Op::Concat { .. } | Op::SliceLast { .. } | Op::GatherRows { .. } | Op::Reshape { .. } => {
             layout::layout_jvp(nodes, arena, op, shape, t)
         }
+        Op::LayerNorm { x, w, b, eps } => rowwise::layer_norm_jvp(nodes, (x, w, b), eps, t),
+        Op::MaskedSoftmax { x } => rowwise::masked_softmax_jvp(nodes, shape, x, y, t),
     }
 }

@@ -8,8 +8,10 @@
 //! - Ops: element-wise `+ − × ÷` with NumPy broadcasting, `neg exp log log1p sqrt square powf tanh
 //!   relu leaky_relu sigmoid softplus abs clamp minimum maximum`; `sum mean` (all or one axis),
 //!   `max`, `logsumexp`, `log_softmax`, `softmax`; `concat`/`split_last` along the last axis,
-//!   `gather_rows`, `reshape`, `detach`; `matmul` (2-D, batched, transposed) and the fused layer
-//!   [`Var::linear`] = act(x·Wᵀ + b). Every op has its VJP and JVP beside its forward pass.
+//!   `gather_rows` (an embedding lookup), `reshape`, `detach`; `matmul` (2-D, batched, transposed)
+//!   and the fused layer [`Var::linear`] = act(x·Wᵀ + b); the transformer pieces
+//!   [`Var::layer_norm`], [`Var::masked_softmax`] and [`Var::gelu_tanh`]. Every op has its VJP
+//!   and JVP beside its forward pass.
 //! - [`nn`]: named [`ParamStore`]s (offset, cloned or Polyak-averaged for look-ahead and target
 //!   networks), [`Linear`] and the [`Mlp`] builder with PyTorch `nn.Sequential` names and layouts, orthogonal and
 //!   PyTorch-default initialisers, Adam/SGD with PyTorch's exact semantics, gradient clipping,

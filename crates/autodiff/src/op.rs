@@ -37,6 +37,9 @@ pub enum UnaryOp<T> {
     Abs,
     /// min(max(x, lo), hi)
     Clamp(T, T),
+    /// GELU in GPT-2's tanh approximation (`gelu_new`):
+    /// ½x(1 + tanh(√(2/π)(x + 0.044715x³)))
+    GeluTanh,
 }
 
 /// An element-wise function of two tensors, with NumPy broadcasting.
@@ -202,6 +205,18 @@ pub(crate) enum Op<T> {
         len: u32,
     },
     Reshape {
+        x: u32,
+    },
+    /// Layer normalisation over the last axis with an affine weight and bias `[last]`.
+    LayerNorm {
+        x: u32,
+        w: u32,
+        b: u32,
+        eps: T,
+    },
+    /// Softmax over the last axis restricted to a constant mask's non-zero entries; the
+    /// derivatives need only the output (masked entries are zero there).
+    MaskedSoftmax {
         x: u32,
     },
 }

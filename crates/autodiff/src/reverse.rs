@@ -3,7 +3,7 @@
 
 use crate::float::Float;
 use crate::op::Op;
-use crate::ops::{elementwise, layout, matmul, reduce};
+use crate::ops::{elementwise, layout, matmul, reduce, rowwise};
 use crate::tape::{Acc, Node, Pool, Tape};
 
 /// What a VJP sees: the nodes, the gradient slots of its inputs and the buffer pool.
@@ -89,5 +89,7 @@ fn vjp<T: Float>(ctx: &mut Grads<'_, T>, node: &Node<T>, g: &[T]) {
         Op::Concat { .. } | Op::SliceLast { .. } | Op::GatherRows { .. } | Op::Reshape { .. } => {
             layout::layout_vjp(ctx, node, g, &node.op)
         }
+        Op::LayerNorm { x, w, b, eps } => rowwise::layer_norm_vjp(ctx, g, (x, w, b), eps),
+        Op::MaskedSoftmax { x } => rowwise::masked_softmax_vjp(ctx, node, g, x),
     }
 }

@@ -89,6 +89,11 @@ fn unary_ops() {
         &|_, v| v[0].clamp(-0.75, 0.6),
         std::slice::from_ref(&away_from_zero(&[20], 0.0, &mut r)),
     );
+    check(
+        "gelu_tanh",
+        &|_, v| v[0].gelu_tanh(),
+        std::slice::from_ref(&away_from_zero(&[4, 5], 0.0, &mut r)),
+    );
     check("neg", &|_, v| -v[0], std::slice::from_ref(&x));
     check(
         "affine",
@@ -419,6 +424,89 @@ fn layout_ops() {
         x.gather_rows(&[1, 1]).value().data(),
         &[3.0, 4.0, 5.0, 3.0, 4.0, 5.0]
     );
+}
+
+#[test]
+fn transformer_ops() {
+    let mut r = rng();
+    let x = Tensor::<f64>::randn(&[2, 3, 5], &mut r);
+    let w = Tensor::<f64>::uniform(&[5], 0.5, 1.5, &mut r);
+    let b = Tensor::<f64>::randn(&[5], &mut r);
+    check(
+        "layer_norm",
+        &|_, v| v[0].layer_norm(v[1], v[2], 1e-5),
+        &[x.clone(), w, b],
+    );
+    // A causal mask shared by the batch, and a per-element mask with a fully masked row.
+    let causal = Tensor::<f64>::from_vec(
+        (0..16)
+            .map(|k| f64::from(u8::from(k % 4 <= k / 4)))
+            .collect(),
+        &[4, 4],
+    )
+    .unwrap();
+    let mut padded = Tensor::<f64>::ones(&[2, 4, 4]);
+    padded.data_mut()[..4].fill(0.0);
+    padded.data_mut()[16 + 1] = 0.0;
+    let scores = Tensor::<f64>::randn(&[2, 4, 4], &mut r);
+    for (name, mask) in [
+        ("masked_softmax_causal", causal),
+        ("masked_softmax", padded),
+    ] {
+        check(
+            name,
+            &move |t, v| v[0].masked_softmax(t.constant(&mask)),
+            std::slice::from_ref(&scores),
+        );
+    }
+}
+
+#[test]
+fn transformer_op_values() {
+    let tape = Tape::<f64>::new();
+    let x = tape.constant(&Tensor::from_vec(vec![1.0, 2.0, 3.0, 6.0, -4.0, 0.0], &[2, 3]).unwrap());
+    let w = tape.constant(&Tensor::from_vec(vec![1.0, 2.0, 0.5], &[3]).unwrap());
+    let b = tape.constant(&Tensor::from_vec(vec![0.0, 1.0, -1.0], &[3]).unwrap());
+    let y = x.layer_norm(w, b, 0.0).value();
+    // Row 0: mean 2, biased variance 2/3, so x̂ = (−1, 0, 1)·√1.5.
+    let s = 1.5f64.sqrt();
+    for (got, want) in y.data()[..3].iter().zip([-s, 1.0, 0.5 * s - 1.0]) {
+        assert!((got - want).abs() < 1e-12, "{got} vs {want}");
+    }
+    let row1: f64 = y.data()[3..]
+        .iter()
+        .zip([1.0, 2.0, 0.5])
+        .zip([0.0, 1.0, -1.0])
+        .map(|((v, w), b)| (v - b) / w)
+        .sum();
+    assert!(
+        row1.abs() < 1e-12,
+        "normalised row sums to zero, got {row1}"
+    );
+
+    let scores =
+        tape.constant(&Tensor::from_vec(vec![1.0, 1e30, 2.0, 0.5, 3.0, -7.0], &[2, 3]).unwrap());
+    let mask =
+        tape.constant(&Tensor::from_vec(vec![1.0, 0.0, 1.0, 0.0, 0.0, 0.0], &[2, 3]).unwrap());
+    let p = scores.masked_softmax(mask).value();
+    let e = 1.0 / (1.0 + 1f64.exp());
+    assert_eq!(
+        p.data()[1],
+        0.0,
+        "a masked entry is exactly zero, however large its score"
+    );
+    assert!((p.data()[0] - e).abs() < 1e-15 && (p.data()[2] - (1.0 - e)).abs() < 1e-15);
+    assert_eq!(&p.data()[3..], &[0.0; 3], "a fully masked row is zero");
+
+    let g = tape
+        .constant(&Tensor::from_vec(vec![-3.0, -0.5, 0.0, 0.5, 3.0], &[5]).unwrap())
+        .gelu_tanh()
+        .value();
+    // torch.nn.functional.gelu(x, approximate="tanh") at these points.
+    let torch = [-0.0036373920, -0.1542859, 0.0, 0.3457141, 2.9963627];
+    for (got, want) in g.data().iter().zip(torch) {
+        assert!((got - want).abs() < 1e-6, "{got} vs {want}");
+    }
 }
 
 #[test]

@@ -35,6 +35,10 @@ impl<T: Float> UnaryOp<T> {
             UnaryOp::Softplus => x.max(T::ZERO) + (-x.abs()).exp().ln_1p(),
             UnaryOp::Abs => x.abs(),
             UnaryOp::Clamp(lo, hi) => x.max(lo).min(hi),
+            UnaryOp::GeluTanh => {
+                let u = T::from_f64(GELU_C) * (x + T::from_f64(GELU_A) * x * x * x);
+                T::from_f64(0.5) * x * (T::ONE + u.tanh())
+            }
         }
     }
 
@@ -83,9 +87,21 @@ impl<T: Float> UnaryOp<T> {
                     T::ZERO
                 }
             }
+            // d/dx ½x(1 + tanh u) = ½(1 + tanh u) + ½x(1 − tanh²u)·u'(x).
+            UnaryOp::GeluTanh => {
+                let (c, a) = (T::from_f64(GELU_C), T::from_f64(GELU_A));
+                let th = (c * (x + a * x * x * x)).tanh();
+                let du = c * (T::ONE + T::from_f64(3.0) * a * x * x);
+                half * (T::ONE + th) + half * x * (T::ONE - th * th) * du
+            }
         }
     }
 }
+
+/// √(2/π), the scale inside GPT-2's `gelu_new`.
+const GELU_C: f64 = 0.797_884_560_802_865_4;
+/// The cubic coefficient of `gelu_new`.
+const GELU_A: f64 = 0.044_715;
 
 impl<'t, T: Float> Var<'t, T> {
     fn unary(self, f: UnaryOp<T>) -> Var<'t, T> {
@@ -151,6 +167,11 @@ impl<'t, T: Float> Var<'t, T> {
     /// min(max(x, lo), hi)
     pub fn clamp(self, lo: T, hi: T) -> Self {
         self.unary(UnaryOp::Clamp(lo, hi))
+    }
+    /// GELU in the tanh approximation GPT-2 uses (Hugging Face's `gelu_new`, PyTorch's
+    /// `gelu(approximate="tanh")`): ½x(1 + tanh(√(2/π)(x + 0.044715x³))).
+    pub fn gelu_tanh(self) -> Self {
+        self.unary(UnaryOp::GeluTanh)
     }
 }
 

@@ -4,3 +4,4 @@ pub(crate) mod elementwise;
 pub(crate) mod layout;
 pub(crate) mod matmul;
 pub(crate) mod reduce;
+pub(crate) mod rowwise;
