@@ -6,6 +6,9 @@ use crate::tape::Acc;
 use faer::{MatMut, MatRef, Par};
 use std::sync::atomic::{AtomicU8, Ordering};
 
+pub use crate::ops::elementwise::gelu_tanh;
+pub use crate::ops::rowwise::layer_norm_row;
+
 /// How the dense kernels pick their instructions.
 ///
 /// `Native` uses the widest the CPU has: AVX-512 for faer's large products and the batch-1
@@ -85,9 +88,10 @@ pub fn gemm_parts(m: usize, n: usize, k: usize) -> usize {
     }
 }
 
-/// A row-major `rows × cols` buffer as a faer view, transposed if `trans`.
+/// A row-major `rows × cols` buffer as a faer view, transposed if `trans` (the operands of
+/// [`gemm`]).
 #[inline]
-pub(crate) fn view<T: Float>(data: &[T], rows: usize, cols: usize, trans: bool) -> MatRef<'_, T> {
+pub fn view<T: Float>(data: &[T], rows: usize, cols: usize, trans: bool) -> MatRef<'_, T> {
     let m = MatRef::from_row_major_slice(data, rows, cols);
     if trans { m.transpose() } else { m }
 }

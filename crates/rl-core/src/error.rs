@@ -74,6 +74,28 @@ pub enum RlError {
         spaces: String,
     },
 
+    /// A model's `config.json` has a key of the wrong type or out of range.
+    #[error("model config {path}: key `{key}`: {reason}")]
+    ModelConfig {
+        /// The file.
+        path: PathBuf,
+        /// The key, e.g. `n_head` (`(file)` when the file itself is not a JSON object).
+        key: String,
+        /// What is wrong with its value.
+        reason: String,
+    },
+    /// A model checkpoint in PyTorch's pickle format, which this crate does not execute.
+    #[error(
+        "{path} is a PyTorch pickle checkpoint; convert it to safetensors once, e.g. \
+         `python -c \"from transformers import DecisionTransformerModel as M; \
+         M.from_pretrained('DIR').save_pretrained('DIR', safe_serialization=True)\"` \
+         (or `safetensors.torch.save_file(torch.load(path), 'model.safetensors')`)"
+    )]
+    PickleCheckpoint {
+        /// The file.
+        path: PathBuf,
+    },
+
     // === Training ===
     /// A loss (or a parameter) became NaN or infinite: training stops instead of continuing on
     /// garbage.
@@ -105,6 +127,14 @@ pub enum RlError {
     Config {
         /// The configuration key, e.g. `batch_size`.
         key: String,
+        /// Why it is rejected.
+        reason: String,
+    },
+    /// A model input is out of its domain (e.g. a timestep past the model's table).
+    #[error("{what}: {reason}")]
+    ModelInput {
+        /// Which input.
+        what: &'static str,
         /// Why it is rejected.
         reason: String,
     },

@@ -3,6 +3,7 @@
 #![warn(missing_docs)]
 
 mod checkpoint;
+mod decision_transformer;
 mod error;
 mod evaluate;
 mod gaussian_actor;
@@ -21,6 +22,10 @@ mod tanh_normal;
 pub use checkpoint::{
     AGENT_FORMAT, AGENT_JSON, AGENT_TENSORS, AgentMetadata, load_agent, read_agent_metadata,
     save_agent,
+};
+pub use decision_transformer::{
+    DEFAULT_CONTEXT_LEN, DecisionTransformer, DtActivation, DtConfig, DtInputs, DtOutputs,
+    DtScratch, EMBED_LN_EPS, PICKLE_FILE, SAFETENSORS_FILE,
 };
 pub use error::{Result, RlError};
 pub use evaluate::{EvalStats, SuccessMeasure, evaluate, evaluate_with};

@@ -35,10 +35,7 @@ impl<T: Float> UnaryOp<T> {
             UnaryOp::Softplus => x.max(T::ZERO) + (-x.abs()).exp().ln_1p(),
             UnaryOp::Abs => x.abs(),
             UnaryOp::Clamp(lo, hi) => x.max(lo).min(hi),
-            UnaryOp::GeluTanh => {
-                let u = T::from_f64(GELU_C) * (x + T::from_f64(GELU_A) * x * x * x);
-                T::from_f64(0.5) * x * (T::ONE + u.tanh())
-            }
+            UnaryOp::GeluTanh => gelu_tanh(x),
         }
     }
 
@@ -96,6 +93,14 @@ impl<T: Float> UnaryOp<T> {
             }
         }
     }
+}
+
+/// ½x(1 + tanh(√(2/π)(x + 0.044715x³))): GPT-2's `gelu_new`, the tape-free form of
+/// [`Var::gelu_tanh`].
+#[inline(always)]
+pub fn gelu_tanh<T: Float>(x: T) -> T {
+    let u = T::from_f64(GELU_C) * (x + T::from_f64(GELU_A) * x * x * x);
+    T::from_f64(0.5) * x * (T::ONE + u.tanh())
 }
 
 /// √(2/π), the scale inside GPT-2's `gelu_new`.

@@ -22,9 +22,10 @@ pub(crate) fn row_moments<T: Float>(row: &[T], eps: T) -> (T, T) {
     (mean, T::ONE / (var + eps).sqrt())
 }
 
-/// y = (x − mean)·rstd ⊙ w + b for one row.
+/// y = (x − mean)/√(var + eps) ⊙ w + b for one row (biased variance, as PyTorch's
+/// `LayerNorm`): the tape-free form of [`Var::layer_norm`].
 #[inline]
-pub(crate) fn layer_norm_row<T: Float>(x: &[T], w: &[T], b: &[T], eps: T, y: &mut [T]) {
+pub fn layer_norm_row<T: Float>(x: &[T], w: &[T], b: &[T], eps: T, y: &mut [T]) {
     let (mean, rstd) = row_moments(x, eps);
     for (((o, &v), &wv), &bv) in y.iter_mut().zip(x).zip(w).zip(b) {
         *o = (v - mean) * rstd * wv + bv;

@@ -1,0 +1,88 @@
+//! The Decision Transformer's batch-1 action allocates nothing once its scratch buffers have
+//! grown: a full K = 20 context of the paper's configuration, acted on repeatedly, as in the
+//! inference loop of docs/baselines.md §5.3.
+
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rl_core::{DecisionTransformer, DtConfig, DtScratch};
+use std::alloc::{GlobalAlloc, Layout, System};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+
+static ALLOCS: AtomicU64 = AtomicU64::new(0);
+/// Allocations are counted, on every thread, while this is set.
+static REGION: AtomicBool = AtomicBool::new(false);
+
+struct Counting;
+
+// SAFETY: forwards every call unchanged to `System`; the counter neither allocates nor panics.
+unsafe impl GlobalAlloc for Counting {
+    unsafe fn alloc(&self, l: Layout) -> *mut u8 {
+        if REGION.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc(l) }
+    }
+    unsafe fn dealloc(&self, p: *mut u8, l: Layout) {
+        // SAFETY: same contract as the caller's.
+        unsafe { System.dealloc(p, l) }
+    }
+    unsafe fn alloc_zeroed(&self, l: Layout) -> *mut u8 {
+        if REGION.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.alloc_zeroed(l) }
+    }
+    unsafe fn realloc(&self, p: *mut u8, l: Layout, n: usize) -> *mut u8 {
+        if REGION.load(Ordering::Relaxed) {
+            ALLOCS.fetch_add(1, Ordering::Relaxed);
+        }
+        // SAFETY: same contract as the caller's.
+        unsafe { System.realloc(p, l, n) }
+    }
+}
+
+#[global_allocator]
+static GLOBAL: Counting = Counting;
+
+#[test]
+fn batch1_action_allocates_nothing_in_steady_state() {
+    let config = DtConfig::gym_expert();
+    let (k, sd, ad) = (config.context_len, config.state_dim, config.act_dim);
+    let mut rng = ChaCha8Rng::seed_from_u64(3);
+    let model = DecisionTransformer::<f32>::new(config, &mut rng);
+    let states: Vec<f32> = (0..k * sd).map(|i| (i as f32 * 0.37).sin()).collect();
+    let actions: Vec<f32> = (0..k * ad).map(|i| (i as f32 * 0.11).cos()).collect();
+    let rtg: Vec<f32> = (0..k).map(|i| 6.0 - 0.01 * i as f32).collect();
+    let steps: Vec<usize> = (100..100 + k).collect();
+    let mut scratch = DtScratch::default();
+    let mut action = vec![0f32; ad];
+    // Warm-up: the longest context grows the buffers (and faer's thread-local workspace).
+    model
+        .predict_action_into(&states, &actions, &rtg, &steps, &mut action, &mut scratch)
+        .unwrap();
+    let first = action.clone();
+    REGION.store(true, Ordering::SeqCst);
+    for len in [1, 7, k, k] {
+        let s = k - len;
+        model
+            .predict_action_into(
+                &states[s * sd..],
+                &actions[s * ad..],
+                &rtg[s..],
+                &steps[s..],
+                &mut action,
+                &mut scratch,
+            )
+            .unwrap();
+    }
+    REGION.store(false, Ordering::SeqCst);
+    assert_eq!(
+        ALLOCS.load(Ordering::SeqCst),
+        0,
+        "allocations in steady state"
+    );
+    assert_eq!(action, first, "the same context gives the same action");
+    assert!(action.iter().all(|a| a.is_finite() && a.abs() < 1.0));
+}
