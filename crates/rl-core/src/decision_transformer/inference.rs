@@ -1,5 +1,5 @@
-//! The batch-1 action of a [`DecisionTransformer`] without a tape: the forward pass of the
-//! module doc of `model.rs` for one context, into buffers of a [`DtScratch`] that are reused, so
+//! The batch-1 action of a [`DecisionTransformer`] without a tape: its forward pass (steps 1–5
+//! of the type's documentation) for one context, into buffers of a [`DtScratch`] that are reused, so
 //! that acting allocates nothing once the buffers have grown to the longest context.
 //!
 //! Two shortcuts give the same action as the full pass at the last state token: padding is not

@@ -1,22 +1,6 @@
 //! [`DecisionTransformer`]: Hugging Face's `DecisionTransformerModel` with its parameter names and
 //! layouts, and its forward pass on a tape (batched, differentiable in states, actions,
-//! returns-to-go and parameters).
-//!
-//! The forward pass (docs/baselines.md §5.2), for a batch of contexts of K steps:
-//! 1. E_t = `embed_timestep`[τ_t].
-//! 2. x^R_t = `embed_return`(R̂_t) + E_t, x^s_t = `embed_state`(ŝ_t) + E_t,
-//!    x^a_t = `embed_action`(a_t) + E_t.
-//! 3. Interleave into 3K tokens (R̂₁, s₁, a₁, R̂₂, …) and apply `embed_ln`; each step's mask
-//!    covers its three tokens.
-//! 4. Add `encoder.wpe`[0] to every token (HF passes all-zero position ids); then per block
-//!    h += Attn(LN₁ h) with causal and padding masks, h += MLP(LN₂ h); then `encoder.ln_f`.
-//!    The blocks' linear maps are GPT-2 `Conv1D`s: weight `[in, out]`, y = x·W + b, and `c_attn`
-//!    outputs [q | k | v].
-//! 5. Heads: the action `predict_action` (+ tanh) reads each **state** token; `predict_state`
-//!    and `predict_return` read each action token.
-//!
-//! Dropout is the identity (evaluation mode). Padded (mask 0) steps never influence unmasked
-//! ones; their own outputs are unspecified (finite): here their attention rows are zero.
+//! returns-to-go and parameters; the steps are numbered in the type's documentation).
 
 use autodiff::{Activation, Float, ParamStore, Tape, Tensor, Var};
 use rand::Rng;
@@ -54,7 +38,26 @@ pub(crate) mod idx {
 }
 
 /// A Decision Transformer with Hugging Face's parameter names and layouts, so a hub checkpoint's
-/// `model.safetensors` loads unchanged ([`DecisionTransformer::from_pretrained`]).
+/// `model.safetensors` loads unchanged ([`DecisionTransformer::from_pretrained`]), and
+/// `autodiff::save_params` of [`DecisionTransformer::params`] writes one `from_pretrained` loads
+/// (it lacks only the unused `encoder.wte`, which HF then initialises; older transformers want
+/// the metadata `format` = `pt`).
+///
+/// The forward pass (docs/baselines.md §5.2), for a batch of contexts of K steps:
+/// 1. E_t = `embed_timestep`[τ_t].
+/// 2. x^R_t = `embed_return`(R̂_t) + E_t, x^s_t = `embed_state`(ŝ_t) + E_t,
+///    x^a_t = `embed_action`(a_t) + E_t.
+/// 3. Interleave into 3K tokens (R̂₁, s₁, a₁, R̂₂, …) and apply `embed_ln`; each step's mask
+///    covers its three tokens.
+/// 4. Add `encoder.wpe`[0] to every token (HF passes all-zero position ids); then per block
+///    h += Attn(LN₁ h) with causal and padding masks, h += MLP(LN₂ h); then `encoder.ln_f`.
+///    The blocks' linear maps are GPT-2 `Conv1D`s: weight `[in, out]`, y = x·W + b, and `c_attn`
+///    outputs [q | k | v].
+/// 5. Heads: the action `predict_action` (+ tanh) reads each **state** token; `predict_state`
+///    and `predict_return` read each action token.
+///
+/// Dropout is the identity (evaluation mode). Padded (mask 0) steps never influence unmasked
+/// ones; their own outputs are unspecified (finite): here their attention rows are zero.
 #[derive(Clone, Debug)]
 pub struct DecisionTransformer<T: Float> {
     pub(crate) config: DtConfig,
