@@ -24,8 +24,8 @@ pub use checkpoint::{
     save_agent,
 };
 pub use decision_transformer::{
-    DEFAULT_CONTEXT_LEN, DecisionTransformer, DtActivation, DtConfig, DtInputs, DtOutputs,
-    DtScratch, EMBED_LN_EPS, PICKLE_FILE, SAFETENSORS_FILE,
+    DEFAULT_CONTEXT_LEN, DecisionTransformer, DtActivation, DtConfig, DtContext, DtInputs,
+    DtOutputs, DtScratch, EMBED_LN_EPS, PICKLE_FILE, SAFETENSORS_FILE,
 };
 pub use error::{Result, RlError};
 pub use evaluate::{EvalStats, SuccessMeasure, evaluate, evaluate_with};

@@ -11,7 +11,8 @@ use autodiff::{Float, Tape, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rl_core::{
-    DecisionTransformer, DtActivation, DtConfig, DtInputs, DtScratch, RlError, SAFETENSORS_FILE,
+    DecisionTransformer, DtActivation, DtConfig, DtContext, DtInputs, DtScratch, RlError,
+    SAFETENSORS_FILE,
 };
 
 fn fixture(name: &str) -> PathBuf {
@@ -436,4 +437,65 @@ fn bad_inputs_are_errors() {
         &mut DtScratch::default(),
     );
     assert!(matches!(e, Err(RlError::Dimension { what: "states", .. })));
+}
+
+#[test]
+fn rolling_context_equals_the_padded_window_of_the_inference_loop() {
+    let mut rng = ChaCha8Rng::seed_from_u64(10);
+    let model = tiny_model(&mut rng);
+    let (k, sd, ad): (usize, usize, usize) = (3, 3, 2);
+    let states = Tensor::<f64>::randn(&[7, sd], &mut rng);
+    let rewards = [0.3, -0.1, 0.7, 0.2, 0.05, 0.4];
+    let mut ctx = DtContext::new(&model, k);
+    ctx.reset(states.row(0), 1.5).unwrap();
+    let (mut taken, mut rtg) = (Vec::new(), vec![1.5]);
+    let mut scratch = DtScratch::default();
+    let mut action = [0.0; 2];
+    for t in 0..6usize {
+        ctx.act(&model, &mut action, &mut scratch).unwrap();
+        // The window of docs/baselines.md §5.3: the last K steps, left-padded with zeros.
+        let first = (t + 1).saturating_sub(k);
+        let (pad, n) = (k - (t + 1 - first), t + 1 - first);
+        let mut s = vec![0.0; k * sd];
+        let mut a = vec![0.0; k * ad];
+        let mut r = vec![0.0; k];
+        let mut steps = vec![0; k];
+        let mut mask = vec![false; k];
+        for j in 0..n {
+            let (step, slot) = (first + j, pad + j);
+            s[slot * sd..(slot + 1) * sd].copy_from_slice(states.row(step));
+            if step < t {
+                a[slot * ad..(slot + 1) * ad].copy_from_slice(&taken[step * ad..(step + 1) * ad]);
+            }
+            r[slot] = rtg[step];
+            steps[slot] = step;
+            mask[slot] = true;
+        }
+        let tape = Tape::new();
+        let out = model
+            .forward(
+                &tape,
+                &DtInputs {
+                    states: tape.constant(&Tensor::from_vec(s, &[1, k, sd]).unwrap()),
+                    actions: tape.constant(&Tensor::from_vec(a, &[1, k, ad]).unwrap()),
+                    returns_to_go: tape.constant(&Tensor::from_vec(r, &[1, k, 1]).unwrap()),
+                    timesteps: &steps,
+                    attention_mask: Some(&mask),
+                },
+            )
+            .unwrap()
+            .actions
+            .value();
+        for (x, y) in action.iter().zip(&out.data()[(k - 1) * ad..]) {
+            assert!((x - y).abs() < 1e-12, "step {t}: {x} vs {y}");
+        }
+        assert_eq!(ctx.len(), n);
+        taken.extend_from_slice(&action);
+        rtg.push(rtg[t] - rewards[t]);
+        ctx.advance(&action, rewards[t], states.row(t + 1)).unwrap();
+    }
+    assert!(matches!(
+        ctx.advance(&[0.0; 3], 0.0, states.row(0)),
+        Err(RlError::Dimension { what: "action", .. })
+    ));
 }

@@ -4,7 +4,7 @@
 
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rl_core::{DecisionTransformer, DtConfig, DtScratch};
+use rl_core::{DecisionTransformer, DtConfig, DtContext, DtScratch};
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 
@@ -63,6 +63,8 @@ fn batch1_action_allocates_nothing_in_steady_state() {
         .predict_action_into(&states, &actions, &rtg, &steps, &mut action, &mut scratch)
         .unwrap();
     let first = action.clone();
+    let mut ctx = DtContext::new(&model, k);
+    let mut a = vec![0f32; ad];
     REGION.store(true, Ordering::SeqCst);
     for len in [1, 7, k, k] {
         let s = k - len;
@@ -77,7 +79,16 @@ fn batch1_action_allocates_nothing_in_steady_state() {
             )
             .unwrap();
     }
+    // The inference loop's rolling context, past K steps.
+    ctx.reset(&states[..sd], 6.0).unwrap();
+    for t in 0..k + 5 {
+        ctx.act(&model, &mut a, &mut scratch).unwrap();
+        let s = (t + 1) % k;
+        ctx.advance(&a, 0.01, &states[s * sd..(s + 1) * sd])
+            .unwrap();
+    }
     REGION.store(false, Ordering::SeqCst);
+    assert_eq!(ctx.len(), k);
     assert_eq!(
         ALLOCS.load(Ordering::SeqCst),
         0,
