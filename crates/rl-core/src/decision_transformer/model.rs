@@ -213,6 +213,10 @@ impl<T: Float> DecisionTransformer<T> {
     /// The forward pass (steps 1–5 of the module doc) with the parameter values `params` (a store
     /// of this model's layout, e.g. a look-ahead step). Fails with [`RlError::Dimension`] or
     /// [`RlError::ModelInput`] for inputs of the wrong shapes or timesteps out of range.
+    ///
+    /// Each call builds the `[B, 3K, 3K]` attention mask in a new buffer (the tape recycles the
+    /// rest); acting in an environment goes through the allocation-free
+    /// [`DecisionTransformer::predict_action_into`] instead.
     pub fn forward_with<'t>(
         &self,
         params: &ParamStore<T>,
