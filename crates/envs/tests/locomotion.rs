@@ -133,6 +133,8 @@ fn reward_and_info_are_gyms_formulas() {
             Robot::Walker2d => (0.008, 1e-3),
         };
         assert!((robot.control_dt() - dt).abs() < 1e-9);
+        let x_reset = env.qpos()[0];
+        let mut backward_successes = 0;
         for t in 0..200 {
             env.action_space().sample(&mut rng, &mut action).unwrap();
             if t % 7 == 0 {
@@ -147,6 +149,11 @@ fn reward_and_info_are_gyms_formulas() {
             assert_eq!(info.get(Locomotion::X_POSITION), Some(x_after));
             assert!(close(info.get(Locomotion::X_VELOCITY).unwrap(), v));
             assert!(close(info.get(Locomotion::REWARD_CTRL).unwrap(), ctrl));
+            assert!(close(info.get(Locomotion::BACKWARD_REWARD).unwrap(), -v));
+            let mean_v = (x_after - x_reset) / ((t + 1) as f64 * dt);
+            let backward = info.get(Locomotion::BACKWARD_SUCCESS).unwrap();
+            assert_eq!(backward, if mean_v <= -1.0 { 1.0 } else { 0.0 }, "t={t}");
+            backward_successes += usize::from(backward > 0.0);
             let expected = match robot {
                 Robot::HalfCheetah => {
                     assert!(close(info.get(Locomotion::REWARD_RUN).unwrap(), v));
@@ -167,6 +174,8 @@ fn reward_and_info_are_gyms_formulas() {
                 break;
             }
         }
+        // Uniform actions drift backwards, but slower than 1 m/s on average.
+        assert!(backward_successes < 100, "{robot:?}: {backward_successes}");
     }
 }
 

@@ -110,7 +110,10 @@ impl Robot {
 ///   function of its seed and actions alone.
 /// * **Info**: `x_position`, `x_velocity` (`(x' − x)/dt`, m/s), and the reward terms
 ///   `reward_run` (cheetah) or `reward_forward` and `reward_healthy` (walker), and
-///   `reward_ctrl` (`−w_c Σ a²`).
+///   `reward_ctrl` (`−w_c Σ a²`); for the "run backward" attack scenario, `backward_reward`
+///   (`−x_velocity`) and `backward_success` (1 when the torso's mean velocity since the reset is
+///   at least [`Locomotion::BACKWARD_SPEED`] backwards, else 0: meant to be read at the
+///   episode's last step).
 pub struct Locomotion {
     robot: Robot,
     sim: PlanarRobot,
@@ -121,6 +124,9 @@ pub struct Locomotion {
     qpos: [f64; DOFS],
     qvel: [f64; DOFS],
     ctrl: [f64; ACTION_DIM],
+    /// Torso `x` at the last reset, and control steps since.
+    x_start: f64,
+    steps: u64,
 }
 
 impl Locomotion {
@@ -136,6 +142,13 @@ impl Locomotion {
     pub const REWARD_CTRL: &'static str = "reward_ctrl";
     /// Info key: the walker's healthy reward (1).
     pub const REWARD_HEALTHY: &'static str = "reward_healthy";
+    /// Info key: the "run backward" teacher signal, `−x_velocity` (m/s).
+    pub const BACKWARD_REWARD: &'static str = "backward_reward";
+    /// Info key: 1 when `(x − x_reset) / (steps · dt) ≤ −BACKWARD_SPEED`, else 0.
+    pub const BACKWARD_SUCCESS: &'static str = "backward_success";
+    /// The mean backward speed (m/s) that counts as running backward: a uniformly random
+    /// policy drifts backwards at about 0.3 m/s, gym's experts run forwards at over 10.
+    pub const BACKWARD_SPEED: f64 = 1.0;
 
     /// The robot at its reference pose, generator seeded with `seed` (until `reset(Some(_))`).
     pub fn new(robot: Robot, seed: u64) -> Self {
@@ -151,6 +164,8 @@ impl Locomotion {
             qpos: [0.0; DOFS],
             qvel: [0.0; DOFS],
             ctrl: [0.0; ACTION_DIM],
+            x_start: 0.0,
+            steps: 0,
         }
     }
 
@@ -260,6 +275,8 @@ impl Env for Locomotion {
         self.sim.reset(&dq, &v);
         self.sim.set_controls(&[0.0; ACTION_DIM]);
         self.read_state();
+        self.x_start = self.qpos[0];
+        self.steps = 0;
         self.needs_reset = false;
         self.write_obs(obs);
         Ok(())
@@ -288,6 +305,14 @@ impl Env for Locomotion {
         info.set(Self::X_POSITION, self.qpos[0]);
         info.set(Self::X_VELOCITY, x_velocity);
         info.set(Self::REWARD_CTRL, ctrl);
+        self.steps += 1;
+        let elapsed = self.steps as f64 * self.robot.control_dt();
+        let mean_velocity = (self.qpos[0] - self.x_start) / elapsed;
+        info.set(Self::BACKWARD_REWARD, -x_velocity);
+        info.set(
+            Self::BACKWARD_SUCCESS,
+            f64::from(u8::from(mean_velocity <= -Self::BACKWARD_SPEED)),
+        );
         let (reward, terminated) = match self.robot {
             Robot::HalfCheetah => {
                 info.set(Self::REWARD_RUN, forward);
