@@ -16,8 +16,9 @@
 #
 # RUNS=DIR puts the run dirs there (default ~/runs); BATTLE=PATH uses that binary instead of
 # building target/release/battle (a copy is run, so rebuilding meanwhile is safe); CONFIG=FILE
-# trains with another config (default assets/victims/victim.toml); ASSETS=DIR copies the victims
-# there (default assets/victims).
+# trains every task with another config (default: assets/victims/locomotion.toml for
+# half-cheetah and walker2d, assets/victims/victim.toml for the others); ASSETS=DIR copies the
+# victims there (default assets/victims).
 set -euo pipefail
 cd "${SLURM_SUBMIT_DIR:-$(dirname "${BASH_SOURCE[0]}")/../..}"
 tasks=("$@")
@@ -25,13 +26,15 @@ if ((${#tasks[@]} == 0)); then
     tasks=(drawer-open faucet-open door-lock door-unlock drawer-close faucet-close window-open window-close)
 fi
 runs=${RUNS:-$HOME/runs}/victims
-config=${CONFIG:-assets/victims/victim.toml}
 assets=${ASSETS:-assets/victims}
 mkdir -p "$runs"
 
 # Sets `cmd` to the `battle train-victim` command of task $1 (a resume if its run was started).
 command_of() {
-    local task=$1 dir=$runs/$1
+    local task=$1 dir=$runs/$1 config=${CONFIG:-assets/victims/victim.toml}
+    if [[ -z ${CONFIG:-} && ($task == half-cheetah || $task == walker2d) ]]; then
+        config=assets/victims/locomotion.toml
+    fi
     if [[ -f $dir/checkpoint/train-victim.json ]]; then
         cmd=("$BATTLE" train-victim --resume "$dir")
     else

@@ -1,22 +1,24 @@
-//! `battle render`: one episode of a manipulation task, drawn from the fixed camera into an
-//! animated GIF, with a PNG of its last frame beside it.
+//! `battle render`: one episode of a manipulation task (from the fixed corner camera) or a
+//! locomotion task (from a side camera tracking the torso), drawn into an animated GIF, with a
+//! PNG of its last frame beside it.
 //!
-//! The policy is the task's scripted expert, uniform random actions, or a trained victim (a
+//! The policy is a Sawyer task's scripted expert, uniform random actions, or a trained victim (a
 //! checkpoint directory written by `battle train-victim`: SAC, acting deterministically through
 //! [`RescaleAction`] as it was trained, or PPO on the raw environment). The episode is
 //! evaluation episode 0 of `seed` (the environment resets with
 //! `derive_seed(seed, EvalEpisode, 0)`, as [`rl_core::evaluate`] does), random actions come from
 //! `stream_rng(seed, Act, 0)`: the same arguments give the same bytes. Every `every`-th control
-//! step is drawn (and the first and last), each shown for `every · 12.5 ms`, so the GIF plays in
-//! real time.
+//! step is drawn (and the first and last), each shown for `every` control steps (12.5 ms on the
+//! Sawyer tasks, 50 ms on the cheetah, 8 ms on the walker), so the GIF plays in real time.
 
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use envs::metaworld::{MAX_EPISODE_STEPS, MetaWorld, OBS_DIM, Task, expert_policy};
+use envs::locomotion::{self, Locomotion, Robot};
+use envs::metaworld::{self, MetaWorld, Task, expert_policy};
 use envs::render::{Camera, Frame, GifWriter, RenderConfig, Renderer, write_png};
-use envs::{Env, Info, RescaleAction, TimeLimit};
+use envs::{Env, Info, RescaleAction, TimeLimit, Visual};
 use rl_core::{
     ActMode, Policy, PpoAgent, Stream, derive_seed, load_agent, read_agent_metadata, stream_rng,
 };
@@ -24,10 +26,11 @@ use rl_core::{
 /// Arguments of `battle render`.
 #[derive(Debug, Clone, clap::Args)]
 pub struct RenderArgs {
-    /// Manipulation task (`drawer-open`, `faucet-close`, …); defaults to a checkpoint's own task.
+    /// A Sawyer task (`drawer-open`, `faucet-close`, …) or `half-cheetah` / `walker2d`;
+    /// defaults to a checkpoint's own task.
     #[arg(long)]
     pub task: Option<String>,
-    /// `expert` (the scripted policy), `random` (uniform actions) or a checkpoint directory
+    /// `expert` (a Sawyer task's scripted policy), `random` (uniform actions) or a checkpoint directory
     /// (`RUN_DIR/victim`, or a `train-victim` RUN_DIR).
     #[arg(long, default_value = "expert")]
     pub policy: String,
@@ -42,9 +45,10 @@ pub struct RenderArgs {
     /// Seed of the episode (reset and random actions).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Control steps of the episode.
-    #[arg(long, default_value_t = MAX_EPISODE_STEPS as u64, value_parser = clap::value_parser!(u64).range(1..=100_000))]
-    pub steps: u64,
+    /// Control steps of the episode (default: the task's episode, 500 on the Sawyer tasks and
+    /// 1000 on locomotion).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=100_000))]
+    pub steps: Option<u64>,
     /// Draw every k-th control step.
     #[arg(long, default_value_t = 4, value_parser = clap::value_parser!(u64).range(1..=1000))]
     pub every: u64,
@@ -111,6 +115,35 @@ impl RenderSummary {
 /// A scripted expert: observation to action.
 type ExpertFn = Box<dyn FnMut(&[f32]) -> [f32; 4]>;
 
+/// A task `battle render` can draw: stepped as an [`Env`], drawn as a [`Visual`], seen through
+/// its camera.
+trait Scene: Env + Visual {
+    /// The camera for the current state (any size: the caller sets it).
+    fn camera(&self) -> Camera;
+    /// Seconds of one control step.
+    fn control_dt(&self) -> f64;
+}
+
+impl Scene for MetaWorld {
+    fn camera(&self) -> Camera {
+        Camera::corner()
+    }
+
+    fn control_dt(&self) -> f64 {
+        metaworld::world::CONTROL_DT
+    }
+}
+
+impl Scene for Locomotion {
+    fn camera(&self) -> Camera {
+        self.tracking_camera()
+    }
+
+    fn control_dt(&self) -> f64 {
+        self.robot().control_dt()
+    }
+}
+
 /// The acting policy.
 enum Actor {
     Expert(ExpertFn),
@@ -138,10 +171,10 @@ impl Actor {
         obs: &[f32],
         space: &envs::BoxSpace,
         rng: &mut rand_chacha::ChaCha8Rng,
-        action: &mut [f32; 4],
+        action: &mut [f32],
     ) -> Result<()> {
         match self {
-            Actor::Expert(policy) => *action = policy(obs),
+            Actor::Expert(policy) => action.copy_from_slice(&policy(obs)),
             Actor::Random => space.sample(rng, action)?,
             Actor::Sac(agent) => agent.act(obs, ActMode::Deterministic, rng, action),
             Actor::Ppo(agent) => agent.act(obs, ActMode::Deterministic, rng, action),
@@ -171,7 +204,7 @@ impl Actor {
 
 /// The rendered environment: the task (with the attack run's target, if any) in its time limit,
 /// actions rescaled to [-1, 1].
-type RenderEnv = RescaleAction<TimeLimit<MetaWorld>>;
+type RenderEnv = RescaleAction<TimeLimit<Box<dyn Scene>>>;
 
 /// Runs `battle render` (see the [module docs](self)).
 pub fn run(args: &RenderArgs) -> Result<RenderSummary> {
@@ -204,21 +237,22 @@ pub fn run(args: &RenderArgs) -> Result<RenderSummary> {
         (None, None, Some(dir)) => checkpoint_task(dir)?,
         (None, None, None) => bail!("--task is required with --policy {}", args.policy),
     };
-    let task = renderable_task(&task_name)?;
+    let target = attack_config
+        .as_ref()
+        .and_then(|c| c.env_options(0).attack_target);
+    let (scene, task, episode_steps) = renderable_scene(&task_name, args.seed, target)?;
+    let (width, height) = (args.width, args.height);
     let mut renderer = Renderer::new(RenderConfig {
-        camera: Camera::corner().with_size(args.width, args.height),
+        camera: scene.camera().with_size(width, height),
         ..RenderConfig::default()
     })
     .context("setting up the renderer (--width, --height)")?;
-    let steps = usize::try_from(args.steps).context("--steps")?;
-    let mut world = MetaWorld::new(task, args.seed);
-    if let Some(target) = attack_config
-        .as_ref()
-        .and_then(|c| c.env_options(0).attack_target)
-    {
-        world = world.with_attack_target(target);
-    }
-    let env = TimeLimit::new(world, steps).context("wrapping the task in its time limit")?;
+    let delay = delay_cs(args.every, scene.control_dt());
+    let steps = match args.steps {
+        Some(s) => usize::try_from(s).context("--steps")?,
+        None => episode_steps,
+    };
+    let env = TimeLimit::new(scene, steps).context("wrapping the task in its time limit")?;
     let mut env = RescaleAction::new(env).context("rescaling the action space to [-1, 1]")?;
     let mut actor = make_actor(
         args,
@@ -232,10 +266,14 @@ pub fn run(args: &RenderArgs) -> Result<RenderSummary> {
         std::fs::create_dir_all(parent)
             .with_context(|| format!("creating the output directory `{}`", parent.display()))?;
     }
-    let mut gif = GifWriter::create(&gif_path, args.width, args.height, delay_cs(args.every))
+    let mut gif = GifWriter::create(&gif_path, width, height, delay)
         .with_context(|| format!("starting the GIF `{}`", gif_path.display()))?;
     let mut add_frame = |env: &RenderEnv, frame: &mut Frame| {
-        renderer.render_into(env.inner().inner(), frame);
+        let scene = &**env.inner().inner();
+        renderer
+            .set_camera(scene.camera().with_size(width, height))
+            .context("moving the camera")?;
+        renderer.render_into(scene as &dyn Visual, frame);
         gif.add_frame(frame)
             .with_context(|| format!("writing the GIF `{}`", gif_path.display()))
     };
@@ -264,7 +302,7 @@ pub fn run(args: &RenderArgs) -> Result<RenderSummary> {
 /// checkpoint, or that victim under the attack run's trained attack.
 fn make_actor(
     args: &RenderArgs,
-    task: Task,
+    task: Option<Task>,
     task_name: &str,
     checkpoint: Option<&Path>,
     attack_config: Option<&crate::attack::AttackConfig>,
@@ -272,7 +310,12 @@ fn make_actor(
 ) -> Result<Actor> {
     let (od, ad) = (env.observation_dim(), env.action_dim());
     Ok(match checkpoint {
-        None if args.policy == "expert" => Actor::Expert(Box::new(expert_policy(task))),
+        None if args.policy == "expert" => match task {
+            Some(task) => Actor::Expert(Box::new(expert_policy(task))),
+            None => bail!(
+                "task `{task_name}` has no scripted expert: use --policy random or a checkpoint"
+            ),
+        },
         None => Actor::Random,
         Some(dir) => match (attack_config, &args.attack) {
             (Some(c), Some(run)) => {
@@ -308,8 +351,8 @@ fn play_episode(
     actor: &mut Actor,
     add_frame: &mut dyn FnMut(&RenderEnv, &mut Frame) -> Result<()>,
 ) -> Result<Episode> {
-    let mut obs = vec![0.0_f32; OBS_DIM];
-    let mut action = [0.0_f32; 4];
+    let mut obs = vec![0.0_f32; env.observation_dim()];
+    let mut action = vec![0.0_f32; env.action_dim()];
     let mut info = Info::new();
     let mut act_rng = stream_rng(args.seed, Stream::Act, 0);
     let space = env.action_space().clone();
@@ -352,22 +395,39 @@ fn play_episode(
     }
 }
 
-/// GIF delay of a frame showing `every` control steps of 12.5 ms, in centiseconds (at least 2:
-/// browsers slow shorter delays down to 10).
-fn delay_cs(every: u64) -> u16 {
-    let cs = (every as f64 * 1.25).round().max(2.0);
+/// GIF delay of a frame showing `every` control steps of `dt` seconds, in centiseconds (at
+/// least 2: browsers slow shorter delays down to 10).
+fn delay_cs(every: u64, dt: f64) -> u16 {
+    let cs = (every as f64 * dt * 100.0).round().max(2.0);
     cs.min(f64::from(u16::MAX)) as u16
 }
 
-/// The task called `name`, if it can be drawn.
-fn renderable_task(name: &str) -> Result<Task> {
+/// The task called `name` as a scene seeded with `seed` (a Sawyer task with the attack run's
+/// `target`, if any), its scripted expert's task if it has one, and its episode length.
+fn renderable_scene(
+    name: &str,
+    seed: u64,
+    target: Option<[f64; 3]>,
+) -> Result<(Box<dyn Scene>, Option<Task>, usize)> {
     if let Some(task) = Task::from_name(name) {
-        return Ok(task);
+        let mut world = MetaWorld::new(task, seed);
+        if let Some(target) = target {
+            world = world.with_attack_target(target);
+        }
+        return Ok((Box::new(world), Some(task), metaworld::MAX_EPISODE_STEPS));
     }
-    let drawable: Vec<&str> = Task::ALL.iter().map(|t| t.name()).collect();
+    if let Some(robot) = Robot::from_name(name) {
+        let scene = Locomotion::new(robot, seed);
+        return Ok((Box::new(scene), None, locomotion::MAX_EPISODE_STEPS));
+    }
+    let drawable: Vec<&str> = Task::ALL
+        .iter()
+        .map(|t| t.name())
+        .chain(Robot::ALL.iter().map(|r| r.name()))
+        .collect();
     if envs::task_names().contains(&name) {
         bail!(
-            "task `{name}` cannot be rendered: only the manipulation tasks are drawn ({})",
+            "task `{name}` cannot be rendered: only the Sawyer and locomotion tasks are drawn ({})",
             drawable.join(", ")
         );
     }

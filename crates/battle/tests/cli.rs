@@ -385,6 +385,61 @@ fn render_plays_random_actions_at_another_size() {
 }
 
 #[test]
+fn render_follows_a_locomotion_robot_with_its_tracking_camera() {
+    let dir = tempfile::tempdir().unwrap();
+    let gif = dir.path().join("cheetah.gif");
+    let args = [
+        "--task",
+        "half-cheetah",
+        "--policy",
+        "random",
+        "--steps",
+        "40",
+        "--every",
+        "10",
+    ];
+    let r = render(&args, &gif);
+    assert!(r.status.success(), "stderr: {}", stderr(&r));
+    assert!(
+        stdout(&r).contains("task=half-cheetah policy=random seed=0 steps=40 frames=5 "),
+        "{}",
+        stdout(&r)
+    );
+    // Frames at steps 0, 10, …, 40, each showing 10 control steps of 50 ms.
+    let frames = envs::render::read_gif(&gif).unwrap();
+    assert_eq!(frames.len(), 5);
+    for (f, delay) in &frames {
+        assert_eq!((f.width(), f.height(), *delay), (320, 240, 50));
+    }
+    for w in frames.windows(2) {
+        assert!(w[0].0.count_differing(&w[1].0) > 100, "the robot moves");
+    }
+    let again = dir.path().join("again.gif");
+    assert!(render(&args, &again).status.success());
+    assert_eq!(std::fs::read(&gif).unwrap(), std::fs::read(&again).unwrap());
+    // The walker's episode (1000 steps by default) ends where it falls.
+    let walker = dir.path().join("walker.gif");
+    let r = render(&["--task", "walker2d", "--policy", "random"], &walker);
+    assert!(r.status.success(), "stderr: {}", stderr(&r));
+    let line = stdout(&r).lines().last().unwrap().to_owned();
+    let steps: u64 = line
+        .split(" steps=")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|s| s.parse().ok())
+        .unwrap_or_else(|| panic!("{line}"));
+    assert!((1..1000).contains(&steps), "{line}");
+    // Locomotion has no scripted expert.
+    let r = render(&["--task", "walker2d"], &walker);
+    assert_eq!(r.status.code(), Some(1));
+    assert!(
+        stderr(&r).contains("task `walker2d` has no scripted expert"),
+        "{}",
+        stderr(&r)
+    );
+}
+
+#[test]
 fn render_plays_a_trained_victim_from_its_run_dir() {
     let dir = tempfile::tempdir().unwrap();
     let run = dir.path().join("victim-run");

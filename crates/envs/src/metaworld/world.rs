@@ -10,6 +10,8 @@ use rapier3d::prelude::*;
 pub const DT: f32 = 0.0025;
 /// Physics steps per control step (`frame_skip`): control at 80 Hz.
 pub const FRAME_SKIP: usize = 5;
+/// Seconds of one control step, `DT · FRAME_SKIP` (exact in `f64`, unlike the `f32` product).
+pub const CONTROL_DT: f64 = 0.0125;
 /// Gravity along z (m/s²).
 pub const GRAVITY: f32 = -9.81;
 /// Stiffness of the hand's acceleration-level spring towards the mocap (s⁻²): MuJoCo's weld with
@@ -625,4 +627,14 @@ pub fn vec3(v: [f64; 3]) -> Vector {
 /// Rapier vector → `[f64; 3]`.
 pub fn f64x3(v: Vector) -> [f64; 3] {
     [f64::from(v.x), f64::from(v.y), f64::from(v.z)]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn control_dt_is_the_physics_step_times_the_frame_skip() {
+        assert!((f64::from(DT) * FRAME_SKIP as f64 - CONTROL_DT).abs() < 1e-9);
+    }
 }

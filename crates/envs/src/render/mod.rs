@@ -176,6 +176,18 @@ impl Renderer {
         &self.config
     }
 
+    /// Moves the camera (e.g. a tracking camera following a robot), checked as
+    /// [`RenderConfig::validate`] checks it; on error the camera is unchanged.
+    pub fn set_camera(&mut self, camera: Camera) -> Result<(), RenderError> {
+        let config = RenderConfig {
+            camera,
+            ..self.config
+        };
+        config.validate()?;
+        self.config = config;
+        Ok(())
+    }
+
     /// Renders the current state of `scene` into a new frame.
     pub fn render(&mut self, scene: &dyn Visual) -> Frame {
         let mut frame = Frame::filled(0, 0, [0; 3]);
@@ -327,5 +339,18 @@ mod tests {
             let err = Renderer::new(c).unwrap_err().to_string();
             assert!(err.contains(field), "{field}: {err}");
         }
+    }
+
+    #[test]
+    fn a_moved_camera_is_checked_and_used() {
+        let mut r = Renderer::new(RenderConfig::default()).unwrap();
+        let bad = Camera::corner().with_size(0, 10);
+        assert!(r.set_camera(bad).unwrap_err().to_string().contains("width"));
+        assert_eq!(r.config().camera, Camera::corner(), "unchanged on error");
+        let small = Camera::corner().with_size(16, 12);
+        r.set_camera(small).unwrap();
+        let mut frame = Frame::filled(1, 1, [0; 3]);
+        r.render_shapes(&[], &mut frame);
+        assert_eq!((frame.width(), frame.height()), (16, 12));
     }
 }
