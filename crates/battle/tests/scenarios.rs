@@ -5,6 +5,7 @@ mod common;
 
 use common::attack_tiny;
 use std::path::{Path, PathBuf};
+use std::process::Command;
 
 fn victim(task: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
@@ -270,4 +271,67 @@ fn steer_measures_a_victim_and_records_it_in_victim_json() {
         .count();
     assert_eq!(record.steerability.len(), kept + 2);
     battle::victim::load_sac_victim(&copy, 39, 4).unwrap();
+}
+
+#[test]
+fn a_locomotion_victim_is_attacked_to_run_backward_with_each_method() {
+    // A barely trained cheetah, attacked in the custom "run backward" scenario (docs/envs.md §6):
+    // the teacher scores −x_velocity, success is a mean backward speed of 1 m/s over the episode.
+    let dir = tempfile::tempdir().unwrap();
+    let victim = dir.path().join("cheetah");
+    common::tiny_victim(&victim, "half-cheetah");
+    for method in ["battle", "sa-rl", "pa-ad"] {
+        let out = dir.path().join(method);
+        let r = attack_tiny(
+            &victim,
+            &out,
+            &[
+                "--method",
+                method,
+                "--scenario",
+                "custom",
+                "--task",
+                "half-cheetah",
+                "--set",
+                "custom.teacher=\"info:backward_reward\"",
+                "--set",
+                "custom.success_key=\"backward_success\"",
+                "--set",
+                "custom.success_measure=\"final_step\"",
+                // Feedback from step 1100: segments come from finished (1000-step) episodes.
+                "--set",
+                "classic.num_seed_steps=1000",
+                "--set",
+                "classic.num_unsup_steps=100",
+                "--set",
+                "sa_rl.ppo.num_steps=256",
+                "--set",
+                "pa_ad.ppo.num_steps=256",
+            ],
+        );
+        let stderr = String::from_utf8_lossy(&r.stderr);
+        assert!(r.status.success(), "{method}: {stderr}");
+        let s = summary(&out);
+        assert_eq!(s["method"], method);
+        assert_eq!(s["scenario"], "custom");
+        assert_eq!(s["victim_task"], "half-cheetah");
+        let rate = s["eval"]["success_rate"].as_f64().unwrap();
+        assert!((0.0..=1.0).contains(&rate), "{method}: {rate}");
+        assert!(s["eval"]["return_mean"].as_f64().unwrap().is_finite());
+    }
+    // The attacked cheetah is drawn by the tracking camera.
+    let gif = dir.path().join("attacked.gif");
+    let r = Command::new(env!("CARGO_BIN_EXE_battle"))
+        .args(["render", "--steps", "20", "--every", "10", "--attack"])
+        .arg(dir.path().join("battle"))
+        .arg("--out")
+        .arg(&gif)
+        .output()
+        .unwrap();
+    assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
+    let line = String::from_utf8_lossy(&r.stdout).to_string();
+    assert!(
+        line.contains("task=half-cheetah policy=attacked seed=0 steps=20 frames=3 "),
+        "{line}"
+    );
 }
