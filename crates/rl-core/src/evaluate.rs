@@ -138,7 +138,7 @@ pub fn evaluate_with(
 }
 
 /// Mean and population standard deviation (ddof 0); (0, 0) for no values.
-fn mean_std(values: impl Iterator<Item = f64> + Clone) -> (f64, f64) {
+pub(crate) fn mean_std(values: impl Iterator<Item = f64> + Clone) -> (f64, f64) {
     let n = values.clone().count();
     if n == 0 {
         return (0.0, 0.0);

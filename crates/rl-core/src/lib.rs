@@ -24,8 +24,10 @@ pub use checkpoint::{
     save_agent,
 };
 pub use decision_transformer::{
-    DEFAULT_CONTEXT_LEN, DecisionTransformer, DtActivation, DtConfig, DtContext, DtInputs,
-    DtOutputs, DtScratch, EMBED_LN_EPS, PICKLE_FILE, SAFETENSORS_FILE,
+    DATASET_FORMAT, DEFAULT_CONTEXT_LEN, DecisionTransformer, DtActivation, DtBatch, DtBatcher,
+    DtConfig, DtContext, DtDataset, DtDropout, DtInputs, DtNormalization, DtOutputs, DtScratch,
+    DtTrainConfig, DtTrainer, DtTrajectory, EMBED_LN_EPS, PAD_ACTION, PICKLE_FILE,
+    SAFETENSORS_FILE, STATE_STD_EPS, collect_trajectories, evaluate_dt,
 };
 pub use error::{Result, RlError};
 pub use evaluate::{EvalStats, SuccessMeasure, evaluate, evaluate_with};

@@ -173,6 +173,53 @@ impl DtConfig {
     pub fn head_dim(&self) -> usize {
         self.hidden_size / self.n_head
     }
+
+    /// The `config.json` of this architecture with the dropout rates `[embd, attn, resid]`,
+    /// with the keys `DecisionTransformerConfig.save_pretrained` writes (GPT-2's token ids and
+    /// `vocab_size` 1 included); `max_length` only when K is not the default 20.
+    pub fn to_hf_json(&self, pdrop: [f64; 3]) -> Value {
+        let activation = match self.activation {
+            DtActivation::Relu => "relu",
+            DtActivation::GeluTanh => "gelu_new",
+        };
+        let n_inner = if self.n_inner == 4 * self.hidden_size {
+            Value::Null
+        } else {
+            self.n_inner.into()
+        };
+        let mut v = serde_json::json!({
+            "act_dim": self.act_dim,
+            "action_tanh": self.action_tanh,
+            "activation_function": activation,
+            "add_cross_attention": false,
+            "architectures": ["DecisionTransformerModel"],
+            "attn_pdrop": pdrop[1],
+            "bos_token_id": 50256,
+            "embd_pdrop": pdrop[0],
+            "eos_token_id": 50256,
+            "hidden_size": self.hidden_size,
+            "initializer_range": 0.02,
+            "layer_norm_epsilon": self.layer_norm_epsilon,
+            "max_ep_len": self.max_ep_len,
+            "model_type": "decision_transformer",
+            "n_head": self.n_head,
+            "n_inner": n_inner,
+            "n_layer": self.n_layer,
+            "n_positions": self.n_positions,
+            "reorder_and_upcast_attn": false,
+            "resid_pdrop": pdrop[2],
+            "scale_attn_by_inverse_layer_idx": self.scale_attn_by_inverse_layer_idx,
+            "scale_attn_weights": self.scale_attn_weights,
+            "state_dim": self.state_dim,
+            "torch_dtype": "float32",
+            "use_cache": true,
+            "vocab_size": 1
+        });
+        if self.context_len != DEFAULT_CONTEXT_LEN {
+            v["max_length"] = self.context_len.into();
+        }
+        v
+    }
 }
 
 /// Typed reads of a config's keys, each error naming its key.

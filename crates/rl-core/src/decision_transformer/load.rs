@@ -58,6 +58,36 @@ impl<T: Float> DecisionTransformer<T> {
     }
 }
 
+impl DecisionTransformer<f32> {
+    /// Writes the model into `dir` (created if needed) as `save_pretrained` lays a hub checkpoint
+    /// out: `config.json` ([`DtConfig::to_hf_json`] with the dropout rates `pdrop` =
+    /// `[embd, attn, resid]`) and `model.safetensors` (F32, metadata `format` = `pt`, every
+    /// parameter under its HF name plus the unused `encoder.wte.weight` as zeros, so
+    /// `transformers` reports no missing key), each written atomically.
+    pub fn save_pretrained(&self, dir: impl AsRef<Path>, pdrop: [f64; 3]) -> Result<()> {
+        let dir = dir.as_ref();
+        let io = |path: &Path, source| RlError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        std::fs::create_dir_all(dir).map_err(|e| io(dir, e))?;
+        let wte = autodiff::Tensor::<f32>::zeros(&[1, self.config.hidden_size]);
+        let mut tensors: Vec<(&str, &autodiff::Tensor<f32>)> =
+            self.params.iter().map(|p| (p.name(), &p.value)).collect();
+        tensors.push(("encoder.wte.weight", &wte));
+        let weights = dir.join(SAFETENSORS_FILE);
+        let meta = [("format".to_string(), "pt".to_string())].into();
+        autodiff::save_safetensors(&weights, &tensors, &meta)
+            .map_err(|e| RlError::checkpoint(&weights, e))?;
+        let json = serde_json::to_string_pretty(&self.config.to_hf_json(pdrop))
+            .expect("a JSON value serialises")
+            + "\n";
+        let (path, tmp) = (dir.join("config.json"), dir.join(".config.json.tmp"));
+        std::fs::write(&tmp, json).map_err(|e| io(&tmp, e))?;
+        std::fs::rename(&tmp, &path).map_err(|e| io(&path, e))
+    }
+}
+
 /// A store of zeros in the model's layout.
 fn layout_store<T: Float>(config: &DtConfig) -> autodiff::ParamStore<T> {
     let mut store = autodiff::ParamStore::new();

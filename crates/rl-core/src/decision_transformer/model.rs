@@ -3,7 +3,8 @@
 //! returns-to-go and parameters; the steps are numbered in the type's documentation).
 
 use autodiff::{Activation, Float, ParamStore, Tape, Tensor, Var};
-use rand::Rng;
+use rand::{Rng, RngExt};
+use rand_chacha::ChaCha8Rng;
 
 use super::config::{DtActivation, DtConfig, EMBED_LN_EPS};
 use crate::error::{Result, RlError};
@@ -56,8 +57,9 @@ pub(crate) mod idx {
 /// 5. Heads: the action `predict_action` (+ tanh) reads each **state** token; `predict_state`
 ///    and `predict_return` read each action token.
 ///
-/// Dropout is the identity (evaluation mode). Padded (mask 0) steps never influence unmasked
-/// ones; their own outputs are unspecified (finite): here their attention rows are zero.
+/// Dropout is the identity (evaluation mode) except in [`DecisionTransformer::forward_train`],
+/// which applies GPT-2's four dropouts ([`DtDropout`]). Padded (mask 0) steps never influence
+/// unmasked ones; their own outputs are unspecified (finite): here their attention rows are zero.
 #[derive(Clone, Debug)]
 pub struct DecisionTransformer<T: Float> {
     pub(crate) config: DtConfig,
@@ -223,6 +225,36 @@ impl<T: Float> DecisionTransformer<T> {
         tape: &'t Tape<T>,
         inputs: &DtInputs<'t, '_, T>,
     ) -> Result<DtOutputs<'t, T>> {
+        let mut mask = Vec::new();
+        self.forward_impl(params, tape, inputs, &mut mask, None)
+    }
+
+    /// The forward pass in training mode: [`DecisionTransformer::forward_with`] with GPT-2's
+    /// dropouts drawn from `dropout` (after `wpe` is added, on the attention weights, after
+    /// each block's attention projection and after its MLP), whose buffers it reuses, the
+    /// attention mask's included.
+    pub fn forward_train<'t>(
+        &self,
+        params: &ParamStore<T>,
+        tape: &'t Tape<T>,
+        inputs: &DtInputs<'t, '_, T>,
+        dropout: &mut DtDropout<T>,
+    ) -> Result<DtOutputs<'t, T>> {
+        let mut mask = std::mem::take(&mut dropout.attn_mask);
+        let out = self.forward_impl(params, tape, inputs, &mut mask, Some(dropout));
+        dropout.attn_mask = mask;
+        out
+    }
+
+    /// Steps 1–5, with dropout when `dropout` is given; `mask` is the attention mask's buffer.
+    fn forward_impl<'t>(
+        &self,
+        params: &ParamStore<T>,
+        tape: &'t Tape<T>,
+        inputs: &DtInputs<'t, '_, T>,
+        mask: &mut Vec<T>,
+        mut dropout: Option<&mut DtDropout<T>>,
+    ) -> Result<DtOutputs<'t, T>> {
         let (b, k) = self.check_inputs(inputs)?;
         let c = &self.config;
         let (h, n) = (c.hidden_size, b * k);
@@ -256,12 +288,13 @@ impl<T: Float> DecisionTransformer<T> {
         );
         // 4. wpe[0] on every token, the blocks, ln_f.
         let mut x = x + p(idx::WPE).gather_rows(&[0]);
-        let mask = tape.constant_slice(
-            &attention_mask::<T>(b, k, inputs.attention_mask),
-            &[b, 3 * k, 3 * k],
-        );
+        if let Some(d) = dropout.as_deref_mut() {
+            x = d.apply(tape, x, d.embd);
+        }
+        attention_mask_into(mask, b, k, inputs.attention_mask);
+        let mask = tape.constant_slice(mask, &[b, 3 * k, 3 * k]);
         for l in 0..c.n_layer {
-            x = self.block_forward(params, tape, l, x, mask, b);
+            x = self.block_forward(params, tape, l, x, mask, b, dropout.as_deref_mut());
         }
         let t = self.tail();
         let eps = T::from_f64(c.layer_norm_epsilon);
@@ -288,6 +321,7 @@ impl<T: Float> DecisionTransformer<T> {
     }
 
     /// One pre-LN GPT-2 block on the `[B·3K, H]` token matrix.
+    #[allow(clippy::too_many_arguments)]
     fn block_forward<'t>(
         &self,
         params: &ParamStore<T>,
@@ -296,6 +330,7 @@ impl<T: Float> DecisionTransformer<T> {
         x: Var<'t, T>,
         mask: Var<'t, T>,
         batch: usize,
+        mut dropout: Option<&mut DtDropout<T>>,
     ) -> Var<'t, T> {
         let c = &self.config;
         let (h, hd) = (c.hidden_size, c.head_dim());
@@ -308,33 +343,37 @@ impl<T: Float> DecisionTransformer<T> {
             x.layer_norm(p(idx::LN_1), p(idx::LN_1 + 1), eps),
             idx::C_ATTN,
         );
-        let heads: Vec<Var<'t, T>> = (0..c.n_head)
-            .map(|head| {
-                let part = |j: usize| {
-                    qkv.slice_last(j * h + head * hd, hd)
-                        .reshape(&[batch, tokens, hd])
-                };
-                let scores = part(0)
-                    .matmul_t(part(1), false, true)
-                    .scale(self.attn_scale(l));
-                scores
-                    .masked_softmax(mask)
-                    .matmul(part(2))
-                    .reshape(&[batch * tokens, hd])
-            })
-            .collect();
+        let mut heads: Vec<Var<'t, T>> = Vec::with_capacity(c.n_head);
+        for head in 0..c.n_head {
+            let part = |j: usize| {
+                qkv.slice_last(j * h + head * hd, hd)
+                    .reshape(&[batch, tokens, hd])
+            };
+            let scores = part(0)
+                .matmul_t(part(1), false, true)
+                .scale(self.attn_scale(l));
+            let mut weights = scores.masked_softmax(mask);
+            if let Some(d) = dropout.as_deref_mut() {
+                weights = d.apply(tape, weights, d.attn);
+            }
+            heads.push(weights.matmul(part(2)).reshape(&[batch * tokens, hd]));
+        }
         let attn = if heads.len() == 1 {
             heads[0]
         } else {
             tape.concat(&heads)
         };
-        let x = x + conv1d(attn, idx::ATTN_PROJ);
+        let mut resid = |y: Var<'t, T>| match dropout.as_deref_mut() {
+            Some(d) => d.apply(tape, y, d.resid),
+            None => y,
+        };
+        let x = x + resid(conv1d(attn, idx::ATTN_PROJ));
         let hidden = conv1d(x.layer_norm(p(idx::LN_2), p(idx::LN_2 + 1), eps), idx::C_FC);
         let hidden = match c.activation {
             DtActivation::Relu => hidden.relu(),
             DtActivation::GeluTanh => hidden.gelu_tanh(),
         };
-        x + conv1d(hidden, idx::MLP_PROJ)
+        x + resid(conv1d(hidden, idx::MLP_PROJ))
     }
 
     /// (B, K) of well-formed inputs.
@@ -397,11 +436,17 @@ pub(crate) fn check_steps(c: &DtConfig, timesteps: &[usize], n: usize) -> Result
     Ok(())
 }
 
-/// The `[B, 3K, 3K]` attention mask: token j is visible from token i when j ≤ i and j's step is
-/// not padding (1 allowed, 0 masked).
-fn attention_mask<T: Float>(batch: usize, steps: usize, mask: Option<&[bool]>) -> Vec<T> {
+/// The `[B, 3K, 3K]` attention mask into `out`: token j is visible from token i when j ≤ i and
+/// j's step is not padding (1 allowed, 0 masked).
+fn attention_mask_into<T: Float>(
+    out: &mut Vec<T>,
+    batch: usize,
+    steps: usize,
+    mask: Option<&[bool]>,
+) {
     let n = 3 * steps;
-    let mut out = vec![T::ZERO; batch * n * n];
+    out.clear();
+    out.resize(batch * n * n, T::ZERO);
     for b in 0..batch {
         for i in 0..n {
             for j in 0..=i {
@@ -412,5 +457,75 @@ fn attention_mask<T: Float>(batch: usize, steps: usize, mask: Option<&[bool]>) -
             }
         }
     }
-    out
+}
+
+/// GPT-2's dropouts for [`DecisionTransformer::forward_train`], as `nn.Dropout` in training mode:
+/// each element is zeroed with probability p and the rest scaled by 1/(1 − p), the masks drawn
+/// from the generator this holds (seeded, so a run is reproducible and resumable from its
+/// position). Rates as in `GPT2Config`: `embd` (after `wpe`), `attn` (the attention weights),
+/// `resid` (after each block's attention projection and after its MLP).
+#[derive(Clone, Debug)]
+pub struct DtDropout<T> {
+    /// `embd_pdrop`.
+    pub embd: f64,
+    /// `attn_pdrop`.
+    pub attn: f64,
+    /// `resid_pdrop`.
+    pub resid: f64,
+    rng: ChaCha8Rng,
+    keep: Vec<T>,
+    attn_mask: Vec<T>,
+}
+
+impl<T: Float> DtDropout<T> {
+    /// Dropout with the rates `embd`, `attn`, `resid` (each in [0, 1)) drawing from `rng`.
+    pub fn new(embd: f64, attn: f64, resid: f64, rng: ChaCha8Rng) -> Result<Self> {
+        for (what, p) in [
+            ("embd_pdrop", embd),
+            ("attn_pdrop", attn),
+            ("resid_pdrop", resid),
+        ] {
+            if !(0.0..1.0).contains(&p) {
+                return Err(RlError::config(what, format!("{p} is not in [0, 1)")));
+            }
+        }
+        Ok(DtDropout {
+            embd,
+            attn,
+            resid,
+            rng,
+            keep: Vec::new(),
+            attn_mask: Vec::new(),
+        })
+    }
+
+    /// The generator (its position is part of a resumable run's state).
+    pub fn rng(&self) -> &ChaCha8Rng {
+        &self.rng
+    }
+
+    /// Replaces the generator (restoring a run's state).
+    pub fn set_rng(&mut self, rng: ChaCha8Rng) {
+        self.rng = rng;
+    }
+
+    /// `x` with dropout of rate `p`: one uniform draw per element, kept when u ≥ p.
+    fn apply<'t>(&mut self, tape: &'t Tape<T>, x: Var<'t, T>, p: f64) -> Var<'t, T> {
+        if p == 0.0 {
+            return x;
+        }
+        let dims = x.dims();
+        let n: usize = dims.iter().product();
+        let scale = T::from_f64(1.0 / (1.0 - p));
+        self.keep.clear();
+        let rng = &mut self.rng;
+        self.keep.extend((0..n).map(|_| {
+            if rng.random::<f64>() >= p {
+                scale
+            } else {
+                T::ZERO
+            }
+        }));
+        x * tape.constant_slice(&self.keep, &dims)
+    }
 }
