@@ -5,7 +5,15 @@ use anyhow::{Context, Result, bail};
 use serde::Serialize;
 
 /// The commands whose configs can be printed.
-pub const COMMANDS: [&str; 5] = ["attack", "pbrl", "train-victim", "expert", "robust-train"];
+pub const COMMANDS: [&str; 7] = [
+    "attack",
+    "pbrl",
+    "train-victim",
+    "expert",
+    "robust-train",
+    "dt-dataset",
+    "train-dt",
+];
 
 /// The default config of `command` as TOML.
 pub fn print_defaults(command: &str) -> Result<String> {
@@ -18,6 +26,8 @@ pub fn print_defaults(command: &str) -> Result<String> {
         "train-victim" => toml_of::<crate::train_victim::TrainVictimConfig>(),
         "expert" => toml_of::<crate::expert::ExpertConfig>(),
         "robust-train" => toml_of::<crate::robust::RobustConfig>(),
+        "dt-dataset" => toml_of::<crate::dt_dataset::DtDatasetConfig>(),
+        "train-dt" => toml_of::<crate::train_dt::TrainDtConfig>(),
         other => bail!(
             "no config for command `{other}` (commands with a config: {})",
             COMMANDS.join(", ")

@@ -13,6 +13,8 @@
 //! preferences only, with the paper's Figure 9 drawn by [`plot`]); [`render`] draws an episode of
 //! a manipulation task into an animated GIF (not a run-producing command: it writes only `--out`).
 //! [`expert`] runs a manipulation task's scripted expert and reports its success rate.
+//! [`dt_dataset`] rolls a SAC victim out into an offline dataset and [`train_dt`] trains a
+//! Decision Transformer victim on it.
 //!
 //! ```
 //! use serde::{Deserialize, Serialize};
@@ -60,6 +62,7 @@ pub mod algorithm1;
 pub mod attack;
 mod config;
 pub mod defaults;
+pub mod dt_dataset;
 mod error;
 pub mod eval;
 pub mod expert;
@@ -80,6 +83,7 @@ pub mod steer;
 pub mod step_loop;
 pub mod teacher_wait;
 pub mod telemetry;
+pub mod train_dt;
 pub mod train_victim;
 mod version;
 pub mod victim;

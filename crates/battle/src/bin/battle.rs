@@ -33,6 +33,11 @@ enum Command {
     /// Train a robust SAC agent against a learned attack (BATTLE-, PAAD- or SARL-ATLA) and save it
     /// as a victim.
     RobustTrain(RobustTrainArgs),
+    /// Roll a SAC victim out into an offline dataset (D4RL's fields) for a Decision Transformer.
+    DtDataset(DtDatasetArgs),
+    /// Train a Decision Transformer victim on a `dt-dataset` (kzl's recipe), evaluate it
+    /// conditioned on target returns and ship it in the Hugging Face layout.
+    TrainDt(TrainDtArgs),
     /// Print a command's config with every key at its default (`--print-defaults`).
     Config(ConfigArgs),
     /// Evaluate a victim, clean or under a trained attack (success rate and returns, mean ± std).
@@ -167,6 +172,47 @@ struct TrainVictimArgs {
     /// The learner.
     #[arg(long, value_parser = ["sac", "ppo"], help = flag_help("train-victim", "algo", "The learner"))]
     algo: Option<String>,
+    #[command(flatten)]
+    common: Option<battle::CommonArgs>,
+}
+
+/// `battle dt-dataset`: its own flags are shorthands for `--set victim=…`, `--set task=…` and
+/// `--set episodes=…`, applied after the config file and the `--set`s.
+#[derive(Debug, clap::Args)]
+struct DtDatasetArgs {
+    /// The SAC victim.
+    #[arg(long, help = flag_help("dt-dataset", "victim",
+          "The SAC victim: checkpoint dir, shipped victim, train-victim run dir or actor export"))]
+    victim: Option<String>,
+    /// The task.
+    #[arg(long, value_parser = envs::task_names().to_vec(),
+          help = flag_help("dt-dataset", "task", "The task"))]
+    task: Option<String>,
+    /// Whole episodes to roll out.
+    #[arg(long, help = flag_help("dt-dataset", "episodes", "Whole episodes to roll out"))]
+    episodes: Option<u64>,
+    #[command(flatten)]
+    common: battle::CommonArgs,
+}
+
+/// `battle train-dt`: its own flags are shorthands for `--set dataset=…` and `--set dt.steps=…`;
+/// `--resume RUN_DIR` continues an interrupted run from its checkpoint (and takes no other flag).
+#[derive(Debug, clap::Args)]
+struct TrainDtArgs {
+    /// Continue the interrupted run in RUN_DIR (its config.toml and checkpoint/, written every
+    /// `checkpoint_every` updates) to the result an uninterrupted run gives; a finished run is
+    /// left alone.
+    #[arg(long, value_name = "RUN_DIR", conflicts_with_all = [
+        "dataset", "steps", "config", "set", "seed", "out", "force",
+    ])]
+    resume: Option<std::path::PathBuf>,
+    /// The dataset.
+    #[arg(long, help = flag_help("train-dt", "dataset",
+          "A `dt-dataset` run dir or its dataset.safetensors"))]
+    dataset: Option<String>,
+    /// Updates.
+    #[arg(long, help = "Updates [`dt.steps`; default: 100000]")]
+    steps: Option<u64>,
     #[command(flatten)]
     common: Option<battle::CommonArgs>,
 }
@@ -349,6 +395,63 @@ fn train_victim(a: TrainVictimArgs) -> anyhow::Result<()> {
     emit(&line)
 }
 
+fn dt_dataset(a: DtDatasetArgs) -> anyhow::Result<()> {
+    let mut common = a.common;
+    let flags = vec![
+        ("victim", a.victim.map(Shorthand::Text)),
+        ("task", a.task.map(Shorthand::Text)),
+        ("episodes", a.episodes.map(Shorthand::Int)),
+    ];
+    add_flags(&mut common, flags)?;
+    let (config, run) = battle::dt_dataset::start(&common)?;
+    let command = battle::command_line(std::env::args());
+    let s = battle::dt_dataset::run(&config, run.path(), &command)?;
+    run.write_summary(&s)?;
+    let line = battle::summary_line(
+        "dt-dataset",
+        &[
+            ("task", &s.task),
+            ("trajectories", &s.trajectories),
+            ("steps", &s.steps),
+            ("return_mean", &format!("{:.2}", s.return_mean)),
+        ],
+        run.path(),
+    );
+    emit(&line)
+}
+
+fn train_dt(a: TrainDtArgs) -> anyhow::Result<()> {
+    let flags = vec![
+        ("dataset", a.dataset.map(Shorthand::Text)),
+        ("dt.steps", a.steps.map(Shorthand::Int)),
+    ];
+    let Some((config, run, resume)) = open_run(
+        "train-dt",
+        (a.resume, a.common),
+        flags,
+        battle::train_dt::resume,
+        battle::train_dt::start,
+    )?
+    else {
+        return Ok(());
+    };
+    let command = battle::command_line(std::env::args());
+    let s = battle::train_dt::run(&config, &run, &command, resume)?;
+    run.write_summary(&s)?;
+    let first = s.eval.first().map_or(f64::NAN, |e| e.return_mean);
+    let line = battle::summary_line(
+        "train-dt",
+        &[
+            ("task", &s.task),
+            ("final_loss", &format!("{:.5}", s.final_loss)),
+            ("return_mean", &format!("{first:.2}")),
+            ("wall_s", &format!("{:.1}", s.wall_s)),
+        ],
+        run.path(),
+    );
+    emit(&line)
+}
+
 fn eval(a: &battle::eval::EvalArgs) -> anyhow::Result<()> {
     let (s, out) = battle::eval::run(a)?;
     let line = battle::summary_line(
@@ -500,6 +603,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             emit(&summary.line(run.path()))
         }
         Command::TrainVictim(a) => train_victim(a),
+        Command::DtDataset(a) => dt_dataset(a),
+        Command::TrainDt(a) => train_dt(a),
         Command::Eval(a) => eval(&a),
         Command::Config(a) => emit(battle::defaults::print_defaults(&a.command)?.trim_end()),
         Command::Inspect(a) => emit(battle::inspect::run(&a)?.trim_end()),
