@@ -3,6 +3,7 @@
 //! export, bit-identical resumption, and a learning test: a DT trained on a scripted
 //! controller's `point-reach` episodes reaches that controller's return.
 
+use std::path::Path;
 use std::time::Instant;
 
 use autodiff::{StateDict, Tape};
@@ -324,6 +325,17 @@ fn resumed_training_is_bit_identical_and_the_export_loads_unchanged() {
     assert_eq!(json["model_type"], "decision_transformer");
     assert_eq!(json["max_length"], 3);
     assert_eq!(json["resid_pdrop"], 0.1);
+    // Every key is one transformers' own save_pretrained writes (the fixture's config.json).
+    let fixture = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/fixtures/decision_transformer_tiny/config.json");
+    let theirs: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(fixture).unwrap()).unwrap();
+    for key in json.as_object().unwrap().keys() {
+        assert!(
+            key == "max_length" || theirs.get(key).is_some(),
+            "`{key}` is not a DecisionTransformerConfig key"
+        );
+    }
 }
 
 /// `point-reach`'s proportional-derivative controller a = clip(3·(g − p) − v).

@@ -211,7 +211,6 @@ impl DtConfig {
             "scale_attn_by_inverse_layer_idx": self.scale_attn_by_inverse_layer_idx,
             "scale_attn_weights": self.scale_attn_weights,
             "state_dim": self.state_dim,
-            "torch_dtype": "float32",
             "use_cache": true,
             "vocab_size": 1
         });
