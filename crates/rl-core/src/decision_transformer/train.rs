@@ -273,7 +273,10 @@ impl DtBatcher {
     }
 
     /// Window `b` of the batch: trajectory `traj` from its step `start`, at most K steps,
-    /// left-padded to K.
+    /// left-padded to K (the loss weights are set by [`DtBatcher::finish_weights`]).
+    ///
+    /// # Panics
+    /// If `traj`, `start` or `b` is out of range.
     pub fn fill_window(
         &self,
         data: &DtDataset,
