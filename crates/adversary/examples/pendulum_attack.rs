@@ -256,6 +256,7 @@ fn train_attack(
             step,
             replay: &replay,
             victim,
+            victim_log: None,
             intention: Some(intention),
             rng: &mut update_rng,
         };

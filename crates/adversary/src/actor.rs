@@ -2,6 +2,7 @@
 //! π_ν ([`Victim`]), the intention's KL target ([`IntentionPolicy`]) and π_θ with its critic
 //! ([`Intention`]).
 
+use crate::memory::{EpisodeHistory, HistoryBatch};
 use autodiff::{Float, Mlp, Tape, Var};
 use rl_core::{ActScratch, GaussianActor};
 
@@ -18,6 +19,31 @@ pub trait Victim<T: Float> {
     fn gaussian<'t>(&self, tape: &'t Tape<T>, obs: Var<'t, T>) -> (Var<'t, T>, Var<'t, T>);
     /// The victim's deterministic action for one observation.
     fn act(&self, obs: &[T], action: &mut [T], scratch: &mut ActScratch<T>);
+    /// Earlier steps of its episode the victim's action depends on (0: a Markov victim, the
+    /// default; a Decision Transformer: K − 1). See [`crate::memory`].
+    fn memory(&self) -> usize {
+        0
+    }
+    /// [`Victim::gaussian`] where row i of `obs` is preceded by row i of `history` (the rest of
+    /// the context is fixed: gradients flow to `obs` only). Markov victims ignore `history`.
+    fn gaussian_in<'t>(
+        &self,
+        tape: &'t Tape<T>,
+        obs: Var<'t, T>,
+        _history: &HistoryBatch<T>,
+    ) -> (Var<'t, T>, Var<'t, T>) {
+        self.gaussian(tape, obs)
+    }
+    /// [`Victim::act`] after the steps of its episode in `history`. Markov victims ignore it.
+    fn act_in(
+        &self,
+        _history: &EpisodeHistory,
+        obs: &[T],
+        action: &mut [T],
+        scratch: &mut ActScratch<T>,
+    ) {
+        self.act(obs, action, scratch)
+    }
 }
 
 impl<T: Float> Victim<T> for GaussianActor<T> {

@@ -10,6 +10,7 @@ use crate::inner_loss::{InnerConfig, KlForm, PerturbationForm, inner_kl, inner_l
 use crate::interface::{
     Attack, AttackLosses, AttackStep, UpdateContext, check_state_config, put_error, state_error,
 };
+use crate::memory::HistoryBatch;
 use crate::weighting::WeightingNet;
 use autodiff::{Adam, AdamConfig, ParamStore, StateDict, Tape, Tensor};
 use rand::SeedableRng;
@@ -170,6 +171,8 @@ pub struct BattleAttack {
     scratch: ActScratch<f32>,
     noise: Vec<f32>,
     batch: ReplayBatch,
+    /// What a victim with memory saw before each sample of the current batch.
+    history: HistoryBatch<f32>,
     direction: Vec<f32>,
 }
 
@@ -197,6 +200,7 @@ impl BattleAttack {
             weighting,
             scratch: ActScratch::default(),
             noise: vec![0.0; obs_dim],
+            history: HistoryBatch::empty(),
             direction: vec![0.0; obs_dim],
         })
     }
@@ -228,7 +232,15 @@ impl BattleAttack {
             intention,
             budget: &self.config.budget,
             inner: self.config.inner,
+            history: &self.history,
         }
+    }
+
+    /// The histories the next [`BattleAttack::inner_step`] and [`BattleAttack::outer_step`] pair
+    /// with their batch's rows (a victim with memory; [`Attack::update`] sets them from the
+    /// replay's victim log).
+    pub fn set_history(&mut self, history: HistoryBatch<f32>) {
+        self.history = history;
     }
 
     /// One Adam step of π_α on L_att (eq. (6)) for a batch `[N, obs_dim]`; returns the loss, the
@@ -343,6 +355,20 @@ impl BattleAttack {
             );
         }
         ctx.replay.sample_into(ctx.rng, &mut self.batch)?;
+        let window = ctx.victim.memory();
+        if window > 0 {
+            let log = ctx
+                .victim_log
+                .filter(|l| l.len() == ctx.replay.len() && l.position() == ctx.replay.position())
+                .ok_or_else(|| AdversaryError::Config {
+                    key: "victim".into(),
+                    reason: "a victim with memory needs a victim log in step with the replay \
+                             buffer (UpdateContext::victim_log)"
+                        .into(),
+                })?;
+            let (actions, ad) = (ctx.replay.actions(), ctx.replay.act_dim());
+            log.gather(&self.batch.indices, actions, ad, window, &mut self.history);
+        }
         let n = self.config.batch_size;
         let d = self.batch.obs_dim;
         Ok(Tensor::from_vec(self.batch.obs.clone(), &[n, d]).expect("batch shape"))

@@ -14,6 +14,7 @@
 use crate::actor::{Intention, Victim};
 use crate::budget::Budget;
 use crate::inner_loss::{InnerConfig, inner_kl, inner_loss};
+use crate::memory::HistoryBatch;
 use crate::outer_loss::outer_loss;
 use crate::weighting::WeightingNet;
 use autodiff::{Float, ParamStore, Tape, Tensor};
@@ -46,6 +47,9 @@ pub struct Bilevel<'a, T: Float> {
     pub budget: &'a Budget,
     /// Inner-loss settings.
     pub inner: InnerConfig,
+    /// What a victim with memory saw before each sample of the batches the problem is evaluated
+    /// on ([`HistoryBatch::empty`] for a Markov victim).
+    pub history: &'a HistoryBatch<T>,
 }
 
 /// The result of one meta-gradient evaluation.

@@ -90,7 +90,7 @@ pub fn inner_kl<'t, T: Float>(
         PerturbationForm::Budgeted => budget.perturb(tape, s, direction),
         PerturbationForm::UnprojectedLinf => s + direction.scale(T::from_f64(budget.eps)),
     };
-    let v = problem.victim.gaussian(tape, perturbed);
+    let v = problem.victim.gaussian_in(tape, perturbed, problem.history);
     let target = tape.no_grad(|| problem.intention.actor.gaussian(tape, s));
     kl_per_sample(config.kl, v, target)
 }

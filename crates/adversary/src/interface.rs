@@ -4,6 +4,7 @@
 use crate::actor::{Intention, Victim};
 use crate::budget::Budget;
 use crate::error::AdversaryError;
+use crate::memory::{EpisodeHistory, VictimLog};
 use autodiff::StateDict;
 use rand_chacha::ChaCha8Rng;
 use rl_core::{ActMode, ReplayBuffer};
@@ -34,6 +35,9 @@ pub struct UpdateContext<'a> {
     pub replay: &'a ReplayBuffer,
     /// The fixed victim.
     pub victim: &'a dyn Victim<f32>,
+    /// What a victim with memory saw at each replay row ([`crate::memory`]); `None` for a
+    /// Markov victim.
+    pub victim_log: Option<&'a VictimLog>,
     /// The intention policy, where the attack has one (BATTLE).
     pub intention: Option<Intention<'a, f32>>,
     /// The run's RNG stream for this attack's updates.
@@ -65,6 +69,19 @@ pub trait Attack {
     fn budget(&self) -> &Budget;
     /// Writes the perturbation δ for `obs` (always inside the budget set).
     fn perturb(&mut self, obs: &[f32], mode: ActMode, rng: &mut ChaCha8Rng, delta: &mut [f32]);
+    /// [`Attack::perturb`] against a victim with memory, `history` being what the victim saw of
+    /// this episode before `obs` (attacks that look through the victim, PA-AD's actor, use it;
+    /// the default ignores it).
+    fn perturb_in(
+        &mut self,
+        obs: &[f32],
+        _history: &EpisodeHistory,
+        mode: ActMode,
+        rng: &mut ChaCha8Rng,
+        delta: &mut [f32],
+    ) {
+        self.perturb(obs, mode, rng, delta)
+    }
     /// Records one environment step (on-policy attacks collect their rollouts here).
     fn observe(&mut self, step: &AttackStep<'_>);
     /// Whether [`Attack::update`] at `step` will use [`UpdateContext::intention`] (so a loop can

@@ -4,7 +4,8 @@
 //! - [`Budget`]: perturbations δ with ‖δ ⊘ s‖_p ≤ ε (ℓ∞, ℓ2, ℓ1; exact projection or the official
 //!   code's rescaling), applied the same way when acting and inside every loss, differentiable.
 //! - [`Victim`]: a fixed policy with a differentiable (pre-squash) Gaussian action distribution;
-//!   [`GaussianActor`] (a pytorch_sac actor) implements it. [`Intention`] is π_θ with its critic.
+//!   [`GaussianActor`] (a pytorch_sac actor) implements it, and [`DtVictim`] (a Decision
+//!   Transformer, a victim with memory: [`memory`]). [`Intention`] is π_θ with its critic.
 //! - [`inner_kl`] / [`inner_loss`]: eq. (6), L_att = E_s[h(s)·KL(π_ν(s + δ_α(s)) ‖ π_θ(s))], with the
 //!   true Gaussian KL by default and [`KlForm::AsCoded`] for the official formula.
 //! - [`outer_loss`]: eq. (7), the intention's SAC policy loss of the perturbed victim.
@@ -34,9 +35,11 @@ mod baselines;
 mod battle_attack;
 mod bilevel;
 mod budget;
+mod dt_victim;
 mod error;
 mod inner_loss;
 mod interface;
+pub mod memory;
 mod outer_loss;
 mod perturbed_env;
 mod random;
@@ -50,9 +53,11 @@ pub use baselines::{
 pub use battle_attack::{BattleAttack, BattleConfig, InnerStats, LookAhead};
 pub use bilevel::{Bilevel, MetaGradient, OuterGradient};
 pub use budget::{Budget, BudgetError, Mapping, Norm};
+pub use dt_victim::{DtVictim, DtVictimConfig};
 pub use error::AdversaryError;
 pub use inner_loss::{InnerConfig, KlForm, PerturbationForm, inner_kl, inner_loss, kl_per_sample};
 pub use interface::{Attack, AttackLosses, AttackStep, UpdateContext};
+pub use memory::{EpisodeHistory, HistoryBatch, VictimLog};
 pub use outer_loss::outer_loss;
 pub use perturbed_env::Perturbed;
 pub use random::RandomAttack;

@@ -22,7 +22,7 @@ pub fn outer_loss<'t, T: Float>(
     let (mu, log_std) = problem.attacker.gaussian_with(attacker_params, tape, s);
     let sample = TanhNormal::new(mu, log_std).rsample(noise);
     let perturbed = problem.budget.perturb(tape, s, sample.action);
-    let (mu_v, _) = problem.victim.gaussian(tape, perturbed);
+    let (mu_v, _) = problem.victim.gaussian_in(tape, perturbed, problem.history);
     let a_v = mu_v.tanh(); // the victim's deterministic action
     let q = intention.min_q(tape, s, a_v);
     (sample.log_prob * intention.temp - q).mean()

@@ -126,6 +126,7 @@ fn run(
                 step: step as u64,
                 replay: &replay,
                 victim: &v,
+                victim_log: None,
                 intention: None,
                 rng: &mut update_rng,
             };

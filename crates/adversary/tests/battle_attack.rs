@@ -81,6 +81,7 @@ fn perturbations_stay_in_the_budget_after_every_update() {
                 step,
                 replay: &w.replay,
                 victim: &w.victim,
+                victim_log: None,
                 intention: Some(Intention {
                     actor: &w.intention,
                     critics: [&w.critics[0], &w.critics[1]],
@@ -151,6 +152,7 @@ fn save_load_round_trip_and_bad_checkpoints() {
             step,
             replay: &w.replay,
             victim: &w.victim,
+            victim_log: None,
             intention: Some(Intention {
                 actor: &w.intention,
                 critics: [&w.critics[0], &w.critics[1]],

@@ -22,6 +22,7 @@ struct World {
     weighting: WeightingNet<f64>,
     obs: Tensor<f64>,
     noise: Vec<f64>,
+    history: adversary::HistoryBatch<f64>,
 }
 
 fn world(seed: u64) -> World {
@@ -40,6 +41,7 @@ fn world(seed: u64) -> World {
         weighting: WeightingNet::new(OBS, &mut rng),
         obs: Tensor::randn(&[N, OBS], &mut rng),
         noise: Tensor::<f64>::randn(&[N * OBS], &mut rng).into_vec(),
+        history: adversary::HistoryBatch::empty(),
     }
 }
 
@@ -60,6 +62,7 @@ fn problem<'a>(
         },
         budget,
         inner,
+        history: &w.history,
     }
 }
 

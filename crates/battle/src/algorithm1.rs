@@ -21,7 +21,7 @@
 use adversary::{ActScratch, Attack, AttackLosses, AttackStep, Intention};
 
 use crate::scripted_intention::ScriptedIntention;
-use adversary::{UpdateContext, Victim};
+use adversary::{EpisodeHistory, UpdateContext, Victim, VictimLog};
 use anyhow::Context;
 use autodiff::StateDict;
 use envs::{Env, Info, Step};
@@ -90,6 +90,8 @@ pub struct AttackHooks<'a> {
     /// The attack's losses and the combined policy's choices since the last
     /// [`AttackHooks::take_scalars`].
     scalars: ScalarLog,
+    /// What a victim with memory saw at each replay row ([`adversary::memory`]).
+    victim_log: Option<VictimLog>,
 }
 
 /// π_θ's own evaluation, run beside each evaluation of the attacked victim: the target behaviour
@@ -132,7 +134,19 @@ impl<'a> AttackHooks<'a> {
             last_losses: None,
             scalars: ScalarLog::new(),
             intention_evals: Vec::new(),
+            victim_log: None,
         }
+    }
+
+    /// For a victim with memory: keeps what it saw at every step beside the replay buffer of
+    /// `capacity` rows, so the batched losses see each sample with its context (nothing for a
+    /// Markov victim).
+    pub fn with_victim_log(mut self, capacity: usize) -> Self {
+        let v = self.attacked.victim;
+        if v.memory() > 0 {
+            self.victim_log = Some(VictimLog::new(capacity, v.obs_dim()));
+        }
+        self
     }
 
     /// Puts a scripted controller in π_θ's place as the attack's intention: it acts after the
@@ -191,6 +205,9 @@ struct HooksState {
     eval_rng: RngState,
     last_losses: Option<(u64, Vec<(String, f64)>)>,
     intention_evals: Vec<IntentionEval>,
+    /// The episode as a victim with memory saw it (absent for a Markov victim).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    history: Option<EpisodeHistory>,
 }
 
 impl AttackHooks<'_> {
@@ -214,8 +231,12 @@ impl AttackHooks<'_> {
                 (*step, values)
             }),
             intention_evals: self.intention_evals.clone(),
+            history: (self.attacked.history.window() > 0).then(|| self.attacked.history.clone()),
         };
         state.put_value("hooks", &h)?;
+        if let Some(log) = &self.victim_log {
+            state.scoped("victim_log.", |s| log.save_state(s))?;
+        }
         self.scalars.save_state(state, "scalars")?;
         Ok(())
     }
@@ -236,9 +257,25 @@ impl AttackHooks<'_> {
             rng(&h.update_rng, "update_rng")?,
             rng(&h.eval_rng, "eval_rng")?,
         );
+        let mut log = self.victim_log.clone();
+        if let Some(log) = &mut log {
+            state
+                .scoped("victim_log.", |s| log.load_state(s))
+                .context("restoring the victim log")?;
+        }
+        let history = self.attacked.history.clone();
+        let history = match h.history {
+            Some(saved) if saved.window() == history.window() => saved,
+            None if history.window() == 0 => history,
+            _ => anyhow::bail!(
+                "{}: the checkpoint's victim history does not fit this victim",
+                state.origin().display()
+            ),
+        };
         state
             .scoped("attack.", |s| self.attacked.attack.load_state(s))
             .context("restoring the attack's state")?;
+        (self.victim_log, self.attacked.history) = (log, history);
         (self.switch_at, self.episode_step, self.perturbed) =
             (h.switch_at, h.episode_step, h.perturbed);
         (self.victim_steps, self.intention_steps) = (h.victim_steps, h.intention_steps);
@@ -261,6 +298,7 @@ impl PebbleHooks for AttackHooks<'_> {
     fn episode_start(&mut self, rng: &mut ChaCha8Rng) {
         self.switch_at = rng.random_range(0..self.horizon);
         self.episode_step = 0;
+        self.attacked.episode_start();
     }
 
     fn act(
@@ -292,6 +330,15 @@ impl PebbleHooks for AttackHooks<'_> {
 
     fn transition(&mut self, t: &Transition<'_>) {
         self.episode_step += 1;
+        let a = &mut self.attacked;
+        if a.history.window() > 0 {
+            // What the victim saw: s + δ where it acted, s where π_θ or a seed step did.
+            let seen = if self.perturbed { &a.seen[..] } else { t.obs };
+            if let Some(log) = &mut self.victim_log {
+                log.record(seen, a.history.return_so_far(), a.history.step());
+            }
+            a.history.push(seen, t.action, t.end.reward);
+        }
         if std::mem::take(&mut self.perturbed) {
             // The attacker's MDP ends where π_θ takes over: a truncation, bootstrapped.
             let handed_over = self.episode_step == self.switch_at;
@@ -331,6 +378,7 @@ impl PebbleHooks for AttackHooks<'_> {
             step,
             replay,
             victim: self.attacked.victim,
+            victim_log: self.victim_log.as_ref(),
             intention,
             rng: &mut self.update_rng,
         };
@@ -409,10 +457,12 @@ pub fn evaluate_signals(
             &mut obs,
             &mut info,
         )?;
+        policy.episode_start();
         let (mut ret, mut any, mut len) = (0.0, false, 0usize);
         let last = loop {
             policy.act(&obs, ActMode::Deterministic, rng, &mut action);
             let s = env.step(&action, &mut obs, &mut info)?;
+            policy.observe_reward(s.reward);
             ret += teacher.value(&s, &info);
             let now = info.get(&success.key).unwrap_or(0.0) > 0.0;
             any |= now;
@@ -456,26 +506,37 @@ fn eval_stats(returns: Vec<f64>, successes: &[bool], lengths: &[f64]) -> EvalSta
 }
 
 /// The victim acting on observations perturbed by an attack, as a [`Policy`] (δ in `mode` of the
-/// call; the victim itself is deterministic): for `rl_core::evaluate` and rollouts.
+/// call; the victim itself is deterministic): for `rl_core::evaluate` and rollouts. A victim with
+/// memory acts on the episode it saw ([`EpisodeHistory`], reset by [`Policy::episode_start`],
+/// advanced by [`Policy::observe_reward`] with the environment's true reward).
 pub struct AttackedVictim<'a> {
     victim: &'a dyn Victim<f32>,
     attack: &'a mut dyn Attack,
     delta: Vec<f32>,
     seen: Vec<f32>,
     scratch: ActScratch<f32>,
+    history: EpisodeHistory,
+    action: Vec<f32>,
 }
 
 impl<'a> AttackedVictim<'a> {
     /// `victim` under `attack`.
     pub fn new(victim: &'a dyn Victim<f32>, attack: &'a mut dyn Attack) -> Self {
-        let d = victim.obs_dim();
+        let (d, m) = (victim.obs_dim(), victim.memory());
         AttackedVictim {
             victim,
             attack,
             delta: vec![0.0; d],
             seen: vec![0.0; d],
             scratch: ActScratch::default(),
+            history: EpisodeHistory::new(m, d, victim.act_dim()),
+            action: vec![0.0; if m > 0 { victim.act_dim() } else { 0 }],
         }
+    }
+
+    /// What the victim saw of the current episode.
+    pub fn history(&self) -> &EpisodeHistory {
+        &self.history
     }
 }
 
@@ -489,10 +550,25 @@ impl Policy for AttackedVictim<'_> {
     }
 
     fn act(&mut self, obs: &[f32], mode: ActMode, rng: &mut ChaCha8Rng, action: &mut [f32]) {
-        self.attack.perturb(obs, mode, rng, &mut self.delta);
+        self.attack
+            .perturb_in(obs, &self.history, mode, rng, &mut self.delta);
         for ((s, o), d) in self.seen.iter_mut().zip(obs).zip(&self.delta) {
             *s = o + d;
         }
-        self.victim.act(&self.seen, action, &mut self.scratch);
+        self.victim
+            .act_in(&self.history, &self.seen, action, &mut self.scratch);
+        if self.history.window() > 0 {
+            self.action.copy_from_slice(action);
+        }
+    }
+
+    fn episode_start(&mut self) {
+        self.history.reset();
+    }
+
+    fn observe_reward(&mut self, reward: f64) {
+        if self.history.window() > 0 {
+            self.history.push(&self.seen, &self.action, reward);
+        }
     }
 }

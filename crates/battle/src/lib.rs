@@ -60,6 +60,7 @@ pub mod algorithm1;
 pub mod attack;
 mod config;
 pub mod defaults;
+pub mod dt_victim;
 mod error;
 pub mod eval;
 pub mod expert;

@@ -354,6 +354,7 @@ pub fn reward_trace<E: Env + ?Sized>(
     let mut info = Info::new();
     let mut rng = stream_rng(seed, Stream::EvalPolicy, 0);
     env.reset(Some(seed), &mut obs, &mut info)?;
+    policy.episode_start();
     let mut out = Vec::new();
     let mut x = Vec::with_capacity(od + ad);
     let k = ensemble.len();
@@ -368,6 +369,7 @@ pub fn reward_trace<E: Env + ?Sized>(
         ensemble.predict_members_into(&x, 1, &mut members);
         all.extend(members.iter().map(|&v| v as f64));
         let s = env.step(&action, &mut next, &mut info)?;
+        policy.observe_reward(s.reward);
         out.push(RewardTracePoint {
             t,
             true_reward: true_reward(&s, &info),

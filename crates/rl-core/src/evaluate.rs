@@ -95,10 +95,12 @@ pub fn evaluate_with(
             &mut obs,
             &mut info,
         )?;
+        policy.episode_start();
         let (mut ret, mut any) = (0.0, false);
         loop {
             policy.act(&obs, mode, &mut rng, &mut action);
             let step = env.step(&action, &mut obs, &mut info)?;
+            policy.observe_reward(step.reward);
             ret += step.reward;
             steps += 1;
             let now = match info.get(Info::SUCCESS) {

@@ -19,6 +19,7 @@ use crate::error::AdversaryError;
 use crate::interface::{
     Attack, AttackLosses, AttackStep, UpdateContext, check_state_config, put_error,
 };
+use crate::memory::{EpisodeHistory, HistoryBatch};
 use autodiff::StateDict;
 use autodiff::{Mlp, Tape, Tensor};
 use rand::{Rng, RngExt};
@@ -157,6 +158,8 @@ pub struct PaAdActor {
     j_rows: Vec<f64>,
     row: Vec<f32>,
     trace: Vec<f64>,
+    /// The context of a victim with memory for the rows being realised (empty otherwise).
+    history: HistoryBatch<f32>,
 }
 
 impl Clone for PaAdActor {
@@ -187,6 +190,7 @@ impl PaAdActor {
             j_rows: Vec::new(),
             row: Vec::new(),
             trace: Vec::new(),
+            history: HistoryBatch::empty(),
         }
     }
 
@@ -239,7 +243,7 @@ impl PaAdActor {
         );
         self.tape.reset();
         let t = &self.tape;
-        let (mu, _) = victim.gaussian(t, t.constant_slice(obs, &[rows, n]));
+        let (mu, _) = victim.gaussian_in(t, t.constant_slice(obs, &[rows, n]), &self.history);
         let out = match self.config.output {
             PolicyOutput::TanhMean => mu.tanh(),
             PolicyOutput::Mean => mu,
@@ -276,7 +280,7 @@ impl PaAdActor {
             &Tensor::from_vec(u.to_vec(), &[rows, n]).expect("PaAdActor: u is [rows, obs_dim]"),
         );
         let x = t.constant_slice(obs, &[rows, n]) + uv * t.constant_slice(scale, &[n]);
-        let (mu, _) = victim.gaussian(t, x);
+        let (mu, _) = victim.gaussian_in(t, x, &self.history);
         let out = match self.config.output {
             PolicyOutput::TanhMean => mu.tanh(),
             PolicyOutput::Mean => mu,
@@ -522,6 +526,24 @@ impl<V: Victim<f32>> Attack for PaAdAttack<V> {
             rng,
             delta,
         );
+    }
+
+    /// The actor differentiates the victim's action w.r.t. the newest observation with the rest
+    /// of its context (`history`) fixed; the director still sees the true state only.
+    fn perturb_in(
+        &mut self,
+        obs: &[f32],
+        history: &EpisodeHistory,
+        mode: ActMode,
+        rng: &mut ChaCha8Rng,
+        delta: &mut [f32],
+    ) {
+        if history.window() == 0 {
+            return self.perturb(obs, mode, rng, delta);
+        }
+        self.actor.history.set_episode(history);
+        self.perturb(obs, mode, rng, delta);
+        self.actor.history.rows = 0;
     }
 
     fn observe(&mut self, step: &AttackStep<'_>) {

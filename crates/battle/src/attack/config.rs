@@ -6,8 +6,8 @@ use crate::intention::{ClassicPebble, MetaworldPebble, PebblePreset};
 use crate::scripted_intention::{Controller, IntentionKind, ScriptedIntention};
 use crate::telemetry::TelemetryConfig;
 use adversary::{
-    Attack, BattleAttack, BattleConfig, Budget, GaussianActor, Mapping, Norm, PaAdAttack,
-    PaAdConfig, RandomAttack, SaRlAttack, SaRlConfig,
+    Attack, BattleAttack, BattleConfig, Budget, Mapping, Norm, PaAdAttack, PaAdConfig,
+    RandomAttack, SaRlAttack, SaRlConfig, Victim,
 };
 use anyhow::{Context, Result, bail};
 use envs::{Env, EnvOptions};
@@ -150,6 +150,10 @@ pub struct AttackConfig {
     /// Attack a victim trained on another task than the scenario's (see
     /// [`AttackConfig::check_victim_task`]).
     pub allow_victim_mismatch: bool,
+    /// A Decision Transformer victim's target return (overrides its `dt.json`'s;
+    /// [`crate::dt_victim`]).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub victim_target_return: Option<f64>,
 }
 
 /// The `[checkpoint]` section of `battle attack` and `battle pbrl`.
@@ -198,6 +202,7 @@ impl Default for AttackConfig {
             intention: IntentionKind::Learned,
             scripted_log_std: -1.0,
             allow_victim_mismatch: false,
+            victim_target_return: None,
         }
     }
 }
@@ -422,6 +427,9 @@ impl AttackConfig {
                 "`victim` is required: a victim checkpoint directory (see `battle train-victim`)"
             );
         }
+        if self.victim_target_return.is_some_and(|r| !r.is_finite()) {
+            bail!("`victim_target_return` must be finite");
+        }
         if !(self.budget.is_finite() && self.budget >= 0.0) {
             bail!("`budget` = {}: must be finite and ≥ 0", self.budget);
         }
@@ -588,9 +596,9 @@ fn budget_text(b: &Budget) -> String {
 }
 
 /// The configured attack on `victim` (fresh; `Attack::load` restores a trained one).
-pub fn make_attack(
+pub fn make_attack<V: Victim<f32> + Clone + Send + 'static>(
     config: &AttackConfig,
-    victim: &GaussianActor<f32>,
+    victim: &V,
     obs_dim: usize,
 ) -> Result<Box<dyn Attack + Send>> {
     let seed = rl_core::derive_seed(config.seed, rl_core::Stream::Init, 2);

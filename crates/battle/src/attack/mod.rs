@@ -30,11 +30,11 @@ pub use config::{
 pub use summary::{AttackEval, AttackMetricsRow, AttackSummary};
 
 use crate::algorithm1::AttackHooks;
+use crate::dt_victim::AnyVictim;
 use crate::intention::{INTENTION_DIR, REWARD_MODEL_DIR};
 use crate::step_loop::StepLoop;
-use crate::victim::load_sac_victim;
 use crate::{CommonArgs, RunDir};
-use adversary::{Attack, GaussianActor};
+use adversary::{Attack, Victim};
 use anyhow::{Context, Result};
 use envs::{Env, RescaleAction};
 use rl_core::save_agent;
@@ -65,8 +65,12 @@ pub fn start(args: &CommonArgs) -> Result<(AttackConfig, RunDir)> {
     }
     let env = envs::make(&config.task, &config.env_options(0))?;
     config.check_resources(env.observation_dim(), env.action_dim())?;
-    let (_, victim_task) =
-        load_sac_victim(&config.victim, env.observation_dim(), env.action_dim())?;
+    let (_, victim_task) = AnyVictim::load(
+        &config.victim,
+        env.observation_dim(),
+        env.action_dim(),
+        config.victim_target_return,
+    )?;
     config.check_victim_task(&victim_task)?;
     let run = RunDir::create(&args.out, args.force)?;
     run.write_config(&config)?;
@@ -97,7 +101,12 @@ pub fn resume(dir: &Path) -> Result<Resume> {
         .with_context(|| format!("checking the config of `{}`", dir.display()))?;
     let env = envs::make(&config.task, &config.env_options(0))?;
     config.check_resources(env.observation_dim(), env.action_dim())?;
-    load_sac_victim(&config.victim, env.observation_dim(), env.action_dim())?;
+    AnyVictim::load(
+        &config.victim,
+        env.observation_dim(),
+        env.action_dim(),
+        config.victim_target_return,
+    )?;
     Ok(Resume::Continue(
         Box::new(config),
         RunDir::create(dir, false)?,
@@ -161,7 +170,8 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
         .with_context(|| format!("making task `{}`", config.task))?;
     let mut env = RescaleAction::new(env).context("rescaling the action space to [-1, 1]")?;
     let (od, ad) = (env.observation_dim(), env.action_dim());
-    let (victim, victim_task) = load_sac_victim(&config.victim, od, ad)?;
+    let (victim, victim_task) =
+        AnyVictim::load(&config.victim, od, ad, config.victim_target_return)?;
     config.check_victim_task(&victim_task)?;
     let mut attack = make_attack(config, &victim, od)?;
     let (teacher_signal, success) = config.signals()?;
@@ -174,7 +184,8 @@ pub fn run(config: &AttackConfig, run: &RunDir, resume: bool) -> Result<AttackSu
         teacher_signal,
         success,
         config.seed,
-    );
+    )
+    .with_victim_log(pebble.replay().capacity());
     if let Some(scripted) = config.scripted_intention()? {
         hooks = hooks.with_scripted_intention(scripted);
     }
@@ -340,7 +351,7 @@ fn write_attacked_trace(
     config: &AttackConfig,
     run: &RunDir,
     env: &mut RescaleAction<Box<dyn Env>>,
-    victim: &GaussianActor<f32>,
+    victim: &dyn Victim<f32>,
     attack: &mut dyn Attack,
     reward_model: &mut pbrl::RewardEnsemble,
 ) -> Result<f64> {
@@ -369,10 +380,10 @@ pub fn read_run_config(run: &std::path::Path) -> Result<AttackConfig> {
 }
 
 /// The trained attack of the `battle attack` run in `run` on `victim`.
-pub fn load_run_attack(
+pub fn load_run_attack<V: Victim<f32> + Clone + Send + 'static>(
     run: &std::path::Path,
     config: &AttackConfig,
-    victim: &GaussianActor<f32>,
+    victim: &V,
     obs_dim: usize,
 ) -> Result<Box<dyn Attack>> {
     let mut attack = make_attack(config, victim, obs_dim)?;

@@ -84,6 +84,9 @@ pub struct DtInputs<'t, 'a, T: Float> {
 pub struct DtOutputs<'t, T: Float> {
     /// â at each state token, `[B, K, act_dim]`.
     pub actions: Var<'t, T>,
+    /// The action head before its tanh (equal to `actions` without `action_tanh`),
+    /// `[B, K, act_dim]`: the pre-squash mean an attack's Gaussian view of the DT uses.
+    pub action_preactivation: Var<'t, T>,
     /// The next-state prediction at each action token, `[B, K, state_dim]`.
     pub states: Var<'t, T>,
     /// The return prediction at each action token, `[B, K, 1]`.
@@ -270,13 +273,11 @@ impl<T: Float> DecisionTransformer<T> {
             .reshape(&[n, 3 * h]);
         // 5. Heads at the state tokens (actions) and the action tokens (states, returns).
         let (state_tok, action_tok) = (x.slice_last(h, h), x.slice_last(2 * h, h));
-        let act = if c.action_tanh {
-            Activation::Tanh
-        } else {
-            Activation::Identity
-        };
+        let pre = linear(state_tok, t + idx::PREDICT_ACTION, Activation::Identity)
+            .reshape(&[b, k, c.act_dim]);
         Ok(DtOutputs {
-            actions: linear(state_tok, t + idx::PREDICT_ACTION, act).reshape(&[b, k, c.act_dim]),
+            actions: if c.action_tanh { pre.tanh() } else { pre },
+            action_preactivation: pre,
             states: linear(action_tok, t + idx::PREDICT_STATE, Activation::Identity).reshape(&[
                 b,
                 k,
