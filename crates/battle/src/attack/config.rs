@@ -154,6 +154,9 @@ pub struct AttackConfig {
     /// [`crate::dt_victim`]).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub victim_target_return: Option<f64>,
+    /// The episode length (`None`: the task's own time limit).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_episode_steps: Option<usize>,
 }
 
 /// The `[checkpoint]` section of `battle attack` and `battle pbrl`.
@@ -203,6 +206,7 @@ impl Default for AttackConfig {
             scripted_log_std: -1.0,
             allow_victim_mismatch: false,
             victim_target_return: None,
+            max_episode_steps: None,
         }
     }
 }
@@ -226,6 +230,7 @@ impl AttackConfig {
                 Scenario::Custom => self.custom.target,
                 _ => None,
             },
+            max_episode_steps: self.max_episode_steps,
             ..EnvOptions::default()
         }
     }
