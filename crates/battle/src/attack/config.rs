@@ -231,7 +231,6 @@ impl AttackConfig {
                 _ => None,
             },
             max_episode_steps: self.max_episode_steps,
-            ..EnvOptions::default()
         }
     }
 
