@@ -1,4 +1,4 @@
-//! Decision Transformer victims for `battle attack --victim DIR` (docs/baselines.md §5, §8).
+//! Decision Transformer victims for `battle attack --victim DIR` (docs/baselines.md §5.7).
 //!
 //! A DT victim directory holds a Hugging Face `DecisionTransformerModel` checkpoint —
 //! `config.json` (`"model_type": "decision_transformer"`) and `model.safetensors` — and, optionally,
