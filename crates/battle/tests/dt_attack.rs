@@ -64,8 +64,8 @@ fn dt_victim(dir: &Path) -> PathBuf {
 /// A tiny run: 140-step episodes (so checkpoints fall inside them, with the DT context in
 /// progress), the victim acting for h ~ U{0..99} steps, two feedback
 /// rounds, BATTLE's inner and outer updates on batches with their contexts, PPO rollouts of
-/// 128 steps, checkpoints every 300 steps (inside episodes and rollouts).
-fn attack(victim: &Path, out: &Path, method: &str, steps: u64) -> Command {
+/// 128 steps, checkpoints every 290 steps (10 and 20 steps into an episode, inside rollouts).
+fn attack(victim: &Path, out: &Path, method: &str, steps: u64, seed: u64) -> Command {
     let sets = common::TINY_SETS.iter().chain(&[
         "switch_horizon=100",
         "max_episode_steps=140",
@@ -78,13 +78,13 @@ fn attack(victim: &Path, out: &Path, method: &str, steps: u64) -> Command {
         "sa_rl.ppo.num_steps=128",
         "pa_ad.ppo.num_steps=128",
         "pa_ad.actor.steps=2",
-        "checkpoint.every=300",
+        "checkpoint.every=290",
         "telemetry.every=200",
     ]);
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_battle"));
     cmd.args(["attack", "--task", "half-cheetah", "--scenario", "custom"])
         .args(["--feedback", "20", "--steps", &steps.to_string()])
-        .args(["--method", method])
+        .args(["--method", method, "--seed", &seed.to_string()])
         .arg("--victim")
         .arg(victim)
         .arg("--out")
@@ -102,12 +102,14 @@ fn ok(out: Output, what: &str) -> Output {
     out
 }
 
-fn attack_and_resume(method: &str, exit_at: u64) {
+fn attack_and_resume(method: &str, exit_at: u64, seed: u64) {
     let dir = tempfile::tempdir().unwrap();
     let victim = dt_victim(dir.path());
     let full = dir.path().join("full");
     ok(
-        attack(&victim, &full, method, STEPS).output().unwrap(),
+        attack(&victim, &full, method, STEPS, seed)
+            .output()
+            .unwrap(),
         "full run",
     );
     let summary: serde_json::Value =
@@ -117,7 +119,7 @@ fn attack_and_resume(method: &str, exit_at: u64) {
     let rate = summary["eval"]["success_rate"].as_f64().unwrap();
     assert!((0.0..=1.0).contains(&rate), "{summary}");
     let cut = dir.path().join("cut");
-    let r = attack(&victim, &cut, method, STEPS)
+    let r = attack(&victim, &cut, method, STEPS, seed)
         .env("BATTLE_TEST_EXIT_AT_STEP", exit_at.to_string())
         .output()
         .unwrap();
@@ -135,17 +137,17 @@ fn attack_and_resume(method: &str, exit_at: u64) {
 
 #[test]
 fn battle_attacks_a_dt_victim_and_resumes_bit_identically() {
-    attack_and_resume("battle", 650);
+    attack_and_resume("battle", 650, 0);
 }
 
 #[test]
 fn pa_ad_attacks_a_dt_victim_and_resumes_bit_identically() {
-    attack_and_resume("pa-ad", 620);
+    attack_and_resume("pa-ad", 620, 0);
 }
 
 #[test]
 fn sa_rl_attacks_a_dt_victim_and_resumes_bit_identically() {
-    attack_and_resume("sa-rl", 640);
+    attack_and_resume("sa-rl", 640, 1);
 }
 
 #[test]
@@ -154,7 +156,7 @@ fn a_dt_victim_without_a_target_return_is_refused_before_the_run_dir_is_made() {
     let victim = dt_victim(dir.path());
     std::fs::remove_file(victim.join("dt.json")).unwrap();
     let out = dir.path().join("run");
-    let r = attack(&victim, &out, "battle", 300).output().unwrap();
+    let r = attack(&victim, &out, "battle", 300, 0).output().unwrap();
     assert!(!r.status.success());
     assert!(
         stderr(&r).contains("victim_target_return"),
@@ -163,7 +165,7 @@ fn a_dt_victim_without_a_target_return_is_refused_before_the_run_dir_is_made() {
     );
     assert!(!out.exists(), "the run dir was made");
     // With the target in the config, no sidecar: identity normalisation, any task.
-    let r = attack(&victim, &out, "battle", 300)
+    let r = attack(&victim, &out, "battle", 300, 0)
         .args(["--set", "victim_target_return=6000"])
         .output()
         .unwrap();
