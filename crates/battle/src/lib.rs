@@ -63,6 +63,7 @@ pub mod attack;
 mod config;
 pub mod defaults;
 pub mod dt_dataset;
+pub mod dt_victim;
 mod error;
 pub mod eval;
 pub mod expert;
