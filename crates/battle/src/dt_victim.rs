@@ -2,7 +2,9 @@
 //!
 //! A DT victim directory holds a Hugging Face `DecisionTransformerModel` checkpoint —
 //! `config.json` (`"model_type": "decision_transformer"`) and `model.safetensors` — and, optionally,
-//! the sidecar [`DT_SIDECAR`] (`dt.json`, [`DtSidecar`]) that the DT training side writes:
+//! the sidecar [`DT_SIDECAR`] (`dt.json`, [`DtSidecar`]). `battle train-dt` writes it (its
+//! [`crate::train_dt::DtVictimRecord`] holds these fields and more, `targets` for
+//! `target_return`); beside a hub checkpoint it can be written by hand:
 //!
 //! ```json
 //! { "state_mean": [17 floats], "state_std": [17 floats], "scale": 1000.0,
@@ -12,7 +14,9 @@
 //! Every field is optional: no mean/std is the identity normalisation, `scale` defaults to 1000,
 //! `context_len` to 20 (transformers' default `max_length`, §5.1), `task` to
 //! [`DT_UNKNOWN_TASK`]. The target return comes from the attack config's `victim_target_return`
-//! when set, else from the sidecar; one of them must give it. Unknown fields are ignored.
+//! when set, else from the sidecar's `target_return`, else from the first of its `targets`; one
+//! of them must give it. Unknown fields are ignored. A `train-dt` run dir is read through its
+//! `dt/` victim directory.
 //! The victim normalises internally: attacks perturb the raw observation.
 
 use adversary::{
@@ -42,6 +46,9 @@ pub struct DtSidecar {
     pub scale: Option<f64>,
     /// The target return the victim is conditioned on.
     pub target_return: Option<f64>,
+    /// The target returns a `train-dt` export was evaluated at: the first is the default
+    /// conditioning when `target_return` is absent.
+    pub targets: Option<Vec<f64>>,
     /// The task it was trained on.
     pub task: Option<String>,
     /// Context length K; 20 when absent.
@@ -94,7 +101,8 @@ pub fn load_dt_victim(
             c.act_dim
         );
     }
-    let Some(target_return) = target_return.or(sidecar.target_return) else {
+    let first_target = sidecar.targets.as_ref().and_then(|t| t.first().copied());
+    let Some(target_return) = target_return.or(sidecar.target_return).or(first_target) else {
         bail!(
             "the Decision Transformer `{}` needs a target return: set `victim_target_return` \
              (e.g. `--set victim_target_return=6000`) or `target_return` in its `{DT_SIDECAR}`",
@@ -134,9 +142,12 @@ impl AnyVictim {
         act_dim: usize,
         target_return: Option<f64>,
     ) -> Result<(AnyVictim, String)> {
-        if is_dt_checkpoint(path) {
-            let (v, task) = load_dt_victim(path, obs_dim, act_dim, target_return)?;
-            return Ok((AnyVictim::Dt(Box::new(v)), task));
+        let run_victim = path.join(crate::train_dt::VICTIM_DIR);
+        for dir in [path, run_victim.as_path()] {
+            if is_dt_checkpoint(dir) {
+                let (v, task) = load_dt_victim(dir, obs_dim, act_dim, target_return)?;
+                return Ok((AnyVictim::Dt(Box::new(v)), task));
+            }
         }
         let (v, task) = crate::victim::load_sac_victim(path, obs_dim, act_dim)?;
         Ok((AnyVictim::Sac(v), task))

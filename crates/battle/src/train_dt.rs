@@ -35,9 +35,7 @@ pub const CHECKPOINT_DIR: &str = "checkpoint";
 pub const CHECKPOINT_FILE: &str = "train-dt.safetensors";
 /// The shipped victim inside a run dir.
 pub const VICTIM_DIR: &str = "dt";
-/// The record beside the Hugging Face files.
-pub const DT_JSON: &str = "dt.json";
-/// The `format` tag of `dt.json`.
+/// The `format` tag of `dt.json` (the record beside the Hugging Face files).
 pub const DT_FORMAT: &str = "battle dt victim v1";
 
 /// Configuration of `battle train-dt`.
@@ -545,7 +543,8 @@ fn finish(
         .save_pretrained(&dir, pdrop)
         .with_context(|| format!("writing the victim into `{}`", dir.display()))?;
     let json = serde_json::to_vec_pretty(&record).context("serialising dt.json")?;
-    crate::write_atomic_in(&dir, DT_JSON, |w| w.write_all(&json)).context("writing dt.json")?;
+    crate::write_atomic_in(&dir, crate::dt_victim::DT_SIDECAR, |w| w.write_all(&json))
+        .context("writing dt.json")?;
     Ok(TrainDtSummary {
         task: opened.task.clone(),
         seed: config.seed,
@@ -559,15 +558,16 @@ fn finish(
     })
 }
 
-/// Loads a shipped DT victim: the model (`from_pretrained`) and its `dt.json`, checked against
-/// each other. `path` is the victim directory or a `train-dt` run dir.
-pub fn load_dt_victim(path: &Path) -> Result<(DecisionTransformer<f32>, DtVictimRecord)> {
-    let dir = if path.join(DT_JSON).is_file() {
+/// Reads a shipped DT victim for inspection: the model (`from_pretrained`) and its full training
+/// record (`dt.json`), checked against each other. `path` is the victim directory or a `train-dt`
+/// run dir. (`battle attack` loads it as a victim through [`crate::dt_victim::load_dt_victim`].)
+pub fn read_dt_victim(path: &Path) -> Result<(DecisionTransformer<f32>, DtVictimRecord)> {
+    let dir = if path.join(crate::dt_victim::DT_SIDECAR).is_file() {
         path.to_path_buf()
     } else {
         path.join(VICTIM_DIR)
     };
-    let json = dir.join(DT_JSON);
+    let json = dir.join(crate::dt_victim::DT_SIDECAR);
     let text = autodiff::read_text_file(&json)
         .with_context(|| format!("reading the DT record `{}`", json.display()))?;
     let record: DtVictimRecord = serde_json::from_str(&text)

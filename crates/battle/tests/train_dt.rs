@@ -158,7 +158,7 @@ fn train_dt_resumes_bit_identically_and_ships_a_loadable_victim() {
         strip(json(&cut.join("dt/dt.json")))
     );
     // The shipped form: HF files plus dt.json.
-    let (model, record) = battle::train_dt::load_dt_victim(&full).unwrap();
+    let (model, record) = battle::train_dt::read_dt_victim(&full).unwrap();
     assert_eq!(model.config().context_len, 4);
     assert_eq!(record.task, "point-reach");
     assert_eq!(record.state_mean.len(), 6);
@@ -196,4 +196,56 @@ fn train_dt_refuses_bad_input_before_writing() {
         );
         assert!(!out_dir.exists(), "{set} left a run dir");
     }
+}
+
+#[test]
+fn battle_attack_takes_a_train_dt_run_as_its_victim() {
+    // The run dir as it is: the victim is its `dt/`, conditioned on the first of its targets.
+    let dir = tempfile::tempdir().unwrap();
+    let victim = stand_in_victim(dir.path());
+    let data = dataset(dir.path(), &victim, "data");
+    let run = dir.path().join("dt-run");
+    run_ok(&mut train(&data, &run));
+    let out = dir.path().join("attack");
+    let mut cmd = battle(&["attack", "--task", "point-reach", "--method", "battle"]);
+    cmd.args([
+        "--scenario",
+        "custom",
+        "--steps",
+        "1200",
+        "--feedback",
+        "20",
+    ])
+    .arg("--victim")
+    .arg(&run)
+    .arg("--out")
+    .arg(&out);
+    for s in [
+        "custom.teacher=\"env\"",
+        "custom.success_key=\"success\"",
+        "pebble_preset=\"classic\"",
+        "classic.num_seed_steps=200",
+        "classic.num_unsup_steps=300",
+        "classic.num_interact=400",
+        "classic.reward_batch=10",
+        "classic.segment=20",
+        "classic.eval_frequency=1000",
+        "classic.sac.hidden_dim=16",
+        "classic.sac.batch_size=32",
+        "classic.reward_model.hidden_dim=16",
+        "classic.reward_model.max_epochs=2",
+        "battle.batch_size=32",
+        "battle.hidden_dim=16",
+        "battle.hidden_depth=1",
+        "battle.inner.kl=\"as_coded\"",
+        "eval_episodes=1",
+        "switch_horizon=50",
+    ] {
+        cmd.args(["--set", s]);
+    }
+    run_ok(&mut cmd);
+    let summary = json(&out.join("summary.json"));
+    assert_eq!(summary["victim_task"], "point-reach", "{summary}");
+    let rate = summary["eval"]["success_rate"].as_f64().unwrap();
+    assert!((0.0..=1.0).contains(&rate), "{summary}");
 }
