@@ -121,26 +121,41 @@ pub fn evaluate_with(
         }
         returns.push(ret);
     }
-    let (return_mean, return_std) = mean_std(returns.iter().copied());
-    let (success_rate, success_std) = mean_std(successes.iter().map(|&s| f64::from(u8::from(s))));
-    Ok(EvalStats {
-        episodes,
-        return_mean,
-        return_std,
-        success_rate,
-        success_std,
-        success_reported: reported,
-        length_mean: if episodes == 0 {
-            0.0
-        } else {
-            steps as f64 / episodes as f64
-        },
-        returns,
-    })
+    Ok(EvalStats::of_episodes(returns, &successes, steps, reported))
+}
+
+impl EvalStats {
+    /// The statistics of finished episodes: their returns and successes, in order, the steps
+    /// they took in all, and whether the task reported success at all.
+    pub(crate) fn of_episodes(
+        returns: Vec<f64>,
+        successes: &[bool],
+        steps: usize,
+        success_reported: bool,
+    ) -> Self {
+        let episodes = returns.len();
+        let (return_mean, return_std) = mean_std(returns.iter().copied());
+        let (success_rate, success_std) =
+            mean_std(successes.iter().map(|&s| f64::from(u8::from(s))));
+        EvalStats {
+            episodes,
+            return_mean,
+            return_std,
+            success_rate,
+            success_std,
+            success_reported,
+            length_mean: if episodes == 0 {
+                0.0
+            } else {
+                steps as f64 / episodes as f64
+            },
+            returns,
+        }
+    }
 }
 
 /// Mean and population standard deviation (ddof 0); (0, 0) for no values.
-pub(crate) fn mean_std(values: impl Iterator<Item = f64> + Clone) -> (f64, f64) {
+fn mean_std(values: impl Iterator<Item = f64> + Clone) -> (f64, f64) {
     let n = values.clone().count();
     if n == 0 {
         return (0.0, 0.0);

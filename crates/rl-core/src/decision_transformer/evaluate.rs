@@ -7,7 +7,7 @@ use super::context::DtContext;
 use super::inference::DtScratch;
 use super::model::DecisionTransformer;
 use crate::error::{Result, RlError};
-use crate::evaluate::{EvalStats, mean_std};
+use crate::evaluate::EvalStats;
 use crate::seeding::{Stream, derive_seed};
 
 /// What a Decision Transformer needs besides its weights to act: the dataset's state
@@ -92,22 +92,7 @@ pub fn evaluate_dt(
             ctx.advance(&action, (step.reward / norm.scale) as f32, &s_hat)?;
         }
         returns.push(ret);
-        successes.push(f64::from(u8::from(any)));
+        successes.push(any);
     }
-    let (return_mean, return_std) = mean_std(returns.iter().copied());
-    let (success_rate, success_std) = mean_std(successes.iter().copied());
-    Ok(EvalStats {
-        episodes,
-        return_mean,
-        return_std,
-        success_rate,
-        success_std,
-        success_reported: reported,
-        length_mean: if episodes == 0 {
-            0.0
-        } else {
-            steps as f64 / episodes as f64
-        },
-        returns,
-    })
+    Ok(EvalStats::of_episodes(returns, &successes, steps, reported))
 }
