@@ -4,6 +4,8 @@
 //! checkpoint and resumed ends with the model, metrics and record of an uninterrupted run, bit
 //! for bit; the shipped victim loads with `from_pretrained` and its `dt.json`.
 
+mod common;
+
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 
@@ -220,27 +222,13 @@ fn battle_attack_takes_a_train_dt_run_as_its_victim() {
     .arg(&run)
     .arg("--out")
     .arg(&out);
-    for s in [
+    let sets = common::TINY_SETS.iter().chain(&[
         "custom.teacher=\"env\"",
         "custom.success_key=\"success\"",
-        "pebble_preset=\"classic\"",
-        "classic.num_seed_steps=200",
-        "classic.num_unsup_steps=300",
-        "classic.num_interact=400",
-        "classic.reward_batch=10",
-        "classic.segment=20",
-        "classic.eval_frequency=1000",
-        "classic.sac.hidden_dim=16",
-        "classic.sac.batch_size=32",
-        "classic.reward_model.hidden_dim=16",
-        "classic.reward_model.max_epochs=2",
-        "battle.batch_size=32",
-        "battle.hidden_dim=16",
-        "battle.hidden_depth=1",
         "battle.inner.kl=\"as_coded\"",
-        "eval_episodes=1",
         "switch_horizon=50",
-    ] {
+    ]);
+    for s in sets {
         cmd.args(["--set", s]);
     }
     run_ok(&mut cmd);

@@ -492,90 +492,20 @@ fn the_robot_is_drawn_by_the_tracking_camera() {
 /// no friction, so a robot slides on the ground as on ice. In MuJoCo the cheetah launched at
 /// 5 m/s with zero control stops within 1.3 s, 3.25 m on (μ = 0.4, friction deceleration ≈ μg).
 /// Ignored until rapier (or a contact model of ours) fixes it; run with `--ignored`.
+/// `cargo xtask bench` records the same speed every run (`friction_coast/half-cheetah`).
 #[test]
 #[ignore = "known rapier 0.36 defect: multibody child-link contacts have almost no friction (docs/envs.md §6)"]
 fn a_sliding_cheetah_is_stopped_by_ground_friction() {
-    let mut env = Locomotion::new(Robot::HalfCheetah, 0);
-    let mut v = [0.0; DOFS];
-    v[0] = 5.0;
-    env.sim_mut().reset(&[0.0; DOFS], &v);
-    env.sim_mut().set_controls(&[0.0; ACTION_DIM]);
-    for _ in 0..200 {
-        env.sim_mut().step_once();
-    }
-    let mut qvel = [0.0; DOFS];
-    env.sim().qvel(&mut qvel);
-    assert!(
-        qvel[0].abs() < 0.5,
-        "still sliding at {:.2} m/s after 2 s",
-        qvel[0]
-    );
+    let v = envs::locomotion::friction::coast_speed(Robot::HalfCheetah, 5.0, 2.0);
+    assert!(v.abs() < 0.5, "still sliding at {v:.2} m/s after 2 s");
 }
 
-/// The defect above in its smallest form: a bar on two legs, hinged to it with tight limits,
-/// launched at 5 m/s. With the legs welded (no hinge DoF) it stops after μg·t as it should;
-/// with the hinges, the legs' contacts hold the bar up but do not slow it down.
+/// The defect above in its smallest form, in rapier alone: a bar on two legs hinged to it with
+/// tight limits, launched at 5 m/s, should stop after 1.3 s (μg = 3.92 m/s²), as it does with
+/// the legs welded. Recorded every bench run as `friction_coast/rapier-hinged-legs`.
 #[test]
 #[ignore = "known rapier 0.36 defect: multibody child-link contacts have almost no friction (docs/envs.md §6)"]
 fn rapier_multibody_hinged_legs_feel_ground_friction() {
-    use rapier3d::prelude::*;
-    let mut w = PhysicsWorld::new();
-    w.gravity = Vector::new(0.0, 0.0, -9.81);
-    w.integration_parameters.dt = 0.01;
-    let insert = |w: &mut PhysicsWorld, body: RigidBodyHandle, c: Collider| {
-        let PhysicsWorld {
-            colliders, bodies, ..
-        } = w;
-        colliders.insert_with_parent(c, body, bodies);
-    };
-    let ground = w.bodies.insert(RigidBodyBuilder::fixed().build());
-    let plane = ColliderBuilder::halfspace(nalgebra::Unit::new_unchecked(Vector::Z)).friction(0.4);
-    insert(&mut w, ground, plane.build());
-    let bar = RigidBodyBuilder::dynamic().translation(Vector::new(0.0, 0.0, 0.4));
-    let bar = w.bodies.insert(bar.build());
-    insert(
-        &mut w,
-        bar,
-        ColliderBuilder::capsule_x(0.5, 0.05).friction(0.4).build(),
-    );
-    let anchor = w.bodies.insert(RigidBodyBuilder::fixed().build());
-    let root = GenericJointBuilder::new(
-        JointAxesMask::LIN_Y | JointAxesMask::ANG_X | JointAxesMask::ANG_Z,
-    )
-    .local_anchor1(Vector::new(0.0, 0.0, 0.4))
-    .build();
-    let handle = w.multibody_joints.insert(anchor, bar, root, true).unwrap();
-    for x in [0.4, -0.4] {
-        let leg = RigidBodyBuilder::dynamic().translation(Vector::new(x, 0.0, 0.225));
-        let leg = w.bodies.insert(leg.build());
-        insert(
-            &mut w,
-            leg,
-            ColliderBuilder::capsule_z(0.125, 0.05)
-                .friction(0.4)
-                .build(),
-        );
-        let hinge = RevoluteJointBuilder::new(Vector::Y)
-            .local_anchor1(Vector::new(x, 0.0, 0.0))
-            .local_anchor2(Vector::new(0.0, 0.0, 0.175))
-            .limits([-0.01, 0.01]);
-        w.multibody_joints.insert(bar, leg, hinge, true).unwrap();
-    }
-    w.step();
-    {
-        let PhysicsWorld {
-            bodies,
-            multibody_joints,
-            ..
-        } = &mut w;
-        let (mb, _) = multibody_joints.get_mut(handle).unwrap();
-        mb.generalized_velocity_mut()[0] = 5.0;
-        mb.update_rigid_bodies(bodies, true);
-    }
-    for _ in 0..200 {
-        w.step();
-    }
-    let vx = w.bodies[bar].linvel().x;
-    // μg = 3.92 m/s²: stopped after 1.3 s (welded legs: exactly that).
-    assert!(vx.abs() < 0.1, "still sliding at {vx:.2} m/s after 2 s");
+    let v = envs::locomotion::friction::hinged_legs_coast_speed(5.0, 2.0);
+    assert!(v.abs() < 0.1, "still sliding at {v:.2} m/s after 2 s");
 }

@@ -76,7 +76,21 @@ pub fn run(s: Sampling) -> Result<Vec<Record>> {
         ));
     }
     out.push(render_frame(s)?);
+    out.extend(friction_coast());
     Ok(out)
+}
+
+/// `friction_coast/*`: the speed (m/s) left after 2 s of coasting at zero control from 5 m/s,
+/// for the cheetah and for rapier's smallest reproduction (docs/envs.md §6's known defect; with
+/// MuJoCo's friction both would be 0).
+fn friction_coast() -> [Record; 2] {
+    use envs::locomotion::{Robot, friction};
+    let cheetah = friction::coast_speed(Robot::HalfCheetah, 5.0, 2.0);
+    let legs = f64::from(friction::hinged_legs_coast_speed(5.0, 2.0));
+    [
+        Record::value(SUITE, "friction_coast/half-cheetah", 1, cheetah, "m/s"),
+        Record::value(SUITE, "friction_coast/rapier-hinged-legs", 1, legs, "m/s"),
+    ]
 }
 
 /// `render_frame/drawer-open`: median time of rendering the reset drawer-open scene with the

@@ -6,6 +6,7 @@
 //! multibody with MuJoCo's joint armature, damping and springs, soft joint limits, `motor`
 //! actuators (`torque = gear · clip(a, −1, 1)`) and capsule contacts with the ground.
 
+pub mod friction;
 pub mod half_cheetah;
 pub mod planar;
 pub mod walker2d;

@@ -252,7 +252,7 @@ impl DtBatcher {
     /// Fills `batch` with `batch_size` windows whose starts are drawn from `rng`, and the loss
     /// weights.
     pub fn sample(&self, data: &DtDataset, rng: &mut ChaCha8Rng, batch: &mut DtBatch) {
-        let total = *self.starts.last().expect("at least one trajectory");
+        let total = *self.starts.last().expect("starts begins with 0");
         self.resize(data, batch);
         for b in 0..self.batch_size {
             let global = rng.random_range(0..total);
