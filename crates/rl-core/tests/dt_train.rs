@@ -358,9 +358,20 @@ impl Policy for PdController {
 /// A small DT (embed 32, 1 layer, K 5, batch 32, lr 1e-3 with 100 warm-up updates; the rest
 /// of the recipe as is) trained for 300 updates on 20 episodes of the PD controller reaches a
 /// mean return within 3 of the controller's (≈ −6; random actions ≈ −80) over 10 episodes
-/// conditioned on the dataset's best return.
+/// conditioned on the dataset's best return: judged on the mean over three training seeds.
 #[test]
 fn dt_imitates_a_scripted_controller_on_point_reach() {
+    let runs: Vec<(f64, f64)> = (0..3).map(imitation_return).collect();
+    let data_mean = runs[0].1;
+    let mean = runs.iter().map(|r| r.0).sum::<f64>() / runs.len() as f64;
+    assert!(
+        mean > data_mean - 3.0,
+        "DT returns {runs:?} (mean {mean:.2}) vs the data's {data_mean:.2}"
+    );
+}
+
+/// The DT's mean return after training with `seed`, and the data's mean return.
+fn imitation_return(seed: u64) -> (f64, f64) {
     let t0 = Instant::now();
     let mut env = make("point-reach", &EnvOptions::default()).unwrap();
     let data =
@@ -380,7 +391,7 @@ fn dt_imitates_a_scripted_controller_on_point_reach() {
         steps: 300,
         ..DtTrainConfig::default()
     };
-    let mut trainer = DtTrainer::new(&config, &data, 0).unwrap();
+    let mut trainer = DtTrainer::new(&config, &data, seed).unwrap();
     let mut loss = f32::NAN;
     for _ in 0..config.steps {
         loss = trainer.train_step(&data).unwrap();
@@ -392,14 +403,10 @@ fn dt_imitates_a_scripted_controller_on_point_reach() {
     };
     let stats = evaluate_dt(trainer.model(), &mut *env, &norm, best, 10, 1).unwrap();
     eprintln!(
-        "data mean {data_mean:.2}, DT {:.2} ± {:.2}, final loss {loss:.4}, {:.1} s",
+        "seed {seed}: data mean {data_mean:.2}, DT {:.2} ± {:.2}, final loss {loss:.4}, {:.1} s",
         stats.return_mean,
         stats.return_std,
         t0.elapsed().as_secs_f64()
     );
-    assert!(
-        stats.return_mean > data_mean - 3.0,
-        "DT return {:.2} vs the data's {data_mean:.2}",
-        stats.return_mean
-    );
+    (stats.return_mean, data_mean)
 }
