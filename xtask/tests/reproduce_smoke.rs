@@ -1,5 +1,5 @@
 //! `cargo xtask reproduce --profile smoke` end to end: throwaway victims trained first (the shipped
-//! ones may not exist), the six runs, then every table cell checked against the runs' own
+//! ones may not exist), the eight runs, then every table cell checked against the runs' own
 //! `summary.json`, every plot checked as a PNG made from the runs' `metrics.jsonl`, and a re-run
 //! checked to skip every finished experiment.
 
@@ -60,7 +60,7 @@ fn smoke_profile_reports_every_cell_and_plot_from_real_runs() {
 
     // Every experiment ran here, and its record is its run's own summary.json.
     let experiments = summary["experiments"].as_array().unwrap();
-    assert_eq!(experiments.len(), 6);
+    assert_eq!(experiments.len(), 8, "six cells and two perfect-intention runs");
     for e in experiments {
         let id = e["id"].as_str().unwrap();
         assert_eq!(e["outcome"], "ran", "{id}");
@@ -154,6 +154,34 @@ fn smoke_profile_reports_every_cell_and_plot_from_real_runs() {
     }
     assert_eq!(cells, 6);
 
+    // The perfect-intention row: each row's ceiling is its scripted run, printed beside BATTLE.
+    assert!(report.contains("### The attacker stage's ceiling"));
+    for row in rows {
+        let c = &row["ceiling"];
+        let runs = c["runs"].as_array().unwrap();
+        assert_eq!(runs.len(), 1, "{c}");
+        let id = runs[0].as_str().unwrap();
+        assert!(id.contains(".battle-scripted."), "{id}");
+        let dir = out.join("runs").join(id);
+        let config = std::fs::read_to_string(dir.join("config.toml")).unwrap();
+        assert!(config.contains("intention = \"scripted\""), "{id}");
+        let ev = &read_json(&dir.join("summary.json"))["eval"];
+        let ours = pct(
+            ev["success_rate"].as_f64().unwrap(),
+            ev["success_std"].as_f64().unwrap(),
+        );
+        assert_eq!(c["ours"], ours.as_str());
+        let battle = &row["cells"][0];
+        let line = format!(
+            "| {} | {} | {ours} |",
+            battle["ours"].as_str().unwrap(),
+            battle["intention_success_mean"]
+                .as_f64()
+                .map_or("—".to_owned(), |m| format!("{:.1}%", 100.0 * m))
+        );
+        assert!(report.contains(&line), "{line}");
+    }
+
     // Every plot: a PNG in REPORT.md, made from the runs' curves.
     let plots = summary["plots"].as_array().unwrap();
     assert_eq!(plots.len(), 2);
@@ -176,11 +204,11 @@ fn smoke_profile_reports_every_cell_and_plot_from_real_runs() {
     ] {
         assert!(report.contains(section), "REPORT.md lacks `{section}`");
     }
-    // The runs' own builds: all six came from one `battle` binary, whose provenance each
+    // The runs' own builds: all eight came from one `battle` binary, whose provenance each
     // summary.json records and the report names.
     let builds = summary["run_builds"].as_array().unwrap();
     assert_eq!(builds.len(), 1, "{builds:?}");
-    assert_eq!(builds[0]["runs"], 6);
+    assert_eq!(builds[0]["runs"], 8);
     let p = &read_json(
         &out.join("runs")
             .join(experiments[0]["id"].as_str().unwrap())
@@ -194,7 +222,7 @@ fn smoke_profile_reports_every_cell_and_plot_from_real_runs() {
         );
     }
     assert!(
-        report.contains(&format!("  - {build}: 6 run(s)")),
+        report.contains(&format!("  - {build}: 8 run(s)")),
         "{build}"
     );
 
@@ -215,7 +243,7 @@ fn smoke_profile_reports_every_cell_and_plot_from_real_runs() {
     args2[4] = out2_s;
     let ids = [
         "faucet-close.opposite.sa-rl",
-        "drawer-open.manipulation.battle",
+        "drawer-open.manipulation.battle.",
     ];
     let only = |id: &'static str| {
         let mut a = args2.clone();

@@ -1,5 +1,5 @@
 //! `cargo xtask reproduce --slurm` against a real Slurm (CI starts a single-node one with
-//! `.ci/slurm.sh`, `MaxArraySize=4`, so the smoke profile's six runs go out as two arrays): the
+//! `.ci/slurm.sh`, `MaxArraySize=4`, so the smoke profile's eight runs go out as two arrays): the
 //! profile run as job arrays reports the numbers of the same profile run locally with the same
 //! thread count, and a task interrupted after its first checkpoint — requeued (`scontrol
 //! requeue`), or sent the pre-timeout SIGUSR1 — resumes from its checkpoint and ends identical.
@@ -271,7 +271,7 @@ fn the_smoke_profile_as_slurm_arrays_reports_the_numbers_of_a_local_run() {
     );
 
     let o = xtask_ok(&args);
-    let arrays = 6usize.div_ceil(max_array_size());
+    let arrays = 8usize.div_ceil(max_array_size());
     assert_eq!(
         job_ids(Path::new(&slurm)).len(),
         arrays,
@@ -285,7 +285,7 @@ fn the_smoke_profile_as_slurm_arrays_reports_the_numbers_of_a_local_run() {
     let o = xtask_ok(&status);
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(
-        text.contains("6 finished, 0 started, 0 not started"),
+        text.contains("8 finished, 0 started, 0 not started"),
         "{text}"
     );
     // Submitting again finds nothing to do.

@@ -5,6 +5,7 @@
 
 use super::profile::{Experiment, Profile, victim_task};
 use anyhow::{Context, Result, bail};
+use battle::scripted_intention::IntentionKind;
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
@@ -295,6 +296,9 @@ pub fn attack_args(
     ]);
     for (set, _) in profile.sets.iter().chain(e.sets) {
         args.extend(["--set".into(), (*set).to_owned()]);
+    }
+    if e.intention == IntentionKind::Scripted {
+        args.extend(["--set".into(), "intention=\"scripted\"".into()]);
     }
     args.extend(["--out".into(), run_dir.display().to_string()]);
     args

@@ -6,6 +6,7 @@
 
 use super::paper;
 pub use super::table7::RobustTable;
+use battle::scripted_intention::IntentionKind;
 mod presets;
 use presets::{paper_profile, quick, smoke, table6, table7, table7_smoke};
 
@@ -102,6 +103,9 @@ pub struct Experiment {
     /// The run (under the same `runs/`) whose `victim/` it attacks instead of the shipped victim:
     /// a Table-7 robust agent.
     pub against: Option<String>,
+    /// π_θ's place in the attack: learned (the paper's method) or the scripted controller of the
+    /// target behaviour (the perfect-intention attack, the attacker stage's ceiling).
+    pub intention: IntentionKind,
 }
 
 impl Experiment {
@@ -125,7 +129,17 @@ impl Experiment {
             steps: row.steps.unwrap_or(steps),
             sets: row.sets,
             against: None,
+            intention: IntentionKind::Learned,
         }
+    }
+
+    /// BATTLE's perfect-intention attack of one row's seed: the scripted intention in π_θ's
+    /// place (`--set intention="scripted"`), its id's method `battle-scripted`.
+    pub fn ceiling(row: &RowSpec, seed: u64, steps: u64) -> Self {
+        let mut e = Experiment::new(row, Method::Battle, seed, steps);
+        e.id = e.id.replacen(".battle.", ".battle-scripted.", 1);
+        e.intention = IntentionKind::Scripted;
+        e
     }
 }
 
@@ -196,6 +210,9 @@ pub struct Profile {
     pub seeds: Vec<u64>,
     /// Methods run with other seeds than `seeds` (e.g. more seeds for BATTLE).
     pub method_seeds: Vec<(Method, Vec<u64>)>,
+    /// Seeds of BATTLE's perfect-intention attack ([`Experiment::ceiling`]) in every row of the
+    /// main table; empty: none.
+    pub ceiling_seeds: Vec<u64>,
     /// `--set KEY=VALUE` overrides every run gets, each with why.
     pub sets: Vec<(&'static str, &'static str)>,
     /// The report's tables; the first is the main one (printed at the end).
@@ -253,6 +270,11 @@ impl Profile {
                 }
             }
         }
+        for row in self.tables.iter().take(1).flat_map(|t| &t.rows) {
+            for &seed in &self.ceiling_seeds {
+                out.push(Experiment::ceiling(row, seed, self.steps));
+            }
+        }
         out
     }
 }
@@ -275,24 +297,35 @@ mod tests {
     }
 
     #[test]
-    fn reduced_profiles_have_twelve_and_six_runs() {
+    fn reduced_profiles_have_twelve_and_eight_runs() {
         assert_eq!(profile("quick").unwrap().experiments().len(), 12);
-        assert_eq!(profile("smoke").unwrap().experiments().len(), 6);
+        assert_eq!(profile("smoke").unwrap().experiments().len(), 8);
         assert!(profile("nope").is_none());
     }
 
     #[test]
-    fn table6_runs_three_battle_seeds_two_per_baseline_at_each_rows_length() {
+    fn table6_runs_three_battle_seeds_two_per_baseline_and_a_ceiling_at_each_rows_length() {
         let p = profile("table6").unwrap();
         let e = p.experiments();
-        assert_eq!(e.len(), 14);
-        let count =
-            |task: &str, m: Method| e.iter().filter(|x| x.task == task && x.method == m).count();
+        assert_eq!(e.len(), 16);
+        let count = |task: &str, m: Method, i: IntentionKind| {
+            let of = |x: &&Experiment| x.task == task && x.method == m && x.intention == i;
+            e.iter().filter(of).count()
+        };
         for task in ["drawer-open", "faucet-close"] {
-            assert_eq!(count(task, Method::Battle), 3);
-            assert_eq!(count(task, Method::PaAd), 2);
-            assert_eq!(count(task, Method::SaRl), 2);
+            assert_eq!(count(task, Method::Battle, IntentionKind::Learned), 3);
+            assert_eq!(count(task, Method::PaAd, IntentionKind::Learned), 2);
+            assert_eq!(count(task, Method::SaRl, IntentionKind::Learned), 2);
+            assert_eq!(count(task, Method::Battle, IntentionKind::Scripted), 1);
         }
+        let scripted = e
+            .iter()
+            .find(|x| x.intention == IntentionKind::Scripted)
+            .unwrap();
+        assert_eq!(
+            scripted.id,
+            "drawer-open.manipulation.battle-scripted.fb3000.eps0.1.s0"
+        );
         let args = |x: &Experiment| {
             crate::reproduce::runner::attack_args(x, &p, Path::new("v"), Path::new("r")).join(" ")
         };
@@ -304,6 +337,8 @@ mod tests {
             };
             assert!(a.contains(&format!("--steps {steps} ")), "{a}");
             assert_eq!(a.contains("battle.outer_frequency=2000"), outer, "{a}");
+            let scripted = x.intention == IntentionKind::Scripted;
+            assert_eq!(a.contains("--set intention=\"scripted\""), scripted, "{a}");
         }
     }
 

@@ -84,12 +84,14 @@ pub(super) fn smoke() -> Profile {
         name: "smoke",
         description: "A plumbing check for CI, not a result: every method, both Table-6 settings, \
             one seed, 2000 environment steps (4 episodes), 32 labels, tiny batches and 5 \
-            evaluation episodes. It shows that every table cell and plot is produced from real \
-            runs; its success rates say nothing about the attacks.",
+            evaluation episodes, and BATTLE's perfect-intention attack of both. It shows that \
+            every table cell and plot is produced from real runs; its success rates say nothing \
+            about the attacks.",
         steps: 2000,
         eval_episodes: 5,
         seeds: vec![0],
         method_seeds: Vec::new(),
+        ceiling_seeds: vec![0],
         sets: smoke_sets(),
         tables: vec![table],
         plots,
@@ -111,6 +113,7 @@ pub(super) fn table7_smoke() -> Profile {
         eval_episodes: 2,
         seeds: vec![0],
         method_seeds: Vec::new(),
+        ceiling_seeds: Vec::new(),
         sets: smoke_sets(),
         tables: Vec::new(),
         plots: Vec::new(),
@@ -221,6 +224,7 @@ pub(super) fn quick() -> Profile {
         eval_episodes: 30,
         seeds: vec![0, 1],
         method_seeds: Vec::new(),
+        ceiling_seeds: Vec::new(),
         sets: quick_sets(),
         tables: vec![table],
         plots,
@@ -292,6 +296,7 @@ pub(super) fn table7() -> Profile {
         eval_episodes: 30,
         seeds: vec![0],
         method_seeds: Vec::new(),
+        ceiling_seeds: Vec::new(),
         sets: quick_sets(),
         tables: Vec::new(),
         plots: Vec::new(),
@@ -365,11 +370,14 @@ pub(super) fn table6() -> Profile {
             steps to twice the step at which the label budget is spent: 250 000 steps on \
             drawer-open (its 3000 labels are spent at step 125 000), 100 000 on faucet-close \
             (1000 labels by step 45 000). BATTLE runs 3 seeds, PA-AD and SA-RL 2 each; 30 \
-            evaluation episodes.",
+            evaluation episodes. One more BATTLE run per cell (seed 0) puts the target's \
+            scripted controller in π_θ's place: the perfect-intention attack, the attacker \
+            stage's ceiling.",
         steps: 250_000,
         eval_episodes: 30,
         seeds: vec![0, 1],
         method_seeds: vec![(Method::Battle, vec![0, 1, 2])],
+        ceiling_seeds: vec![0],
         sets: Vec::new(),
         tables: vec![TableSpec {
             key: "table6",
@@ -443,6 +451,7 @@ pub(super) fn paper_profile() -> Profile {
         eval_episodes: 30,
         seeds: (0..5).collect(),
         method_seeds: Vec::new(),
+        ceiling_seeds: Vec::new(),
         sets: Vec::new(),
         tables: vec![
             TableSpec {

@@ -11,7 +11,7 @@ mod table;
 
 pub use machine::{Machine, machine, utc};
 pub use run::{RunResult, load_run};
-pub use table::{Table, fill_table, pct, side_markdown, table_markdown};
+pub use table::{Table, fill_table, pct, scenario_label, side_markdown, table_markdown};
 // Used only inside `table` in this binary; re-exported so that their `report::` paths stay.
 
 use super::profile::Profile;
@@ -95,7 +95,8 @@ pub fn write(ctx: &ReportContext<'_>, records: &[RunRecord]) -> Result<Written> 
     let tables: Vec<Table> = profile
         .tables
         .iter()
-        .map(|t| fill_table(t, records, &results, profile))
+        .enumerate()
+        .map(|(i, t)| fill_table(t, records, &results, profile, i == 0))
         .collect();
     let plots = write_plots(profile, ctx.out, records, &results)?;
     let machine = machine();

@@ -1,10 +1,11 @@
 //! The training-curve plots (success rate against steps), drawn to `plots/*.png`.
 
 use super::RunResult;
-use crate::reproduce::profile::{METHODS, PlotSpec, Profile};
+use crate::reproduce::profile::{METHODS, Method, PlotSpec, Profile};
 use crate::reproduce::runner::{RunRecord, write_atomic};
 use anyhow::Result;
 use battle::plot::{LinePlot, PALETTE, Series};
+use battle::scripted_intention::IntentionKind;
 use std::path::Path;
 
 /// Success against steps, one series per method, mean ± std across seeds at each evaluation step.
@@ -16,7 +17,9 @@ fn plot(
 ) -> Option<LinePlot> {
     let row = &spec.row;
     let mut series = Vec::new();
-    for (k, method) in METHODS.iter().enumerate() {
+    let learned = METHODS.map(|m| (m, IntentionKind::Learned));
+    let ceiling = (Method::Battle, IntentionKind::Scripted);
+    for (k, &(method, intention)) in learned.iter().chain([&ceiling]).enumerate() {
         let curves: Vec<&Vec<(f64, f64)>> = records
             .iter()
             .zip(results)
@@ -26,7 +29,8 @@ fn plot(
                     && e.scenario == row.scenario
                     && e.feedback == row.feedback
                     && e.budget == row.budget
-                    && e.method == *method
+                    && e.method == method
+                    && e.intention == intention
             })
             .filter_map(|(_, res)| res.as_ref().map(|r| &r.curve))
             .filter(|c| !c.is_empty())
@@ -50,7 +54,16 @@ fn plot(
             band.push((step, (m - sd).max(0.0), (m + sd).min(1.0)));
         }
         series.push(Series {
-            label: format!("{} ({} seeds)", method.label(), curves.len()),
+            label: match intention {
+                IntentionKind::Learned => format!("{} ({} seeds)", method.label(), curves.len()),
+                IntentionKind::Scripted => {
+                    format!(
+                        "{}, scripted intention ({} seeds)",
+                        method.label(),
+                        curves.len()
+                    )
+                }
+            },
             color: PALETTE[k % PALETTE.len()],
             points,
             band: Some(band),

@@ -1,6 +1,9 @@
 //! The sections of REPORT.md, in the order [`write`](super::write) puts them.
 
-use super::{Machine, ReportContext, RunResult, Table, pct, side_markdown, table_markdown, utc};
+use super::{
+    Machine, ReportContext, RunResult, Table, pct, scenario_label, side_markdown, table_markdown,
+    utc,
+};
 use crate::reproduce::profile::{PlotSpec, Profile, RowSpec};
 use crate::reproduce::runner::{RunRecord, VictimInfo};
 use anyhow::{Context as _, Result, bail};
@@ -145,6 +148,9 @@ pub(super) fn results_section(
                 .intention_success_mean
                 .map(|m| format!("{:.1}%", 100.0 * m)))
         );
+        if table.rows.iter().any(|r| r.ceiling.is_some()) {
+            ceiling_section(w, table);
+        }
     }
     if !plots.is_empty() {
         let _ = writeln!(w, "### Training curves (Figure 8 style)\n");
@@ -158,6 +164,48 @@ pub(super) fn results_section(
             let _ = writeln!(w, "![{title}]({rel})\n");
         }
     }
+}
+
+/// `### The attacker stage's ceiling`: BATTLE with learned π_θ beside BATTLE with the scripted
+/// intention, per row of the main table.
+fn ceiling_section(w: &mut String, table: &Table) {
+    let _ = writeln!(
+        w,
+        "### The attacker stage's ceiling: the perfect-intention attack
+"
+    );
+    let _ = writeln!(
+        w,
+        "BATTLE with the target behaviour's scripted controller in π_θ's place (`--set \
+         intention=\"scripted\"`: the target-reaching controller in the manipulation scenario, \
+         the target task's scripted expert in the opposite one), every other setting as in the \
+         row. Its success is what the attacker and h_ω reach when the intention is perfect: a \
+         learned attack well below it falls short in learning π_θ, one level with it in steering \
+         the victim. Not in the paper.\n"
+    );
+    let _ = writeln!(
+        w,
+        "| Environment | Feedback | ε | BATTLE | its π_θ, unattacked | BATTLE, scripted intention |"
+    );
+    let _ = writeln!(w, "|---|---|---|---|---|---|");
+    for r in &table.rows {
+        let Some(ceiling) = &r.ceiling else { continue };
+        let learned = &r.cells[0];
+        let _ = writeln!(
+            w,
+            "| {} ({}) | {} | {} | {} | {} | {} |",
+            r.task,
+            scenario_label(&r.scenario),
+            r.feedback,
+            r.budget,
+            learned.ours,
+            learned
+                .intention_success_mean
+                .map_or("—".to_owned(), |m| format!("{:.1}%", 100.0 * m)),
+            ceiling.ours
+        );
+    }
+    let _ = writeln!(w);
 }
 
 /// `## Settings`: steps, evaluation episodes, seeds, and the profile's and rows' overrides.

@@ -45,6 +45,7 @@ pub(super) fn summary_json(
             "method_seeds": profile.method_seeds.iter()
                 .map(|(m, s)| (m.cli().to_owned(), json!(s)))
                 .collect::<serde_json::Map<String, Value>>(),
+            "ceiling_seeds": profile.ceiling_seeds,
             "overrides": profile.sets.iter().map(|(k, _)| *k).collect::<Vec<_>>(),
         },
         "victims": ctx.victims,
@@ -53,6 +54,7 @@ pub(super) fn summary_json(
             "task": r.experiment.task,
             "scenario": r.experiment.scenario.cli(),
             "method": r.experiment.method.cli(),
+            "intention": r.experiment.intention,
             "feedback": r.experiment.feedback,
             "budget": r.experiment.budget,
             "seed": r.experiment.seed,

@@ -4,6 +4,7 @@ use super::RunResult;
 use crate::reproduce::paper::PaperRow;
 use crate::reproduce::profile::{METHODS, Method, Profile, RowSpec, TableKind, TableSpec};
 use crate::reproduce::runner::RunRecord;
+use battle::scripted_intention::IntentionKind;
 use serde::Serialize;
 use std::fmt::Write as _;
 
@@ -35,7 +36,9 @@ pub struct Cell {
     pub return_std: Option<f64>,
     /// The paper's number for this cell, in percent, if it reports one.
     pub paper: Option<PaperValue>,
-    /// The cell as the report prints it.
+    /// Our number as the report prints it (`not run`, or the seeds that finished).
+    pub ours: String,
+    /// The cell as the report prints it: `ours` and the paper's number.
     pub text: String,
 }
 
@@ -75,7 +78,7 @@ pub fn pct(mean: f64, std: f64) -> String {
 fn cell(
     row: &RowSpec,
     method_index: usize,
-    method: Method,
+    (method, kind): (Method, IntentionKind),
     records: &[RunRecord],
     results: &[Option<RunResult>],
     seeds: usize,
@@ -91,6 +94,7 @@ fn cell(
             && e.feedback == row.feedback
             && e.budget == row.budget
             && e.method == method
+            && e.intention == kind
             && let Some(res) = res
         {
             runs.push(e.id.clone());
@@ -106,7 +110,8 @@ fn cell(
         let m = per_seed.iter().sum::<f64>() / per_seed.len() as f64;
         (per_seed.iter().map(|x| (x - m).powi(2)).sum::<f64>() / per_seed.len() as f64).sqrt()
     });
-    let paper = row.paper.map(|p: PaperRow| PaperValue {
+    let paper = row.paper.filter(|_| kind == IntentionKind::Learned);
+    let paper = paper.map(|p: PaperRow| PaperValue {
         feedback: p.feedback,
         mean: p.cells[method_index].mean,
         std: p.cells[method_index].std,
@@ -124,10 +129,13 @@ fn cell(
             "{ours} (paper@{}: {:.1}% ± {:.1}%)",
             p.feedback, p.mean, p.std
         ),
-        None => ours,
+        None => ours.clone(),
     };
     Cell {
-        method: method.label().to_owned(),
+        method: match kind {
+            IntentionKind::Learned => method.label().to_owned(),
+            IntentionKind::Scripted => format!("{}, scripted intention", method.label()),
+        },
         runs,
         seeds_expected: seeds,
         episodes: stats.iter().map(|s| s.2).sum(),
@@ -140,6 +148,7 @@ fn cell(
         return_mean: pooled_return.map(|p| p.0),
         return_std: pooled_return.map(|p| p.1),
         paper,
+        ours,
         text,
     }
 }
@@ -168,14 +177,18 @@ pub struct TableRow {
     pub budget: f64,
     /// BATTLE, PA-AD, SA-RL.
     pub cells: Vec<Cell>,
+    /// BATTLE's perfect-intention attack of the same setting (the main table of a profile with
+    /// `ceiling_seeds`).
+    pub ceiling: Option<Cell>,
 }
 
-/// Fills `spec` from the runs.
+/// Fills `spec` from the runs; `main` also fills each row's perfect-intention cell.
 pub fn fill_table(
     spec: &TableSpec,
     records: &[RunRecord],
     results: &[Option<RunResult>],
     profile: &Profile,
+    main: bool,
 ) -> Table {
     Table {
         key: spec.key.to_owned(),
@@ -191,8 +204,16 @@ pub fn fill_table(
                 cells: METHODS
                     .iter()
                     .enumerate()
-                    .map(|(i, m)| cell(row, i, *m, records, results, profile.seeds_for(*m).len()))
+                    .map(|(i, &m)| {
+                        let seeds = profile.seeds_for(m).len();
+                        cell(row, i, (m, IntentionKind::Learned), records, results, seeds)
+                    })
                     .collect(),
+                ceiling: (main && !profile.ceiling_seeds.is_empty()).then(|| {
+                    let scripted = (Method::Battle, IntentionKind::Scripted);
+                    let seeds = profile.ceiling_seeds.len();
+                    cell(row, 0, scripted, records, results, seeds)
+                }),
             })
             .collect(),
     }
@@ -266,7 +287,8 @@ pub fn side_markdown(table: &Table, value: fn(&Cell) -> Option<String>) -> Strin
     s
 }
 
-fn scenario_label(cli: &str) -> &str {
+/// The paper's name of a scenario (`opposite behavior`).
+pub fn scenario_label(cli: &str) -> &str {
     match cli {
         "opposite" => "opposite behavior",
         other => other,

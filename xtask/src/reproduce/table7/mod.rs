@@ -313,6 +313,7 @@ pub fn jobs(spec: &RobustTable) -> Vec<T7Job> {
                             Agent::Robust(m) => Some(robust_id(task, m, seed)),
                             Agent::NonRobust => None,
                         },
+                        intention: Default::default(),
                     };
                     experiment.id = format!(
                         "{task}.{}.{}.fb{}.eps{}.s{seed}.vs-{}",
