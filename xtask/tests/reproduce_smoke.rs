@@ -60,7 +60,11 @@ fn smoke_profile_reports_every_cell_and_plot_from_real_runs() {
 
     // Every experiment ran here, and its record is its run's own summary.json.
     let experiments = summary["experiments"].as_array().unwrap();
-    assert_eq!(experiments.len(), 8, "six cells and two perfect-intention runs");
+    assert_eq!(
+        experiments.len(),
+        8,
+        "six cells and two perfect-intention runs"
+    );
     for e in experiments {
         let id = e["id"].as_str().unwrap();
         assert_eq!(e["outcome"], "ran", "{id}");

@@ -13,6 +13,7 @@
 
 mod paper;
 mod profile;
+mod publish;
 mod report;
 mod runner;
 mod slurm;
@@ -64,6 +65,11 @@ pub struct ReproduceArgs {
     /// Only rewrite the report from the runs already in the output dir.
     #[arg(long)]
     report_only: bool,
+    /// After the report, copy its shareable part to DIR, ready to commit: REPORT.md,
+    /// summary.json, FINDINGS.md, plots, and each run's summary, metrics, scalars and config
+    /// (no checkpoints), with the workspace root dropped from paths and the home dir as `~`.
+    #[arg(long, value_name = "DIR")]
+    publish: Option<PathBuf>,
     #[command(flatten)]
     slurm: slurm::SlurmArgs,
 }
@@ -384,6 +390,9 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         .victims
         .clone()
         .unwrap_or_else(|| root.join("assets").join("victims"));
+    if let Some(dest) = &args.publish {
+        publish::check(&out, dest)?;
+    }
     if args.slurm.status {
         let (e, t) = (sel.experiments(), sel.t7_jobs());
         return slurm::status(&manifest_lines(&profile, &e, &t, &out, &victims_dir), &out);
@@ -444,6 +453,12 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         written.summary.display(),
         t0.elapsed().as_secs_f64()
     );
+    if let Some(dest) = &args.publish {
+        let home = std::env::var_os("HOME").map(PathBuf::from);
+        let portable = publish::Portable::new(&root, home.as_deref());
+        let n = publish::publish(&out, dest, &portable)?;
+        println!("reproduce: published {n} files to {}", dest.display());
+    }
     let mut failed: Vec<String> = records
         .iter()
         .filter(|r| r.outcome == runner::Outcome::Failed)
