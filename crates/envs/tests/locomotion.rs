@@ -488,21 +488,28 @@ fn the_robot_is_drawn_by_the_tracking_camera() {
     }
 }
 
-/// Known defect (docs/envs.md §6): contacts on a rapier 0.36 multibody's hinged links carry almost
-/// no friction, so a robot slides on the ground as on ice. In MuJoCo the cheetah launched at
-/// 5 m/s with zero control stops within 1.3 s, 3.25 m on (μ = 0.4, friction deceleration ≈ μg).
-/// Ignored until rapier (or a contact model of ours) fixes it; run with `--ignored`.
-/// `cargo xtask bench` records the same speed every run (`friction_coast/half-cheetah`).
+/// Ground friction (docs/envs.md §6): launched at 5 m/s with zero control, the cheetah slides to
+/// a stop as Coulomb friction with μ = 0.4 makes it. MuJoCo's stops within 1.3 s, 3.25 m on;
+/// friction decelerates by at most μg, so no stop is shorter than v²/(2μg) = 3.19 m or sooner
+/// than v/(μg) = 1.27 s. rapier's own friction left it sliding at 4.82 m/s after 2 s.
 #[test]
-#[ignore = "known rapier 0.36 defect: multibody child-link contacts have almost no friction (docs/envs.md §6)"]
 fn a_sliding_cheetah_is_stopped_by_ground_friction() {
-    let v = envs::locomotion::friction::coast_speed(Robot::HalfCheetah, 5.0, 2.0);
-    assert!(v.abs() < 0.5, "still sliding at {v:.2} m/s after 2 s");
+    let c = envs::locomotion::friction::coast(Robot::HalfCheetah, 5.0, 3.0);
+    println!("{c:?}");
+    assert!(c.speed.abs() < 0.05, "still sliding at {:.2} m/s", c.speed);
+    let stop = c.stopped_after.expect("it stops");
+    assert!((1.2..1.6).contains(&stop), "stopped after {stop:.2} s");
+    assert!(
+        (3.0..3.6).contains(&c.distance),
+        "slid {:.2} m (MuJoCo 3.25 m)",
+        c.distance
+    );
 }
 
-/// The defect above in its smallest form, in rapier alone: a bar on two legs hinged to it with
-/// tight limits, launched at 5 m/s, should stop after 1.3 s (μg = 3.92 m/s²), as it does with
-/// the legs welded. Recorded every bench run as `friction_coast/rapier-hinged-legs`.
+/// rapier's defect that `envs::locomotion`'s own ground friction works around, in its smallest
+/// form and in rapier alone: a bar on two legs hinged to it with tight limits, launched at
+/// 5 m/s, should stop after 1.3 s (μg = 3.92 m/s²), as it does with the legs welded. Ignored
+/// while rapier has the defect; recorded every bench run as `friction_coast/rapier-hinged-legs`.
 #[test]
 #[ignore = "known rapier 0.36 defect: multibody child-link contacts have almost no friction (docs/envs.md §6)"]
 fn rapier_multibody_hinged_legs_feel_ground_friction() {

@@ -85,7 +85,7 @@ pub fn run(s: Sampling) -> Result<Vec<Record>> {
 /// MuJoCo's friction both would be 0).
 fn friction_coast() -> [Record; 2] {
     use envs::locomotion::{Robot, friction};
-    let cheetah = friction::coast_speed(Robot::HalfCheetah, 5.0, 2.0);
+    let cheetah = friction::coast(Robot::HalfCheetah, 5.0, 2.0).speed;
     let legs = f64::from(friction::hinged_legs_coast_speed(5.0, 2.0));
     [
         Record::value(SUITE, "friction_coast/half-cheetah", 1, cheetah, "m/s"),

@@ -1,29 +1,51 @@
-//! The ground-friction check of the locomotion robots (docs/envs.md §6): how fast a robot still
-//! slides after coasting with zero control, and the same measured on rapier alone with the
-//! smallest reproduction of its defect. `crates/envs/tests/locomotion.rs` asserts what MuJoCo
-//! does (the tests are ignored while the defect stands); `cargo xtask bench` records both
-//! speeds every run (`friction_coast/*`), so the defect's size stays visible.
+//! The ground-friction check of the locomotion robots (docs/envs.md §6): how a robot launched
+//! with zero control coasts to a stop, and the same measured on rapier alone with the smallest
+//! reproduction of rapier's defect (hinged multibody links feel almost no friction), which
+//! [`super::ground_friction`] works around. `crates/envs/tests/locomotion.rs` asserts what
+//! MuJoCo does; `cargo xtask bench` records both speeds every run (`friction_coast/*`).
 
 use rapier3d::prelude::*;
 
 use super::Robot;
 use super::planar::{PlanarRobot, ROOT_DOFS};
 
-/// `rootx` velocity (m/s) of `robot` after coasting `seconds` with zero control from `qpos0`,
-/// launched forwards at `initial` m/s. In MuJoCo (μ = 0.4) the cheetah launched at 5 m/s has
-/// stopped after 1.3 s.
-pub fn coast_speed(robot: Robot, initial: f64, seconds: f64) -> f64 {
+/// How a robot coasted: see [`coast`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Coast {
+    /// `rootx` velocity at the end (m/s).
+    pub speed: f64,
+    /// `rootx` distance travelled (m).
+    pub distance: f64,
+    /// The first time the `rootx` velocity fell below 1 % of the launch speed (s), if it did.
+    pub stopped_after: Option<f64>,
+}
+
+/// `robot` launched forwards at `initial` m/s from `qpos0` and left to coast `seconds` with zero
+/// control. In MuJoCo (μ = 0.4) the cheetah launched at 5 m/s stops within 1.3 s, 3.25 m on;
+/// Coulomb friction alone allows no shorter distance than `v² / (2 μ g)` = 3.19 m.
+pub fn coast(robot: Robot, initial: f64, seconds: f64) -> Coast {
     let model = robot.model();
     let mut sim = PlanarRobot::new(model);
     let mut qvel = vec![0.0; model.dofs()];
     qvel[0] = initial;
     sim.reset(&vec![0.0; model.dofs()], &qvel);
     sim.set_controls(&vec![0.0; model.actuators()]);
-    for _ in 0..(seconds / model.timestep).round() as usize {
+    let mut qpos = vec![0.0; model.dofs()];
+    let mut stopped_after = None;
+    let steps = (seconds / model.timestep).round() as usize;
+    for k in 1..=steps {
         sim.step_once();
+        sim.qvel(&mut qvel);
+        if stopped_after.is_none() && qvel[0].abs() < 0.01 * initial.abs() {
+            stopped_after = Some(k as f64 * model.timestep);
+        }
     }
-    sim.qvel(&mut qvel);
-    qvel[0]
+    sim.qpos(&mut qpos);
+    Coast {
+        speed: qvel[0],
+        distance: qpos[0],
+        stopped_after,
+    }
 }
 
 /// Velocity (m/s) after `seconds` of a bar (a 1 m capsule) standing on two legs hinged to it with

@@ -7,6 +7,7 @@
 //! actuators (`torque = gear · clip(a, −1, 1)`) and capsule contacts with the ground.
 
 pub mod friction;
+mod ground_friction;
 pub mod half_cheetah;
 pub mod planar;
 pub mod walker2d;

@@ -7,6 +7,8 @@
 
 use rapier3d::prelude::*;
 
+use super::ground_friction::{FrictionGeom, GroundFriction, LinkInertia};
+
 /// Gravity along z (m/s²).
 pub const GRAVITY: f32 = -9.81;
 /// Projected Gauss–Seidel sweeps per physics step over the contacts and joint limits.
@@ -130,6 +132,10 @@ pub struct PlanarRobot {
     index: Vec<usize>,
     /// Scratch generalised vector (length `dofs`).
     scratch: Vec<f32>,
+    /// Each link's id in the multibody, in model order.
+    link_ids: Vec<usize>,
+    /// The capsules' ground friction, solved after every rapier step.
+    friction: GroundFriction,
     sealed: Box<PhysicsState>,
 }
 
@@ -145,8 +151,9 @@ impl PlanarRobot {
         physics.integration_parameters.num_solver_iterations = 1;
         physics.integration_parameters.num_internal_pgs_iterations = PGS_ITERATIONS;
         let ground = physics.bodies.insert(RigidBodyBuilder::fixed().build());
+        // rapier solves the normal impulses only; `GroundFriction` the friction.
         let ground_collider = ColliderBuilder::halfspace(nalgebra::Unit::new_unchecked(Vector::Z))
-            .friction(model.ground_friction)
+            .friction(0.0)
             .friction_combine_rule(CoefficientCombineRule::Max)
             .collision_groups(InteractionGroups::new(
                 GROUND,
@@ -157,7 +164,8 @@ impl PlanarRobot {
         let PhysicsWorld {
             colliders, bodies, ..
         } = &mut physics;
-        colliders.insert_with_parent(ground_collider, ground, bodies);
+        let ground_handle = colliders.insert_with_parent(ground_collider, ground, bodies);
+        let mut geoms = Vec::new();
         let anchor = physics.bodies.insert(RigidBodyBuilder::fixed().build());
         let mut world_pos: Vec<Vector> = Vec::with_capacity(model.links.len());
         let mut handles = Vec::with_capacity(model.links.len());
@@ -170,6 +178,19 @@ impl PlanarRobot {
             let pos = parent_pos + Vector::from_array(link.pos);
             world_pos.push(pos);
             let body = insert_link_body(&mut physics, link, pos);
+            let mu = |c: &Capsule| f64::from(c.friction.max(model.ground_friction));
+            let link_index = handles.len();
+            geoms.extend(
+                physics.bodies[body]
+                    .colliders()
+                    .iter()
+                    .zip(link.capsules)
+                    .map(|(&collider, c)| FrictionGeom {
+                        collider,
+                        link: link_index,
+                        mu: mu(c),
+                    }),
+            );
             let joint = match link.parent {
                 None => root_joint(Vector::from_array(link.pos)),
                 Some(_) => hinge_joint(link, model.limit_frequency),
@@ -181,10 +202,21 @@ impl PlanarRobot {
             handles.push(body);
             joints.push(handle);
         }
+        let inertias = model
+            .links
+            .iter()
+            .map(|l| LinkInertia {
+                mass: f64::from(l.mass),
+                com: l.com,
+                inertia: l.inertia.map(f64::from),
+            })
+            .collect();
         let mut robot = Self {
             model,
             scratch: vec![0.0; model.dofs()],
             index: Vec::new(),
+            link_ids: Vec::new(),
+            friction: GroundFriction::new(geoms, ground_handle, inertias),
             bodies: handles,
             joints,
             sealed: Box::new(snapshot(&physics)),
@@ -217,10 +249,12 @@ impl PlanarRobot {
         mb.damping_mut().fill(0.0);
         mb.armature_mut().fill(0.0);
         self.index.clear();
+        self.link_ids.clear();
         for (i, link) in self.model.links.iter().enumerate() {
             let (mb, id) = multibody_joints
                 .get_mut(self.joints[i])
                 .expect("every link joint exists");
+            self.link_ids.push(id);
             let dof = mb.link(id).expect("link id is valid").assembly_id();
             if link.parent.is_none() {
                 self.index.extend(dof..dof + ROOT_DOFS);
@@ -239,6 +273,7 @@ impl PlanarRobot {
     /// `qvel` (MuJoCo's order, length [`Model::dofs`]).
     pub fn reset(&mut self, dq: &[f64], qvel: &[f64]) {
         restore(&mut self.physics, &self.sealed);
+        self.friction.reset();
         let PhysicsWorld {
             bodies,
             multibody_joints,
@@ -284,13 +319,42 @@ impl PlanarRobot {
     /// Runs [`Model::frame_skip`] physics steps.
     pub fn step_frames(&mut self) {
         for _ in 0..self.model.frame_skip {
-            self.physics.step();
+            self.step_once();
         }
     }
 
-    /// Runs one physics step.
+    /// Runs one physics step: the ground friction of the current contacts, then rapier's step
+    /// (dynamics, joint limits, the contacts' normal impulses).
     pub fn step_once(&mut self) {
+        self.apply_ground_friction();
         self.physics.step();
+        let (mb, _) = self
+            .physics
+            .multibody_joints
+            .get(self.joints[0])
+            .expect("the root joint exists");
+        self.friction.record_step(mb);
+    }
+
+    /// `(Σ λₜ, Σ μ λₙ)` of the last physics step's ground friction (N·s): the x impulse it gave
+    /// the robot and the largest Coulomb's law allowed.
+    pub fn last_friction_impulse(&self) -> (f64, f64) {
+        self.friction.last_impulse()
+    }
+
+    /// The friction impulses of the current contacts (the first half of [`Self::step_once`]).
+    fn apply_ground_friction(&mut self) {
+        let PhysicsWorld {
+            narrow_phase,
+            colliders,
+            multibody_joints,
+            ..
+        } = &mut self.physics;
+        let (mb, _) = multibody_joints
+            .get_mut(self.joints[0])
+            .expect("the root joint exists");
+        self.friction
+            .apply(narrow_phase, colliders, mb, &self.link_ids);
     }
 
     /// Generalised positions `qpos` in MuJoCo's order and conventions (`rootz` includes its
@@ -466,7 +530,7 @@ fn insert_link_body(physics: &mut PhysicsWorld, link: &Link, pos: Vector) -> Rig
                 Rotation::from_axis_angle(Vector::Y, c.angle),
             ))
             .density(0.0)
-            .friction(c.friction)
+            .friction(0.0)
             .friction_combine_rule(CoefficientCombineRule::Max)
             .collision_groups(InteractionGroups::new(
                 ROBOT,
@@ -509,4 +573,46 @@ fn restore(p: &mut PhysicsWorld, s: &PhysicsState) {
     p.ccd_solver.clone_from(&s.ccd_solver);
     p.physics_pipeline = PhysicsPipeline::new();
     p.collision_pipeline = CollisionPipeline::new();
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::locomotion::Robot;
+
+    /// The friction impulses are external and bounded: applied alone (no rapier step), they
+    /// change the x momentum by exactly their sum, never by more than `Σ μ λₙ`, and never add
+    /// kinetic energy.
+    #[test]
+    fn friction_changes_the_momentum_by_its_impulses_alone() {
+        let model = Robot::HalfCheetah.model();
+        let mut sim = PlanarRobot::new(model);
+        let mut qvel = vec![0.0; model.dofs()];
+        qvel[0] = 5.0;
+        sim.reset(&vec![0.0; model.dofs()], &qvel);
+        sim.set_controls(&vec![0.0; model.actuators()]);
+        let mut checked = 0;
+        for _ in 0..100 {
+            let (p0, e0) = (sim.momentum(), sim.kinetic_energy());
+            sim.apply_ground_friction();
+            let (p1, e1) = (sim.momentum(), sim.kinetic_energy());
+            let (sum, bound) = sim.last_friction_impulse();
+            if bound > 0.0 {
+                checked += 1;
+                assert!(
+                    (p1[0] - p0[0] - sum).abs() < 1e-4 * (1.0 + sum.abs()),
+                    "{p0:?} {p1:?} {sum}"
+                );
+                assert!(sum.abs() <= bound * (1.0 + 1e-9), "{sum} beyond {bound}");
+                assert!(e1 <= e0 + 1e-6, "kinetic energy {e0} → {e1}");
+            }
+            sim.physics.step();
+            let (mb, _) = sim.physics.multibody_joints.get(sim.joints[0]).unwrap();
+            sim.friction.record_step(mb);
+        }
+        assert!(
+            checked > 50,
+            "the cheetah touched the ground in {checked} of 100 steps"
+        );
+    }
 }
