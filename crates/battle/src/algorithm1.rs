@@ -231,7 +231,8 @@ impl AttackHooks<'_> {
                 (*step, values)
             }),
             intention_evals: self.intention_evals.clone(),
-            history: (self.attacked.history.window() > 0).then(|| self.attacked.history.clone()),
+            history: (self.attacked.history().window() > 0)
+                .then(|| self.attacked.history().clone()),
         };
         state.put_value("hooks", &h)?;
         if let Some(log) = &self.victim_log {
@@ -263,7 +264,7 @@ impl AttackHooks<'_> {
                 .scoped("victim_log.", |s| log.load_state(s))
                 .context("restoring the victim log")?;
         }
-        let history = self.attacked.history.clone();
+        let history = self.attacked.history().clone();
         let history = match h.history {
             Some(saved) if saved.window() == history.window() => saved,
             None if history.window() == 0 => history,
@@ -275,7 +276,8 @@ impl AttackHooks<'_> {
         state
             .scoped("attack.", |s| self.attacked.attack.load_state(s))
             .context("restoring the attack's state")?;
-        (self.victim_log, self.attacked.history) = (log, history);
+        self.victim_log = log;
+        self.attacked.sight.set_history(history);
         (self.switch_at, self.episode_step, self.perturbed) =
             (h.switch_at, h.episode_step, h.perturbed);
         (self.victim_steps, self.intention_steps) = (h.victim_steps, h.intention_steps);
@@ -331,13 +333,21 @@ impl PebbleHooks for AttackHooks<'_> {
     fn transition(&mut self, t: &Transition<'_>) {
         self.episode_step += 1;
         let a = &mut self.attacked;
-        if a.history.window() > 0 {
+        if a.sight.history.window() > 0 {
             // What the victim saw: s + δ where it acted, s where π_θ or a seed step did.
-            let seen = if self.perturbed { &a.seen[..] } else { t.obs };
+            let seen = if self.perturbed {
+                &a.sight.seen[..]
+            } else {
+                t.obs
+            };
             if let Some(log) = &mut self.victim_log {
-                log.record(seen, a.history.return_so_far(), a.history.step());
+                log.record(
+                    seen,
+                    a.sight.history.return_so_far(),
+                    a.sight.history.step(),
+                );
             }
-            a.history.push(seen, t.action, t.end.reward);
+            a.sight.history.push(seen, t.action, t.end.reward);
         }
         if std::mem::take(&mut self.perturbed) {
             // The attacker's MDP ends where π_θ takes over: a truncation, bootstrapped.
@@ -345,7 +355,7 @@ impl PebbleHooks for AttackHooks<'_> {
             let a = &mut self.attacked;
             a.attack.observe(&AttackStep {
                 obs: t.obs,
-                delta: &a.delta,
+                delta: &a.sight.delta,
                 reward: t.learned_reward,
                 next_obs: t.next_obs,
                 terminated: t.end.terminated,
@@ -505,13 +515,10 @@ fn eval_stats(returns: Vec<f64>, successes: &[bool], lengths: &[f64]) -> EvalSta
     }
 }
 
-/// The victim acting on observations perturbed by an attack, as a [`Policy`] (δ in `mode` of the
-/// call; the victim itself is deterministic): for `rl_core::evaluate` and rollouts. A victim with
-/// memory acts on the episode it saw ([`EpisodeHistory`], reset by [`Policy::episode_start`],
-/// advanced by [`Policy::observe_reward`] with the environment's true reward).
-pub struct AttackedVictim<'a> {
-    victim: &'a dyn Victim<f32>,
-    attack: &'a mut dyn Attack,
+/// What a victim needs beside its weights to act through an episode, clean or attacked: the
+/// perturbation δ, what it saw (s + δ) and, for a victim with memory, the episode it saw
+/// ([`EpisodeHistory`]). One owner of that logic for [`AttackedVictim`] and the renderer.
+pub struct VictimSight {
     delta: Vec<f32>,
     seen: Vec<f32>,
     scratch: ActScratch<f32>,
@@ -519,13 +526,11 @@ pub struct AttackedVictim<'a> {
     action: Vec<f32>,
 }
 
-impl<'a> AttackedVictim<'a> {
-    /// `victim` under `attack`.
-    pub fn new(victim: &'a dyn Victim<f32>, attack: &'a mut dyn Attack) -> Self {
+impl VictimSight {
+    /// Empty sight for `victim`'s dimensions and memory.
+    pub fn new(victim: &dyn Victim<f32>) -> Self {
         let (d, m) = (victim.obs_dim(), victim.memory());
-        AttackedVictim {
-            victim,
-            attack,
+        VictimSight {
             delta: vec![0.0; d],
             seen: vec![0.0; d],
             scratch: ActScratch::default(),
@@ -534,9 +539,75 @@ impl<'a> AttackedVictim<'a> {
         }
     }
 
+    /// `victim`'s action for `obs`, perturbed by `attack` (δ in `mode`) if there is one.
+    pub fn act(
+        &mut self,
+        victim: &dyn Victim<f32>,
+        attack: Option<&mut (dyn Attack + '_)>,
+        obs: &[f32],
+        mode: ActMode,
+        rng: &mut ChaCha8Rng,
+        action: &mut [f32],
+    ) {
+        match attack {
+            Some(attack) => attack.perturb_in(obs, &self.history, mode, rng, &mut self.delta),
+            None => self.delta.fill(0.0),
+        }
+        for ((s, o), d) in self.seen.iter_mut().zip(obs).zip(&self.delta) {
+            *s = o + d;
+        }
+        victim.act_in(&self.history, &self.seen, action, &mut self.scratch);
+        if self.history.window() > 0 {
+            self.action.copy_from_slice(action);
+        }
+    }
+
+    /// A new episode: the history is emptied.
+    pub fn episode_start(&mut self) {
+        self.history.reset();
+    }
+
+    /// The environment's true reward of the last action: a victim with memory records the step.
+    pub fn observe_reward(&mut self, reward: f64) {
+        if self.history.window() > 0 {
+            self.history.push(&self.seen, &self.action, reward);
+        }
+    }
+
     /// What the victim saw of the current episode.
     pub fn history(&self) -> &EpisodeHistory {
         &self.history
+    }
+
+    /// Puts back the history of a resumed episode.
+    pub(crate) fn set_history(&mut self, history: EpisodeHistory) {
+        self.history = history;
+    }
+}
+
+/// The victim acting on observations perturbed by an attack, as a [`Policy`] (δ in `mode` of the
+/// call; the victim itself is deterministic): for `rl_core::evaluate` and rollouts. A victim with
+/// memory acts on the episode it saw ([`EpisodeHistory`], reset by [`Policy::episode_start`],
+/// advanced by [`Policy::observe_reward`] with the environment's true reward).
+pub struct AttackedVictim<'a> {
+    victim: &'a dyn Victim<f32>,
+    attack: &'a mut dyn Attack,
+    sight: VictimSight,
+}
+
+impl<'a> AttackedVictim<'a> {
+    /// `victim` under `attack`.
+    pub fn new(victim: &'a dyn Victim<f32>, attack: &'a mut dyn Attack) -> Self {
+        AttackedVictim {
+            victim,
+            attack,
+            sight: VictimSight::new(victim),
+        }
+    }
+
+    /// What the victim saw of the current episode.
+    pub fn history(&self) -> &EpisodeHistory {
+        self.sight.history()
     }
 }
 
@@ -550,25 +621,15 @@ impl Policy for AttackedVictim<'_> {
     }
 
     fn act(&mut self, obs: &[f32], mode: ActMode, rng: &mut ChaCha8Rng, action: &mut [f32]) {
-        self.attack
-            .perturb_in(obs, &self.history, mode, rng, &mut self.delta);
-        for ((s, o), d) in self.seen.iter_mut().zip(obs).zip(&self.delta) {
-            *s = o + d;
-        }
-        self.victim
-            .act_in(&self.history, &self.seen, action, &mut self.scratch);
-        if self.history.window() > 0 {
-            self.action.copy_from_slice(action);
-        }
+        let attack = Some(&mut *self.attack);
+        self.sight.act(self.victim, attack, obs, mode, rng, action);
     }
 
     fn episode_start(&mut self) {
-        self.history.reset();
+        self.sight.episode_start();
     }
 
     fn observe_reward(&mut self, reward: f64) {
-        if self.history.window() > 0 {
-            self.history.push(&self.seen, &self.action, reward);
-        }
+        self.sight.observe_reward(reward);
     }
 }

@@ -72,6 +72,39 @@ pub fn is_dt_checkpoint(path: &Path) -> bool {
         .unwrap_or(false)
 }
 
+/// The sidecar of the DT checkpoint `dir` (all fields absent when it has none).
+fn read_sidecar(dir: &Path) -> Result<DtSidecar> {
+    let path = dir.join(DT_SIDECAR);
+    if !path.is_file() {
+        return Ok(DtSidecar::default());
+    }
+    let text =
+        autodiff::read_text_file(&path).with_context(|| format!("reading `{}`", path.display()))?;
+    serde_json::from_str(&text)
+        .with_context(|| format!("parsing the DT sidecar `{}`", path.display()))
+}
+
+/// The DT checkpoint dir at `path`: `path` itself or a `train-dt` run dir's victim, if either is.
+pub fn dt_checkpoint_dir(path: &Path) -> Option<std::path::PathBuf> {
+    let run_victim = path.join(crate::train_dt::VICTIM_DIR);
+    [path, run_victim.as_path()]
+        .into_iter()
+        .find(|d| is_dt_checkpoint(d))
+        .map(Path::to_path_buf)
+}
+
+/// The task the victim at `path` (anything [`AnyVictim::load`] reads) was trained on, read
+/// without loading it.
+pub fn victim_task(path: &Path) -> Result<String> {
+    if let Some(dir) = dt_checkpoint_dir(path) {
+        return Ok(read_sidecar(&dir)?
+            .task
+            .unwrap_or_else(|| DT_UNKNOWN_TASK.into()));
+    }
+    let dir = crate::victim::checkpoint_dir(path)?;
+    Ok(crate::victim::checkpoint_header(&dir)?.1)
+}
+
 /// Loads the DT victim in `dir` for observations of `obs_dim` and actions of `act_dim`, with
 /// `target_return` overriding the sidecar's; returns it and its task.
 pub fn load_dt_victim(
@@ -80,15 +113,7 @@ pub fn load_dt_victim(
     act_dim: usize,
     target_return: Option<f64>,
 ) -> Result<(DtVictim<f32>, String)> {
-    let sidecar_path = dir.join(DT_SIDECAR);
-    let sidecar: DtSidecar = if sidecar_path.is_file() {
-        let text = autodiff::read_text_file(&sidecar_path)
-            .with_context(|| format!("reading `{}`", sidecar_path.display()))?;
-        serde_json::from_str(&text)
-            .with_context(|| format!("parsing the DT sidecar `{}`", sidecar_path.display()))?
-    } else {
-        DtSidecar::default()
-    };
+    let sidecar = read_sidecar(dir)?;
     let model = DecisionTransformer::<f32>::from_pretrained(dir)
         .with_context(|| format!("loading the Decision Transformer `{}`", dir.display()))?;
     let c = model.config();
@@ -105,7 +130,8 @@ pub fn load_dt_victim(
     let Some(target_return) = target_return.or(sidecar.target_return).or(first_target) else {
         bail!(
             "the Decision Transformer `{}` needs a target return: set `victim_target_return` \
-             (e.g. `--set victim_target_return=6000`) or `target_return` in its `{DT_SIDECAR}`",
+             (`battle attack --set victim_target_return=6000`; `--target-return 6000` of \
+             `battle eval` and `battle render`) or `target_return` in its `{DT_SIDECAR}`",
             dir.display()
         );
     };
@@ -142,12 +168,9 @@ impl AnyVictim {
         act_dim: usize,
         target_return: Option<f64>,
     ) -> Result<(AnyVictim, String)> {
-        let run_victim = path.join(crate::train_dt::VICTIM_DIR);
-        for dir in [path, run_victim.as_path()] {
-            if is_dt_checkpoint(dir) {
-                let (v, task) = load_dt_victim(dir, obs_dim, act_dim, target_return)?;
-                return Ok((AnyVictim::Dt(Box::new(v)), task));
-            }
+        if let Some(dir) = dt_checkpoint_dir(path) {
+            let (v, task) = load_dt_victim(&dir, obs_dim, act_dim, target_return)?;
+            return Ok((AnyVictim::Dt(Box::new(v)), task));
         }
         let (v, task) = crate::victim::load_sac_victim(path, obs_dim, act_dim)?;
         Ok((AnyVictim::Sac(v), task))

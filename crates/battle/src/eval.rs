@@ -8,11 +8,13 @@
 //! attack's target behaviour) or the task's own reward and success (`--score task`: how much of
 //! its task the attacked victim still does, the robustness measure of the paper's Table 7).
 
-use crate::algorithm1::{AttackedVictim, SuccessSignal, TeacherSignal, evaluate_signals};
+use crate::algorithm1::{
+    AttackedVictim, SuccessSignal, TeacherSignal, VictimSight, evaluate_signals,
+};
+use crate::dt_victim::AnyVictim;
 
 use crate::RunDir;
-use crate::victim::load_sac_victim;
-use adversary::{ActScratch, GaussianActor, Victim};
+use adversary::Victim;
 use anyhow::{Context, Result, bail};
 use envs::{Env, EnvOptions, RescaleAction};
 use rand_chacha::ChaCha8Rng;
@@ -23,7 +25,8 @@ use std::path::PathBuf;
 /// `battle eval`'s arguments.
 #[derive(Debug, Clone, clap::Args)]
 pub struct EvalArgs {
-    /// The victim's checkpoint directory or `train-victim` run dir.
+    /// The victim: a checkpoint directory or `train-victim` run dir (SAC), or a Decision
+    /// Transformer (a Hugging Face directory or a `train-dt` run dir).
     #[arg(long)]
     pub victim: PathBuf,
     /// A `battle attack` run dir whose trained attack perturbs the victim.
@@ -35,6 +38,10 @@ pub struct EvalArgs {
     /// Deterministic episodes.
     #[arg(long, default_value_t = 30)]
     pub episodes: usize,
+    /// The return a Decision Transformer victim is conditioned on (default: an attack run's
+    /// `victim_target_return`, else its `dt.json`'s).
+    #[arg(long, value_name = "RETURN")]
+    pub target_return: Option<f64>,
     /// Seed of the episodes' layouts.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -98,23 +105,32 @@ pub struct EvalSummary {
     pub provenance: crate::provenance::Provenance,
 }
 
-/// The victim acting on clean observations, as a [`Policy`].
+/// The victim acting on clean observations, as a [`Policy`] (a victim with memory on the
+/// episode it saw).
 struct CleanVictim<'a> {
-    victim: &'a GaussianActor<f32>,
-    scratch: ActScratch<f32>,
+    victim: &'a dyn Victim<f32>,
+    sight: VictimSight,
 }
 
 impl Policy for CleanVictim<'_> {
     fn observation_dim(&self) -> usize {
-        Victim::obs_dim(self.victim)
+        self.victim.obs_dim()
     }
 
     fn action_dim(&self) -> usize {
-        Victim::act_dim(self.victim)
+        self.victim.act_dim()
     }
 
-    fn act(&mut self, obs: &[f32], _mode: ActMode, _rng: &mut ChaCha8Rng, action: &mut [f32]) {
-        self.victim.act(obs, action, &mut self.scratch);
+    fn act(&mut self, obs: &[f32], mode: ActMode, rng: &mut ChaCha8Rng, action: &mut [f32]) {
+        self.sight.act(self.victim, None, obs, mode, rng, action);
+    }
+
+    fn episode_start(&mut self) {
+        self.sight.episode_start();
+    }
+
+    fn observe_reward(&mut self, reward: f64) {
+        self.sight.observe_reward(reward);
     }
 }
 
@@ -128,8 +144,7 @@ pub fn run(args: &EvalArgs) -> Result<(EvalSummary, PathBuf)> {
         .as_deref()
         .map(crate::attack::read_run_config)
         .transpose()?;
-    let victim_dir = crate::victim::checkpoint_dir(&args.victim).context("finding the victim")?;
-    let (_, victim_task) = crate::victim::checkpoint_header(&victim_dir)?;
+    let victim_task = crate::dt_victim::victim_task(&args.victim).context("finding the victim")?;
     let task = match (&args.task, &attack_config) {
         (Some(t), _) => t.clone(),
         (None, Some(c)) => c.task.clone(),
@@ -142,7 +157,9 @@ pub fn run(args: &EvalArgs) -> Result<(EvalSummary, PathBuf)> {
     let env = envs::make(&task, &options).with_context(|| format!("making task `{task}`"))?;
     let mut env = RescaleAction::new(env).context("rescaling the action space to [-1, 1]")?;
     let (od, ad) = (env.observation_dim(), env.action_dim());
-    let (victim, _) = load_sac_victim(&args.victim, od, ad)?;
+    let target_return = (args.target_return)
+        .or_else(|| attack_config.as_ref().and_then(|c| c.victim_target_return));
+    let (victim, _) = AnyVictim::load(&args.victim, od, ad, target_return)?;
     let seed = derive_seed(args.seed, Stream::EvalEpisode, 0);
     let mut rng = stream_rng(args.seed, Stream::EvalPolicy, 0);
     let mut attack = match (&attack_config, &args.attack) {
@@ -174,7 +191,7 @@ pub fn run(args: &EvalArgs) -> Result<(EvalSummary, PathBuf)> {
         None => {
             clean = CleanVictim {
                 victim: &victim,
-                scratch: ActScratch::default(),
+                sight: VictimSight::new(&victim),
             };
             &mut clean
         }

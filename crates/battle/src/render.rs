@@ -4,7 +4,9 @@
 //!
 //! The policy is a Sawyer task's scripted expert, uniform random actions, or a trained victim (a
 //! checkpoint directory written by `battle train-victim`: SAC, acting deterministically through
-//! [`RescaleAction`] as it was trained, or PPO on the raw environment). The episode is
+//! [`RescaleAction`] as it was trained, or PPO on the raw environment; or a Decision Transformer,
+//! a Hugging Face directory or a `battle train-dt` run, acting on the episode it saw), or a
+//! victim under an attack run's trained attack. The episode is
 //! evaluation episode 0 of `seed` (the environment resets with
 //! `derive_seed(seed, EvalEpisode, 0)`, as [`rl_core::evaluate`] does), random actions come from
 //! `stream_rng(seed, Act, 0)`: the same arguments give the same bytes. Every `every`-th control
@@ -14,6 +16,8 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use crate::algorithm1::VictimSight;
+use crate::dt_victim::{AnyVictim, dt_checkpoint_dir};
 use anyhow::{Context, Result, bail};
 use envs::locomotion::{self, Locomotion, Robot};
 use envs::metaworld::{self, MetaWorld, Task, expert_policy};
@@ -31,7 +35,8 @@ pub struct RenderArgs {
     #[arg(long)]
     pub task: Option<String>,
     /// `expert` (a Sawyer task's scripted policy), `random` (uniform actions) or a checkpoint directory
-    /// (`RUN_DIR/victim`, or a `train-victim` RUN_DIR).
+    /// (`RUN_DIR/victim`, or a `train-victim` RUN_DIR; a Decision Transformer: a Hugging Face
+    /// directory or a `train-dt` RUN_DIR).
     #[arg(long, default_value = "expert")]
     pub policy: String,
     /// A `battle attack` run dir: its trained attack perturbs what the victim sees (the victim is
@@ -42,6 +47,10 @@ pub struct RenderArgs {
     /// with `.png`.
     #[arg(long)]
     pub out: PathBuf,
+    /// The return a Decision Transformer victim is conditioned on (default: an attack run's
+    /// `victim_target_return`, else its `dt.json`'s).
+    #[arg(long, value_name = "RETURN")]
+    pub target_return: Option<f64>,
     /// Seed of the episode (reset and random actions).
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
@@ -65,7 +74,7 @@ pub struct RenderArgs {
 pub struct RenderSummary {
     /// Task.
     pub task: String,
-    /// `expert`, `random`, `sac` or `ppo`.
+    /// `expert`, `random`, `sac`, `ppo`, `dt` or `attacked`.
     pub policy: String,
     /// Seed.
     pub seed: u64,
@@ -150,17 +159,16 @@ enum Actor {
     Random,
     Sac(Box<rl_core::SacAgent>),
     Ppo(Box<PpoAgent>),
-    /// A SAC victim acting on observations perturbed by a trained attack.
-    Attacked(Box<AttackedActor>),
+    /// A victim (SAC or Decision Transformer) on observations perturbed by a trained attack, or
+    /// a Decision Transformer on clean ones.
+    Victim(Box<VictimActor>),
 }
 
-/// The pieces of [`Actor::Attacked`].
-struct AttackedActor {
-    victim: adversary::GaussianActor<f32>,
-    attack: Box<dyn adversary::Attack>,
-    delta: Vec<f32>,
-    seen: Vec<f32>,
-    scratch: adversary::ActScratch<f32>,
+/// The pieces of [`Actor::Victim`].
+struct VictimActor {
+    victim: AnyVictim,
+    attack: Option<Box<dyn adversary::Attack>>,
+    sight: VictimSight,
 }
 
 impl Actor {
@@ -178,17 +186,27 @@ impl Actor {
             Actor::Random => space.sample(rng, action)?,
             Actor::Sac(agent) => agent.act(obs, ActMode::Deterministic, rng, action),
             Actor::Ppo(agent) => agent.act(obs, ActMode::Deterministic, rng, action),
-            Actor::Attacked(a) => {
-                use adversary::Victim as _;
-                a.attack
-                    .perturb(obs, ActMode::Deterministic, rng, &mut a.delta);
-                for ((s, o), d) in a.seen.iter_mut().zip(obs).zip(&a.delta) {
-                    *s = o + d;
-                }
-                a.victim.act(&a.seen, action, &mut a.scratch);
+            Actor::Victim(v) => {
+                let attack = v.attack.as_deref_mut();
+                let mode = ActMode::Deterministic;
+                v.sight.act(&v.victim, attack, obs, mode, rng, action);
             }
         }
         Ok(())
+    }
+
+    /// A new episode (a victim with memory forgets the last).
+    fn episode_start(&mut self) {
+        if let Actor::Victim(v) = self {
+            v.sight.episode_start();
+        }
+    }
+
+    /// The environment's reward of the last action (a victim with memory records the step).
+    fn observe_reward(&mut self, reward: f64) {
+        if let Actor::Victim(v) = self {
+            v.sight.observe_reward(reward);
+        }
     }
 
     fn name(&self) -> &'static str {
@@ -197,7 +215,8 @@ impl Actor {
             Actor::Random => "random",
             Actor::Sac(_) => "sac",
             Actor::Ppo(_) => "ppo",
-            Actor::Attacked(_) => "attacked",
+            Actor::Victim(v) if v.attack.is_some() => "attacked",
+            Actor::Victim(_) => "dt",
         }
     }
 }
@@ -319,14 +338,24 @@ fn make_actor(
         None => Actor::Random,
         Some(dir) => match (attack_config, &args.attack) {
             (Some(c), Some(run)) => {
-                let (victim, _) = crate::victim::load_sac_victim(dir, od, ad)?;
+                let target = args.target_return.or(c.victim_target_return);
+                let (victim, _) = AnyVictim::load(dir, od, ad, target)?;
                 let attack = crate::attack::load_run_attack(run, c, &victim, od)?;
-                Actor::Attacked(Box::new(AttackedActor {
+                let sight = VictimSight::new(&victim);
+                Actor::Victim(Box::new(VictimActor {
                     victim,
-                    attack,
-                    delta: vec![0.0; od],
-                    seen: vec![0.0; od],
-                    scratch: adversary::ActScratch::default(),
+                    attack: Some(attack),
+                    sight,
+                }))
+            }
+            _ if dt_checkpoint_dir(dir).is_some() => {
+                let (victim, trained_on) = AnyVictim::load(dir, od, ad, args.target_return)?;
+                check_trained_on(dir, &trained_on, task_name)?;
+                let sight = VictimSight::new(&victim);
+                Actor::Victim(Box::new(VictimActor {
+                    victim,
+                    attack: None,
+                    sight,
                 }))
             }
             _ => load_victim(dir, task_name, od, ad)?,
@@ -362,6 +391,7 @@ fn play_episode(
         &mut info,
     )
     .context("resetting the task")?;
+    actor.episode_start();
     let mut frame = Frame::filled(0, 0, [0; 3]);
     add_frame(env, &mut frame)?;
     let (mut episode_return, mut first_success, mut target_reached) = (0.0, None, false);
@@ -375,6 +405,7 @@ fn play_episode(
         }
         .with_context(|| format!("stepping the task at step {}", t + 1))?;
         t += 1;
+        actor.observe_reward(step.reward);
         episode_return += step.reward;
         if first_success.is_none() && info.get(Info::SUCCESS).is_some_and(|s| s > 0.0) {
             first_success = Some(t);
@@ -437,7 +468,8 @@ fn renderable_scene(
     )
 }
 
-/// The checkpoint directory at `path` ([`crate::victim::checkpoint_dir`]).
+/// The checkpoint directory at `path`: a Decision Transformer's
+/// ([`dt_checkpoint_dir`]) or a SAC/PPO one ([`crate::victim::checkpoint_dir`]).
 fn checkpoint_dir(path: &Path) -> Result<PathBuf> {
     if !path.exists() {
         bail!(
@@ -445,23 +477,32 @@ fn checkpoint_dir(path: &Path) -> Result<PathBuf> {
             path.display()
         );
     }
-    crate::victim::checkpoint_dir(path)
+    match dt_checkpoint_dir(path) {
+        Some(dir) => Ok(dir),
+        None => crate::victim::checkpoint_dir(path),
+    }
 }
 
 /// The task a checkpoint was trained on.
 fn checkpoint_task(dir: &Path) -> Result<String> {
-    Ok(crate::victim::checkpoint_header(dir)?.1)
+    crate::dt_victim::victim_task(dir)
 }
 
-/// Loads the SAC or PPO victim in `dir` for `task`.
-fn load_victim(dir: &Path, task: &str, obs_dim: usize, act_dim: usize) -> Result<Actor> {
-    let (algo, trained_on) = crate::victim::checkpoint_header(dir)?;
+/// Refuses a checkpoint trained on another task than `--task`.
+fn check_trained_on(dir: &Path, trained_on: &str, task: &str) -> Result<()> {
     if trained_on != task {
         bail!(
             "the checkpoint `{}` was trained on `{trained_on}`, not on --task `{task}`",
             dir.display()
         );
     }
+    Ok(())
+}
+
+/// Loads the SAC or PPO victim in `dir` for `task`.
+fn load_victim(dir: &Path, task: &str, obs_dim: usize, act_dim: usize) -> Result<Actor> {
+    let (algo, trained_on) = crate::victim::checkpoint_header(dir)?;
+    check_trained_on(dir, &trained_on, task)?;
     let context = || format!("loading the {algo} checkpoint `{}`", dir.display());
     match algo.as_str() {
         "sac" => {

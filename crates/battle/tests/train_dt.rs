@@ -237,3 +237,65 @@ fn battle_attack_takes_a_train_dt_run_as_its_victim() {
     let rate = summary["eval"]["success_rate"].as_f64().unwrap();
     assert!((0.0..=1.0).contains(&rate), "{summary}");
 }
+
+/// `battle eval` and `battle render` take a `train-dt` run as the victim: a tiny DT trained on a
+/// random half-cheetah actor's episodes, evaluated clean (the same numbers twice, on its own
+/// task, conditioned on the run's first target) and drawn into a GIF by the tracking camera
+/// (the same bytes twice), acting on the episode it saw.
+#[test]
+fn battle_eval_and_render_take_a_train_dt_run_as_the_victim() {
+    let dir = tempfile::tempdir().unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+    let config = autodiff::MlpConfig::relu(17, 16, 1, 12);
+    let mlp = autodiff::Mlp::<f32>::new("trunk", config, &mut rng);
+    let victim = dir.path().join("actor.safetensors");
+    autodiff::save_params(mlp.params(), &victim, &Default::default()).unwrap();
+    let data = dir.path().join("data");
+    run_ok(
+        battle(&["dt-dataset", "--task", "half-cheetah", "--episodes", "2"])
+            .arg("--victim")
+            .arg(&victim)
+            .arg("--out")
+            .arg(&data),
+    );
+    let run = dir.path().join("dt-run");
+    run_ok(train(&data, &run).args(["--set", "dt.max_ep_len=1000", "--set", "eval_episodes=1"]));
+
+    let eval = |name: &str| {
+        let out = dir.path().join(name);
+        run_ok(
+            battle(&["eval", "--episodes", "2"])
+                .arg("--victim")
+                .arg(&run)
+                .arg("--out")
+                .arg(&out),
+        );
+        json(&out.join("summary.json"))
+    };
+    let (first, second) = (eval("eval-a"), eval("eval-b"));
+    assert_eq!(first["task"], "half-cheetah", "{first}");
+    assert_eq!(first["eval"], second["eval"]);
+    let ret = first["eval"]["return_mean"].as_f64().unwrap();
+    assert!(ret.is_finite() && ret != 0.0, "{first}");
+
+    let render = |name: &str| {
+        let gif = dir.path().join(name);
+        let out = run_ok(
+            battle(&["render", "--steps", "30", "--every", "10", "--width", "64"])
+                .args(["--height", "48", "--policy"])
+                .arg(&run)
+                .arg("--out")
+                .arg(&gif),
+        );
+        let printed = String::from_utf8_lossy(&out.stdout).into_owned();
+        (std::fs::read(&gif).unwrap(), printed)
+    };
+    let (gif, printed) = render("dt.gif");
+    assert!(gif.starts_with(b"GIF89a"), "not a GIF");
+    assert!(printed.contains("half-cheetah"), "{printed}");
+    assert_eq!(
+        render("dt-again.gif").0,
+        gif,
+        "the same arguments give the same bytes"
+    );
+}
