@@ -208,8 +208,7 @@ fn assert_same_numbers(local: &Path, slurm: &Path) {
                 .map(|l| {
                     let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
                     let row = v.as_object_mut().unwrap();
-                    row.remove("unix_s");
-                    row.remove("steps_per_s");
+                    row.retain(|k, _| !battle::telemetry::is_wall_clock(k));
                     v
                 })
                 .collect()

@@ -399,7 +399,13 @@ fn train_in_pieces(
             .with_context(|| format!("training with PEBBLE (step {})", pebble.step()))
             .map_err(|e| crate::teacher_wait::stopped(e, "pbrl", steps, run_dir))?;
         let (step, labels) = (pebble.step(), pebble.preferences().counts().stored());
-        let scalars = steps.row_due(step).then(|| pebble.take_scalars());
+        let scalars = steps.row_due(step).then(|| {
+            let mut s = pebble.take_scalars();
+            s.extend(crate::telemetry::phase_time_columns(
+                pebble.take_phase_times(),
+            ));
+            s
+        });
         steps.after_piece(
             step,
             labels,

@@ -4,9 +4,12 @@
 //! `scalars.jsonl` and, as TensorBoard scalar events, to `events.out.tfevents.battle`, so that
 //! `tensorboard --logdir RUNS` shows every run.
 //!
+//! A row also has the wall seconds the loop spent in each of its phases since the previous row,
+//! `time/<phase>_s` ([`pbrl::Pebble::take_phase_times`]): where a run's time goes.
+//!
 //! Both files are append-only while a run goes; a resumed run first cuts them back to the rows of
-//! steps its checkpoint covers, so its files equal an uninterrupted run's but for the two
-//! wall-clock columns `unix_s` and `steps_per_s` (and the event wall times).
+//! steps its checkpoint covers, so its files equal an uninterrupted run's but for the wall-clock
+//! columns ([`is_wall_clock`]: `unix_s`, `steps_per_s`, `time/…`; and the event wall times).
 
 mod tfevents;
 
@@ -25,8 +28,24 @@ use std::time::{Instant, SystemTime, UNIX_EPOCH};
 pub const SCALARS_JSONL: &str = "scalars.jsonl";
 /// The run's TensorBoard event file (TensorBoard reads any file whose name holds `tfevents`).
 pub const EVENTS_FILE: &str = "events.out.tfevents.battle";
-/// Columns of a row that measure wall-clock time (they differ between otherwise equal runs).
+/// Columns of a row that measure wall-clock time (they differ between otherwise equal runs),
+/// besides the phase times ([`PHASE_TIME_PREFIX`]).
 pub const WALL_CLOCK_KEYS: [&str; 2] = ["unix_s", "steps_per_s"];
+/// The prefix of the phase-time columns: `time/<phase>_s`, the wall seconds spent in the phase
+/// since the previous row.
+pub const PHASE_TIME_PREFIX: &str = "time/";
+
+/// Whether a column measures wall-clock time: [`WALL_CLOCK_KEYS`] and the phase times.
+pub fn is_wall_clock(key: &str) -> bool {
+    WALL_CLOCK_KEYS.contains(&key) || key.starts_with(PHASE_TIME_PREFIX)
+}
+
+/// The phase-time columns of a loop's phase times (`time/<phase>_s`).
+pub fn phase_time_columns(times: Vec<(&'static str, f64)>) -> impl Iterator<Item = (String, f64)> {
+    times
+        .into_iter()
+        .map(|(phase, s)| (format!("{PHASE_TIME_PREFIX}{phase}_s"), s))
+}
 
 /// The `[telemetry]` section of `battle attack` and `battle pbrl`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -1,7 +1,8 @@
 //! Telemetry of `battle attack`: `scalars.jsonl` has a row every `telemetry.every` steps with
 //! π_θ's SAC losses, the reward model's round, BATTLE's inner and outer losses, the combined
-//! policy's victim fraction, the labels and the speed; the TensorBoard event file holds the same
-//! values, and real TensorBoard (Python `tensorboard`) reads them.
+//! policy's victim fraction, the labels, the speed and the seconds per phase of the loop; the
+//! TensorBoard event file holds the same values, and real TensorBoard (Python `tensorboard`)
+//! reads them.
 //!
 //! The TensorBoard part needs `python3 -c "import tensorboard"`; without it the test says so
 //! and passes, unless `BATTLE_REQUIRE_TENSORBOARD=1` (set by `.ci/run`, which installs it), where
@@ -68,6 +69,32 @@ fn an_attack_writes_scalar_rows_and_tensorboard_events_that_tensorboard_reads() 
     assert!(rows[2]["attack/meta_grad_norm"].is_number());
     assert!(rows[3]["attack/outer_loss"].is_number());
     assert!(rows[0]["steps_per_s"].is_null() && rows[1]["steps_per_s"].as_f64().unwrap() > 0.0);
+    // Where the time went: the phases of the loop, each window's seconds within its wall time.
+    for r in &rows[1..] {
+        let window_s = 400.0 / r["steps_per_s"].as_f64().unwrap();
+        let timed: f64 = r
+            .iter()
+            .filter(|(k, _)| k.starts_with("time/"))
+            .map(|(_, v)| v.as_f64().unwrap())
+            .sum();
+        assert!(
+            timed > 0.0 && timed <= window_s * 1.001,
+            "{timed} s of {window_s} s: {r:?}"
+        );
+        for key in [
+            "time/act_s",
+            "time/env_step_s",
+            "time/sac_update_s",
+            "time/hooks_update_s",
+        ] {
+            assert!(r[key].as_f64().unwrap() > 0.0, "{key} in {r:?}");
+        }
+    }
+    assert!(rows[1]["time/feedback_reward_training_s"].as_f64().unwrap() > 0.0);
+    assert!(
+        rows.iter()
+            .all(|r| r.keys().any(|k| k == "time/env_step_s"))
+    );
 
     // The event file: the header, then one event per row with the row's values as f32.
     let events = read_events(&out.join(EVENTS_FILE)).unwrap();

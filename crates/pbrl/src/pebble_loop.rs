@@ -28,11 +28,12 @@ use envs::{Env, Info};
 use rand::RngExt;
 use rand_chacha::ChaCha8Rng;
 use rl_core::{
-    EvalStats, OpenEpisode, ReplayBatch, ReplayBuffer, RlError, RngState, SacAgent, ScalarLog,
-    Stream, derive_seed, stream_rng,
+    EvalStats, OpenEpisode, PhaseClock, ReplayBatch, ReplayBuffer, RlError, RngState, SacAgent,
+    ScalarLog, Stream, derive_seed, stream_rng,
 };
 use serde::{Deserialize, Serialize};
 use std::collections::VecDeque;
+use std::time::Instant;
 
 /// The loop's scalars, as [`Pebble::save_state`] writes them.
 #[derive(Serialize, Deserialize)]
@@ -88,6 +89,8 @@ pub struct Pebble {
     env_synced: bool,
     /// π_θ's update losses and the reward model's rounds since the last [`Pebble::take_scalars`].
     scalars: ScalarLog,
+    /// Wall time per phase (not part of the state).
+    clock: PhaseClock,
 }
 
 impl Pebble {
@@ -131,6 +134,7 @@ impl Pebble {
             evals: Vec::new(),
             env_synced: true,
             scalars: ScalarLog::new(),
+            clock: PhaseClock::new(),
             config: c.clone(),
             seed,
         })
@@ -192,6 +196,23 @@ impl Pebble {
         self.scalars.take_means()
     }
 
+    /// The wall seconds spent in each phase of the loop since the last call: `act` (the
+    /// behaviour policy), `env_step`, `reward_model` (r̂ψ of each transition), `store` (the
+    /// transition into the hooks, the trajectory store and the replay buffer), `sac_update`
+    /// (π_θ's updates, with their batch sampling and the updates after the first round's critic
+    /// reset), `unsup_update` (pre-training on the state entropy), `hooks_update` (what the hooks
+    /// learn after π_θ's update: BATTLE's attacker and h_ω), `evaluation`, and the feedback
+    /// rounds' `feedback_queries`, `feedback_teacher`, `feedback_reward_training` and
+    /// `feedback_relabel`. Not part of the loop's state.
+    pub fn take_phase_times(&mut self) -> Vec<(&'static str, f64)> {
+        self.clock.take()
+    }
+
+    /// The loop's phase clock (see [`Pebble::take_phase_times`]).
+    pub fn phase_clock(&self) -> &PhaseClock {
+        &self.clock
+    }
+
     /// Consumes the loop, returning π_θ and r̂ψ.
     pub fn into_parts(self) -> (SacAgent, RewardEnsemble) {
         (self.agent, self.ensemble)
@@ -251,7 +272,9 @@ impl Pebble {
         progress: &mut dyn FnMut(&PebbleProgress),
     ) -> Result<EvalStats> {
         let seed = derive_seed(self.seed, Stream::EvalEpisode, self.step);
+        let t = Instant::now();
         let e = hooks.evaluate(env, &mut self.agent, self.config.num_eval_episodes, seed)?;
+        self.clock.add("evaluation", t.elapsed().as_secs_f64());
         progress(&PebbleProgress::Eval {
             step: self.step,
             mean_return: e.return_mean,
@@ -290,6 +313,7 @@ impl Pebble {
                 *a = self.act_rng.random_range(*lo..=*hi);
             }
         } else {
+            let t = Instant::now();
             hooks.act(
                 &mut self.agent,
                 &self.obs,
@@ -297,6 +321,7 @@ impl Pebble {
                 &mut self.act_rng,
                 &mut self.action,
             );
+            self.clock.add("act", t.elapsed().as_secs_f64());
         }
         self.learn(teacher, hooks, progress)?;
         self.env_step(env, hooks)
@@ -355,13 +380,18 @@ impl Pebble {
                 self.feedback(teacher, step, selection, m, progress)?;
                 self.interact = 0;
             }
+            let mut t = Instant::now();
             self.replay
                 .sample_into(&mut self.sampler, &mut self.batch)?;
             let u = self.agent.update(&self.batch, step)?;
             self.scalars.record_sac(&u);
-            hooks.after_update(step, &self.agent, &self.replay)
+            self.clock.lap("sac_update", &mut t);
+            hooks.after_update(step, &self.agent, &self.replay)?;
+            self.clock.lap("hooks_update", &mut t);
+            Ok(())
         } else if step > c.num_seed_steps {
             // Unsupervised pre-training: SAC on the k-NN state entropy ([PEBBLE] §4.1).
+            let t = Instant::now();
             self.replay
                 .sample_into(&mut self.sampler, &mut self.batch)?;
             let r = state_entropy_reward(
@@ -376,6 +406,7 @@ impl Pebble {
             self.batch.reward.copy_from_slice(&r);
             let u = self.agent.update(&self.batch, step)?;
             self.scalars.record_sac(&u);
+            self.clock.add("unsup_update", t.elapsed().as_secs_f64());
             Ok(())
         } else {
             Ok(())
@@ -394,6 +425,7 @@ impl Pebble {
             .min(self.config.max_feedback as usize)
             .max(1);
         self.feedback(teacher, self.step, QuerySelection::Uniform, m, progress)?;
+        let t = Instant::now();
         self.agent.reset_critic();
         for i in 0..self.config.reset_update {
             self.replay
@@ -402,6 +434,7 @@ impl Pebble {
             let u = self.agent.update(&self.batch, i as u64)?;
             self.scalars.record_sac(&u);
         }
+        self.clock.add("sac_update", t.elapsed().as_secs_f64());
         self.interact = 0;
         Ok(())
     }
@@ -414,9 +447,12 @@ impl Pebble {
         hooks: &mut H,
     ) -> Result<()> {
         let step = self.step;
+        let mut t = Instant::now();
         let s = env.step(&self.action, &mut self.next_obs, &mut self.info)?;
+        self.clock.lap("env_step", &mut t);
         let teacher_reward = hooks.teacher_reward(&s, &self.info);
         let r_hat = self.ensemble.reward(&self.obs, &self.action);
+        self.clock.lap("reward_model", &mut t);
         if !r_hat.is_finite() {
             return Err(PbrlError::NonFinite {
                 what: "r̂",
@@ -443,6 +479,7 @@ impl Pebble {
             s.terminated,
             s.truncated,
         )?;
+        self.clock.lap("store", &mut t);
         self.ep_return += teacher_reward;
         self.ep_len += 1;
         self.done = s.done();
@@ -610,6 +647,7 @@ impl Pebble {
     ) -> Result<()> {
         let c = &self.config;
         let first_id = self.prefs.counts().asked;
+        let mut t = Instant::now();
         let queries = select_queries(
             selection,
             &self.store,
@@ -622,6 +660,7 @@ impl Pebble {
             first_id,
             &mut self.query_rng,
         )?;
+        self.clock.lap("feedback_queries", &mut t);
         // B-Pref margin: mean of the last 10 teacher returns, scaled to a segment (× T / H).
         let margin = if self.last10.is_empty() {
             0.0
@@ -637,6 +676,7 @@ impl Pebble {
             &TeacherContext { round, margin },
             &mut self.teacher_rng,
         )?;
+        self.clock.lap("feedback_teacher", &mut t);
         if answers.len() != queries.len() {
             return Err(PbrlError::config(
                 "teacher",
@@ -650,6 +690,7 @@ impl Pebble {
         self.prefs.put(&queries, &answers);
         let stored = answers.iter().filter(|a| **a != Answer::Skip).count();
         let train = self.ensemble.train(&self.prefs)?;
+        self.clock.lap("feedback_reward_training", &mut t);
         let r = FeedbackRound {
             step,
             round,
@@ -667,7 +708,10 @@ impl Pebble {
         self.scalars.record("reward/accuracy", train.accuracy);
         self.scalars.record("reward/epochs", train.epochs as f64);
         progress(&PebbleProgress::Feedback(r));
+        let t = Instant::now();
         self.ensemble.relabel(&mut self.replay)?;
+        self.clock
+            .add("feedback_relabel", t.elapsed().as_secs_f64());
         Ok(())
     }
 }

@@ -275,3 +275,44 @@ fn an_environment_of_other_dimensions_is_refused() {
         .unwrap_err();
     assert!(err.to_string().contains("made for 4 and 1"), "{err}");
 }
+
+#[test]
+fn the_phase_clock_accounts_for_the_loop_and_restarts_when_taken() {
+    let mut p = Pebble::new(3, 1, &tiny(), 2).unwrap();
+    let (mut e, mut t) = (env(), teacher());
+    let start = std::time::Instant::now();
+    p.run_until(&mut e, &mut t, &mut PlainPebble, 1400, &mut |_| {})
+        .unwrap();
+    let wall = start.elapsed().as_secs_f64();
+    let times = p.take_phase_times();
+    let names: Vec<&str> = times.iter().map(|(n, _)| *n).collect();
+    // Every phase this schedule has: pre-training, three feedback rounds, one evaluation.
+    for phase in [
+        "env_step",
+        "reward_model",
+        "store",
+        "unsup_update",
+        "act",
+        "feedback_queries",
+        "feedback_teacher",
+        "feedback_reward_training",
+        "feedback_relabel",
+        "sac_update",
+        "hooks_update",
+        "evaluation",
+    ] {
+        assert!(names.contains(&phase), "{phase} missing from {names:?}");
+    }
+    let timed: f64 = times.iter().map(|(_, s)| s).sum();
+    assert!(times.iter().all(|(_, s)| *s >= 0.0), "{times:?}");
+    // The phases are disjoint and inside the call; on a tiny run the updates dominate, so they
+    // cover most of it (what is left: the loop's own bookkeeping and the resets).
+    assert!(timed <= wall, "{timed} s timed in {wall} s");
+    assert!(
+        timed >= 0.5 * wall,
+        "{timed} s timed in {wall} s: {times:?}"
+    );
+    assert!(p.phase_clock().total() == 0.0, "{:?}", p.phase_clock());
+    assert!(times.iter().any(|(n, s)| *n == "sac_update" && *s > 0.0));
+    assert!(p.take_phase_times().iter().all(|(_, s)| *s == 0.0));
+}

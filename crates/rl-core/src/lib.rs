@@ -9,6 +9,7 @@ mod evaluate;
 mod gaussian_actor;
 mod gaussian_policy;
 mod open_episode;
+mod phase_clock;
 mod policy;
 mod ppo;
 mod replay_buffer;
@@ -36,6 +37,7 @@ pub use gaussian_policy::{
     GaussianPolicy, HIDDEN_GAIN, LOG_STD_NAME, MEAN_GAIN, MEAN_PREFIX, layer_init_mlp,
 };
 pub use open_episode::OpenEpisode;
+pub use phase_clock::PhaseClock;
 pub use policy::{ActMode, Policy};
 pub use ppo::{
     ADV_NORM_EPS, CRITIC_OUT_GAIN, CRITIC_PREFIX, NORM_EPS, PPO_AGENT_FORMAT, PpoAgent,

@@ -4,29 +4,51 @@
 //!   sizes — SAC intention 3×256 at batch 512, BATTLE's attacker 3×256 with inner updates
 //!   (10 Adam steps at batch 2048) every 100 steps and an exact outer step every 1000, the
 //!   combined behaviour policy, the 3 × (3×256) reward ensemble's r̂ on every step — timed over
-//!   1000 steps after the first feedback round, plus the amortised cost of a feedback round
-//!   (queries, ensemble training, relabelling) every `num_interact` = 5000 steps: value =
-//!   1000 / (t_window + t_round · 1000 / 5000). The victim is an untrained 3×256 SAC actor (its
+//!   1000 steps from step 2100 (past step 2048, from which the replay holds the attacker's
+//!   batch, so the inner and outer updates run as in a real run), plus the amortised cost of a
+//!   feedback round (queries, ensemble training, relabelling) every `num_interact` = 5000
+//!   steps: value = 1000 / (t_window + t_round · 1000 / 5000). The victim is an untrained 3×256 SAC actor (its
 //!   weights do not change the cost).
+//! * `feedback_round` (ms): that round alone (the step that holds it, less a plain step).
+//! * `attack_step_share/<phase>` and `feedback_round_share/<phase>` (`value`, %): where the
+//!   window's and the round's time went, from the loop's phase clock
+//!   ([`pbrl::Pebble::take_phase_times`]; `other` is the window's time outside every phase).
+//! * `attack_step_over_sac_update_b512` (ratio): the amortised step time over one update of π_θ
+//!   alone (its SAC, batch 512, timed in the same run): the loop's floor, as π_θ's update runs
+//!   once per step.
+//! * `attack_1m_hours` (`value`, h): the projected wall time of a 10⁶-step run at the paper's
+//!   settings ([`projected_hours`]).
+//! * `train_victim_step` (`value`, env steps/s): `battle train-victim`'s loop, Table 5's SAC
+//!   (3×256, batch 1024) on `drawer-open`, one env step and one update per step, timed over
+//!   [`VICTIM_WINDOW`] steps after learning starts.
 //! * `peak_rss_1m_capacity` (`value`, MB): the peak resident memory of building the loop with a
 //!   1 000 000-transition replay buffer and filling it, above what the process held before (its
 //!   peak reset first, so the benchmarks run before it in the same process do not count).
 
-use super::{Record, with_threads};
+use super::{Record, Sampling, rl_suite, with_threads};
 use adversary::{BattleAttack, BattleConfig, GaussianActor};
-use anyhow::{Context, Result};
+use anyhow::{Context, Result, anyhow};
 use battle::algorithm1::{AttackHooks, SuccessSignal, TeacherSignal};
 use envs::{EnvOptions, RescaleAction};
 use pbrl::{Pebble, PebbleConfig, ScriptedTeacher, TeacherConfig};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rl_core::SuccessMeasure;
+use rl_core::{SacTrainConfig, SacTrainer, SuccessMeasure};
 use std::time::Instant;
 
 const SUITE: &str = "battle";
-/// First feedback at step 500 (no seed steps, 500 unsupervised): the window starts at 1000.
-const WINDOW_START: u64 = 1000;
+/// First feedback at step 500 (no seed steps, 500 unsupervised); the window starts once the
+/// replay holds the attacker's batch of 2048 observations (BATTLE's inner and outer updates wait
+/// for it), so it has the 10 inner updates and the outer update (at step 3000) of a real run's
+/// 1000 steps.
+const WINDOW_START: u64 = 2100;
 const WINDOW: u64 = 1000;
+/// The label budget of the projected run: Table 6's drawer-open cell (3000 labels).
+const PROJECTED_LABELS: u64 = 3000;
+/// `train_victim_step`'s timed steps (after `learning_starts`).
+const VICTIM_WINDOW: u64 = 200;
+/// `train_victim_step`'s seed steps before learning starts (one batch of 1024 in the buffer).
+const VICTIM_START: u64 = 1024;
 
 fn config(steps: u64) -> PebbleConfig {
     PebbleConfig {
@@ -38,8 +60,24 @@ fn config(steps: u64) -> PebbleConfig {
     }
 }
 
-/// (window seconds, one feedback round's seconds).
-fn attack_iteration() -> Result<(f64, f64)> {
+/// One measurement of the attack loop.
+struct LoopMeasure {
+    /// Seconds of the 1000-step window (no feedback round in it).
+    window_s: f64,
+    /// The window's seconds per phase of the loop.
+    window_phases: Vec<(&'static str, f64)>,
+    /// One feedback round's seconds: the step that holds it, less a plain step.
+    round_s: f64,
+    /// The round's seconds per feedback phase.
+    round_phases: Vec<(&'static str, f64)>,
+    /// Labels the round's reward training saw; replay rows its relabelling rewrote.
+    round_labels: usize,
+    round_rows: usize,
+    /// One evaluation's seconds (the loop's `num_eval_episodes` attacked episodes).
+    eval_s: f64,
+}
+
+fn attack_iteration() -> Result<LoopMeasure> {
     let env = envs::make("drawer-open", &EnvOptions::default())?;
     let mut env = RescaleAction::new(env)?;
     let mut rng = ChaCha8Rng::seed_from_u64(0);
@@ -56,6 +94,7 @@ fn attack_iteration() -> Result<(f64, f64)> {
     let mut hooks = AttackHooks::new(&victim, &mut attack, 500, signal, success, 0);
     let quiet = &mut |_: &pbrl::PebbleProgress| {};
     pebble.run_until(&mut env, &mut teacher, &mut hooks, WINDOW_START, quiet)?;
+    pebble.take_phase_times();
     let t = Instant::now();
     pebble.run_until(
         &mut env,
@@ -64,8 +103,12 @@ fn attack_iteration() -> Result<(f64, f64)> {
         WINDOW_START + WINDOW,
         quiet,
     )?;
-    let window = t.elapsed().as_secs_f64();
-    // A feedback round on the data of these 2000 steps: rerun the loop up to one round past the
+    let window_s = t.elapsed().as_secs_f64();
+    let window_phases = pebble.take_phase_times();
+    let t = Instant::now();
+    pebble.final_evaluation(&mut env, &mut hooks, quiet)?;
+    let eval_s = t.elapsed().as_secs_f64();
+    // A feedback round on the data of these 3100 steps: rerun the loop up to one round past the
     // window and time the step that holds it.
     let round_at = WINDOW_START + WINDOW;
     let mut c2 = config(round_at + 1);
@@ -84,11 +127,82 @@ fn attack_iteration() -> Result<(f64, f64)> {
         0,
     );
     p2.run_until(&mut env, &mut teacher, &mut hooks2, round_at, quiet)?;
+    p2.take_phase_times();
     let t = Instant::now();
     p2.run_until(&mut env, &mut teacher, &mut hooks2, round_at + 1, quiet)?;
     let round_step = t.elapsed().as_secs_f64();
-    let per_step = window / WINDOW as f64;
-    Ok((window, (round_step - per_step).max(0.0)))
+    let round_phases = p2
+        .take_phase_times()
+        .into_iter()
+        .filter(|(p, _)| p.starts_with("feedback_"))
+        .collect();
+    let per_step = window_s / WINDOW as f64;
+    Ok(LoopMeasure {
+        window_s,
+        window_phases,
+        round_s: (round_step - per_step).max(0.0),
+        round_phases,
+        round_labels: p2.preferences().counts().stored() as usize,
+        round_rows: p2.replay().len(),
+        eval_s,
+    })
+}
+
+/// The projected wall hours of a 10⁶-step BATTLE run at the paper's settings
+/// ([`PebbleConfig::default`]: a round of 128 queries every 5000 steps from step 10 000, an
+/// evaluation every 10 000 steps) with Table 6's drawer-open budget of [`PROJECTED_LABELS`]
+/// labels: 10⁶ steps at the window's rate, plus each round until the labels are spent — the
+/// measured round's query selection and teacher as they are, its reward training scaled by the
+/// labels the round trains on (an epoch's cost grows with them; the epoch count is taken as
+/// the measured round's) and its relabelling by the replay rows at the round's step — plus
+/// every evaluation at the measured one's cost.
+fn projected_hours(m: &LoopMeasure) -> f64 {
+    let c = PebbleConfig::default();
+    let phase = |name: &str| {
+        m.round_phases
+            .iter()
+            .find(|(p, _)| *p == name)
+            .map_or(0.0, |(_, s)| *s)
+    };
+    let fixed = phase("feedback_queries") + phase("feedback_teacher");
+    let (train, relabel) = (phase("feedback_reward_training"), phase("feedback_relabel"));
+    let (mut rounds_s, mut labels, mut k) = (0.0, 0u64, 0u64);
+    while labels < PROJECTED_LABELS {
+        labels = (labels + c.reward_batch as u64).min(PROJECTED_LABELS);
+        let rows = c.first_feedback_step() + k * c.num_interact;
+        rounds_s += fixed
+            + train * labels as f64 / m.round_labels.max(1) as f64
+            + relabel * rows as f64 / m.round_rows.max(1) as f64;
+        k += 1;
+    }
+    let steps = 1e6_f64;
+    let evals = (steps / c.eval_frequency as f64).floor() + 1.0;
+    (steps * m.window_s / WINDOW as f64 + rounds_s + evals * m.eval_s) / 3600.0
+}
+
+/// `battle train-victim`'s steps per second: Table 5's SAC on drawer-open, timed over
+/// [`VICTIM_WINDOW`] steps once learning has started.
+fn train_victim_step() -> Result<f64> {
+    let mut env = envs::make("drawer-open", &EnvOptions::default())?;
+    let config = SacTrainConfig {
+        task: "drawer-open".into(),
+        num_train_steps: VICTIM_START + VICTIM_WINDOW,
+        num_seed_steps: VICTIM_START,
+        learning_starts: VICTIM_START,
+        replay_buffer_capacity: (VICTIM_START + VICTIM_WINDOW) as usize,
+        eval_frequency: 0,
+        ..SacTrainConfig::default()
+    };
+    let mut trainer = SacTrainer::new(env.as_ref(), config, 0).map_err(|e| anyhow!("{e}"))?;
+    let quiet = &mut |_: &rl_core::TrainProgress| {};
+    trainer
+        .run_until(env.as_mut(), VICTIM_START + 1, quiet)
+        .map_err(|e| anyhow!("{e}"))?;
+    let t = Instant::now();
+    trainer
+        .run_until(env.as_mut(), VICTIM_START + VICTIM_WINDOW, quiet)
+        .map_err(|e| anyhow!("{e}"))?;
+    Ok((VICTIM_WINDOW - 1) as f64 / t.elapsed().as_secs_f64())
 }
 
 /// Peak RSS (MB) from `/proc/self/status` (`VmHWM`), if the platform has it.
@@ -127,12 +241,16 @@ fn peak_rss_1m() -> Result<Option<f64>> {
     Ok(peak.map(|p| p - before))
 }
 
-pub fn run(threads: &[usize]) -> Result<Vec<Record>> {
+pub fn run(threads: &[usize], s: Sampling) -> Result<Vec<Record>> {
     let mut out = Vec::new();
+    let few = Sampling {
+        warmup: s.warmup.min(3),
+        samples: s.samples.min(21),
+    };
     for &t in threads {
-        let (window, round) = with_threads(t, attack_iteration)?.context("attack_iteration")?;
+        let m = with_threads(t, attack_iteration)?.context("attack_iteration")?;
         let amortised =
-            window + round * WINDOW as f64 / PebbleConfig::default().num_interact as f64;
+            m.window_s + m.round_s * WINDOW as f64 / PebbleConfig::default().num_interact as f64;
         out.push(Record::value(
             SUITE,
             "attack_iteration",
@@ -144,8 +262,60 @@ pub fn run(threads: &[usize]) -> Result<Vec<Record>> {
             SUITE,
             "feedback_round",
             t,
-            round * 1e3,
+            m.round_s * 1e3,
             None,
+        ));
+        let timed: f64 = m.window_phases.iter().map(|(_, s)| s).sum();
+        let shares = m
+            .window_phases
+            .iter()
+            .copied()
+            .filter(|(_, secs)| *secs > 0.0)
+            .chain([("other", (m.window_s - timed).max(0.0))]);
+        for (phase, secs) in shares {
+            out.push(Record::value(
+                SUITE,
+                &format!("attack_step_share/{phase}"),
+                t,
+                100.0 * secs / m.window_s,
+                "%",
+            ));
+        }
+        let round_total: f64 = m.round_phases.iter().map(|(_, s)| s).sum();
+        for (phase, secs) in &m.round_phases {
+            out.push(Record::value(
+                SUITE,
+                &format!("feedback_round_share/{phase}"),
+                t,
+                100.0 * secs / round_total.max(1e-12),
+                "%",
+            ));
+        }
+        let sac_ms = with_threads(t, || {
+            rl_suite::sac_update_ms(PebbleConfig::default().sac, few)
+        })?
+        .context("π_θ's SAC update")?;
+        out.push(Record::value(
+            SUITE,
+            "attack_step_over_sac_update_b512",
+            t,
+            amortised / WINDOW as f64 * 1e3 / sac_ms,
+            "ratio",
+        ));
+        out.push(Record::value(
+            SUITE,
+            "attack_1m_hours",
+            t,
+            projected_hours(&m),
+            "h",
+        ));
+        let victim = with_threads(t, train_victim_step)?.context("train_victim_step")?;
+        out.push(Record::value(
+            SUITE,
+            "train_victim_step",
+            t,
+            victim,
+            "steps/s",
         ));
     }
     if let Some(mb) = peak_rss_1m()? {

@@ -197,7 +197,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         records.extend(pbrl_suite::run(&args.threads, sampling)?);
     }
     if wanted("battle") {
-        records.extend(battle_suite::run(&args.threads)?);
+        records.extend(battle_suite::run(&args.threads, sampling)?);
     }
     let machine = battle::provenance::Provenance::current();
     for r in &mut records {

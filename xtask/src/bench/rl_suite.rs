@@ -19,10 +19,31 @@ const ACT: usize = 4;
 
 /// An agent and a fixed minibatch drawn from a buffer of random transitions.
 fn setup(batch_size: usize) -> Result<(SacAgent, ReplayBatch)> {
-    let config = SacConfig {
+    setup_with(SacConfig {
         batch_size,
         ..SacConfig::victim()
-    };
+    })
+}
+
+/// The median wall time (ms) of one full update of an agent of `config` (obs 39, action 4) on
+/// a fixed minibatch of its batch size: the floor other suites compare their loops with.
+pub(super) fn sac_update_ms(config: SacConfig, s: Sampling) -> Result<f64> {
+    let (mut agent, b) = setup_with(config)?;
+    let (mut step, mut err) = (0u64, None);
+    let ms = median_ms(s, 1, || {
+        if let Err(e) = agent.update(&b, step) {
+            err.get_or_insert(e);
+        }
+        step += 2;
+    });
+    match err {
+        Some(e) => Err(anyhow!("SAC update: {e}")),
+        None => Ok(ms),
+    }
+}
+
+fn setup_with(config: SacConfig) -> Result<(SacAgent, ReplayBatch)> {
+    let batch_size = config.batch_size;
     let agent = SacAgent::new(OBS, ACT, config, 0).map_err(|e| anyhow!("{e}"))?;
     let mut rng = ChaCha8Rng::seed_from_u64(1);
     let mut buf = ReplayBuffer::new(4096, OBS, ACT).map_err(|e| anyhow!("{e}"))?;

@@ -299,6 +299,9 @@ fn train_in_pieces(
         let scalars = steps.row_due(step).then(|| {
             let mut s = pebble.take_scalars();
             s.extend(hooks.take_scalars());
+            s.extend(crate::telemetry::phase_time_columns(
+                pebble.take_phase_times(),
+            ));
             s
         });
         steps.after_piece(step, labels, &status, scalars, |state| {

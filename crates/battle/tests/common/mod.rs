@@ -122,7 +122,9 @@ pub struct Allowed<'a> {
 /// events but their wall-clock columns; `config.toml` but the allowed lines; everything else
 /// byte for byte. The run's checkpoint must be gone.
 pub fn assert_same_run(expected: &Path, got: &Path, what: &str, allowed: Allowed<'_>) {
-    use battle::telemetry::{EVENTS_FILE, SCALARS_JSONL, WALL_CLOCK_KEYS, read_events};
+    use battle::telemetry::{
+        EVENTS_FILE, SCALARS_JSONL, WALL_CLOCK_KEYS, is_wall_clock, read_events,
+    };
     let (a, b) = (run_files(expected), run_files(got));
     assert_eq!(
         a.keys().collect::<Vec<_>>(),
@@ -172,9 +174,11 @@ pub fn assert_same_run(expected: &Path, got: &Path, what: &str, allowed: Allowed
                 text.lines()
                     .map(|l| {
                         let mut v: serde_json::Value = serde_json::from_str(l).unwrap();
+                        let row = v.as_object_mut().unwrap();
                         for k in WALL_CLOCK_KEYS {
-                            v.as_object_mut().unwrap().remove(k).unwrap();
+                            row.remove(k).unwrap();
                         }
+                        row.retain(|k, _| !is_wall_clock(k));
                         v
                     })
                     .collect()
@@ -189,8 +193,7 @@ pub fn assert_same_run(expected: &Path, got: &Path, what: &str, allowed: Allowed
                     .into_iter()
                     .map(|mut e| {
                         e.wall_time = 0.0;
-                        e.values
-                            .retain(|(n, _)| !WALL_CLOCK_KEYS.contains(&n.as_str()));
+                        e.values.retain(|(n, _)| !is_wall_clock(n));
                         e
                     })
                     .collect::<Vec<_>>()
