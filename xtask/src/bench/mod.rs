@@ -10,6 +10,7 @@ mod battle_suite;
 mod envs_suite;
 mod pbrl_suite;
 mod rl_suite;
+mod torch;
 
 use anyhow::{Context, Result, bail};
 use clap::Args;
@@ -32,6 +33,10 @@ pub struct BenchArgs {
     /// Fewer samples (for smoke runs; numbers are noisier).
     #[arg(long)]
     quick: bool,
+    /// Also time the PyTorch anchor (`xtask/tools/torch_anchor.py`) with this Python (which
+    /// must have `torch`): `torch` rows, and `…_over_torch` ratios for the rows it mirrors.
+    #[arg(long, value_name = "PYTHON")]
+    torch: Option<PathBuf>,
 }
 
 /// One benchmark result row.
@@ -204,6 +209,12 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         r.cpu.clone_from(&machine.cpu);
         r.simd.clone_from(&machine.simd);
         r.kernels.clone_from(&machine.kernels);
+    }
+    if let Some(python) = &args.torch {
+        let anchor = torch::run(python, &args.threads, sampling, &machine.cpu)?;
+        let ratios = torch::ratios(&records, &anchor);
+        records.extend(anchor);
+        records.extend(ratios);
     }
     println!(
         "machine: {} ({} kernels, {}), {} cores",
