@@ -69,23 +69,18 @@ pub fn publish(out: &Path, dest: &Path, portable: &Portable) -> Result<usize> {
         .map(|f| (out.join(f), dest.join(f)))
         .filter(|(from, _)| from.is_file())
         .collect();
-    for (dir, to) in
-        [(out.join("plots"), dest.join("plots"))]
-            .into_iter()
-            .chain(run_dirs(out)?.into_iter().map(|(id, dir)| {
-                let to = dest.join("runs").join(id);
-                (dir, to)
-            }))
-    {
-        let plots = dir.ends_with("plots");
+    // Each source dir with the files it contributes: the plots, and each run's RUN_FILES.
+    let is_plot = |name: &str| name.ends_with(".png") || name.ends_with(".svg");
+    let is_run_file = |name: &str| RUN_FILES.contains(&name);
+    let mut sources: Vec<(PathBuf, PathBuf, &dyn Fn(&str) -> bool)> =
+        vec![(out.join("plots"), dest.join("plots"), &is_plot)];
+    for (id, dir) in run_dirs(out)? {
+        sources.push((dir, dest.join("runs").join(id), &is_run_file));
+    }
+    for (dir, to, wanted) in sources {
         for entry in list(&dir)? {
             let name = entry.file_name().and_then(|n| n.to_str()).unwrap_or("");
-            let wanted = if plots {
-                name.ends_with(".png") || name.ends_with(".svg")
-            } else {
-                RUN_FILES.contains(&name)
-            };
-            if wanted && entry.is_file() {
+            if wanted(name) && entry.is_file() {
                 files.push((entry.clone(), to.join(name)));
             }
         }
