@@ -61,6 +61,17 @@ pub fn check(out: &Path, dest: &Path) -> Result<()> {
     Ok(())
 }
 
+/// A dir to copy from, the dir to copy to, and which of its file names are copied.
+type Source = (PathBuf, PathBuf, fn(&str) -> bool);
+
+fn is_plot(name: &str) -> bool {
+    name.ends_with(".png") || name.ends_with(".svg")
+}
+
+fn is_run_file(name: &str) -> bool {
+    RUN_FILES.contains(&name)
+}
+
 /// Copies the shareable files of `out` to `dest`; returns how many files it wrote.
 pub fn publish(out: &Path, dest: &Path, portable: &Portable) -> Result<usize> {
     check(out, dest)?;
@@ -70,12 +81,9 @@ pub fn publish(out: &Path, dest: &Path, portable: &Portable) -> Result<usize> {
         .filter(|(from, _)| from.is_file())
         .collect();
     // Each source dir with the files it contributes: the plots, and each run's RUN_FILES.
-    let is_plot = |name: &str| name.ends_with(".png") || name.ends_with(".svg");
-    let is_run_file = |name: &str| RUN_FILES.contains(&name);
-    let mut sources: Vec<(PathBuf, PathBuf, &dyn Fn(&str) -> bool)> =
-        vec![(out.join("plots"), dest.join("plots"), &is_plot)];
+    let mut sources: Vec<Source> = vec![(out.join("plots"), dest.join("plots"), is_plot)];
     for (id, dir) in run_dirs(out)? {
-        sources.push((dir, dest.join("runs").join(id), &is_run_file));
+        sources.push((dir, dest.join("runs").join(id), is_run_file));
     }
     for (dir, to, wanted) in sources {
         for entry in list(&dir)? {
