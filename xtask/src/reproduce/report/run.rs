@@ -29,6 +29,54 @@ pub struct RunResult {
     /// The build that made the run, from `summary.json`'s `provenance` (commit, profile, CPU,
     /// kernels, threads), in one line; `None` for a run that records none.
     pub build: Option<String>,
+    /// Wall seconds per phase of the loop, summed over the telemetry rows' `time/<phase>_s`
+    /// columns (`scalars.jsonl`), largest first; empty for a run whose rows have none.
+    pub phase_seconds: Vec<(String, f64)>,
+}
+
+/// The sums of the `time/<phase>_s` columns of the telemetry rows in `dir`, largest first.
+fn phase_seconds(dir: &Path) -> Result<Vec<(String, f64)>> {
+    use battle::telemetry::{PHASE_TIME_PREFIX, SCALARS_JSONL};
+    let path = dir.join(SCALARS_JSONL);
+    let Ok(text) = std::fs::read_to_string(&path) else {
+        return Ok(Vec::new());
+    };
+    let mut sums: Vec<(String, f64)> = Vec::new();
+    for line in text.lines().filter(|l| !l.trim().is_empty()) {
+        let row: serde_json::Map<String, Value> = serde_json::from_str(line)
+            .with_context(|| format!("parsing a row of `{}`", path.display()))?;
+        for (key, v) in &row {
+            let Some(phase) = key
+                .strip_prefix(PHASE_TIME_PREFIX)
+                .and_then(|k| k.strip_suffix("_s"))
+            else {
+                continue;
+            };
+            let secs = v.as_f64().unwrap_or(0.0);
+            match sums.iter_mut().find(|(p, _)| p == phase) {
+                Some((_, s)) => *s += secs,
+                None => sums.push((phase.to_owned(), secs)),
+            }
+        }
+    }
+    sums.sort_by(|a, b| b.1.total_cmp(&a.1).then_with(|| a.0.cmp(&b.0)));
+    Ok(sums)
+}
+
+/// The largest phases of `phases` as shares of their sum, e.g. `sac_update 77 %, hooks_update
+/// 21 %`: at most `n` of them, each at least 1 %; `—` when there are none.
+pub fn phase_shares(phases: &[(String, f64)], n: usize) -> String {
+    let total: f64 = phases.iter().map(|(_, s)| s).sum();
+    if total <= 0.0 {
+        return "—".into();
+    }
+    let shown: Vec<String> = phases
+        .iter()
+        .take(n)
+        .filter(|(_, s)| *s / total >= 0.01)
+        .map(|(p, s)| format!("{p} {:.0} %", 100.0 * s / total))
+        .collect();
+    shown.join(", ")
 }
 
 /// `provenance` of a run's `summary.json` in one line.
@@ -87,5 +135,39 @@ pub fn load_run(dir: &Path) -> Result<Option<RunResult>> {
         intention_success_rate: s["intention_eval"]["success_rate"].as_f64(),
         curve,
         build: build_line(&s["provenance"]),
+        phase_seconds: phase_seconds(dir)?,
     }))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn phase_times_are_summed_over_the_rows_and_shown_as_shares() {
+        let dir = tempfile::tempdir().unwrap();
+        std::fs::write(
+            dir.path().join(battle::telemetry::SCALARS_JSONL),
+            concat!(
+                r#"{"step":1000,"steps_per_s":null,"sac/temp":0.1,"time/sac_update_s":6.0,"time/env_step_s":0.5}"#,
+                "\n",
+                r#"{"step":2000,"steps_per_s":20.0,"time/sac_update_s":6.0,"time/hooks_update_s":3.0,"time/env_step_s":0.02}"#,
+                "\n"
+            ),
+        )
+        .unwrap();
+        let p = phase_seconds(dir.path()).unwrap();
+        let names: Vec<&str> = p.iter().map(|(n, _)| n.as_str()).collect();
+        assert_eq!(names, ["sac_update", "hooks_update", "env_step"]);
+        assert!((p[2].1 - 0.52).abs() < 1e-12);
+        // 12 / 15.52, 3 / 15.52, 0.52 / 15.52 (3.4 %).
+        assert_eq!(
+            phase_shares(&p, 3),
+            "sac_update 77 %, hooks_update 19 %, env_step 3 %"
+        );
+        assert_eq!(phase_shares(&p, 1), "sac_update 77 %");
+        assert_eq!(phase_shares(&[], 3), "—");
+        // A run dir without telemetry has no phases.
+        assert!(phase_seconds(&dir.path().join("none")).unwrap().is_empty());
+    }
 }

@@ -329,15 +329,17 @@ pub(super) fn wall_times_section(
     let _ = writeln!(
         w,
         "`run wall` is the run's own `wall_s` (its `summary.json`); `here` is what this \
-         invocation spent on it (0 when skipped).\n"
+         invocation spent on it (0 when skipped); `time went to` is the run's largest loop \
+         phases, from its telemetry's `time/<phase>_s` columns (docs/cli.md; — for runs made \
+         before they existed).\n"
     );
     let _ = writeln!(
         w,
-        "| experiment | outcome | run wall (s) | here (s) | labels | success | π_θ success |\n|---|---|---|---|---|---|---|"
+        "| experiment | outcome | run wall (s) | here (s) | labels | success | π_θ success | time went to |\n|---|---|---|---|---|---|---|---|"
     );
     let mut run_total = 0.0;
     for (r, res) in records.iter().zip(results) {
-        let (wall, labels, success, intention) = match res {
+        let (wall, labels, success, intention, phases) = match res {
             Some(x) => {
                 run_total += x.wall_s;
                 (
@@ -346,13 +348,14 @@ pub(super) fn wall_times_section(
                     pct(x.success_rate, x.success_std),
                     x.intention_success_rate
                         .map_or("—".into(), |m| format!("{:.1}%", 100.0 * m)),
+                    super::run::phase_shares(&x.phase_seconds, 3),
                 )
             }
-            None => ("—".into(), "—".into(), "—".into(), "—".into()),
+            None => ("—".into(), "—".into(), "—".into(), "—".into(), "—".into()),
         };
         let _ = writeln!(
             w,
-            "| {} | {:?} | {wall} | {:.0} | {labels} | {success} | {intention} |",
+            "| {} | {:?} | {wall} | {:.0} | {labels} | {success} | {intention} | {phases} |",
             r.experiment.id, r.outcome, r.process_wall_s
         );
     }
