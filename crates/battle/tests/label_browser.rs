@@ -244,7 +244,11 @@ fn a_person_answers_a_round_with_the_keys_and_the_run_goes_on() {
             wait_for(30, "the undo", || {
                 label_lines(&labels).is_empty().then_some(())
             });
-            assert_eq!(driver.shown_query(30), q, "undo shows the query again");
+            // The server forgets the answer before the page has fetched the query back: wait for
+            // the page (it must show the same query again within the time limit).
+            wait_for(30, "undo to show the query again", || {
+                (driver.shown_query(30) == q).then_some(())
+            });
             first = false;
         }
         driver.key(key);
