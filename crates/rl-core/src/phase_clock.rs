@@ -63,13 +63,6 @@ impl PhaseClock {
         self.totals.iter().map(|(_, s)| s).sum()
     }
 
-    /// Moves every phase of `other` into this clock (seconds add).
-    pub fn absorb(&mut self, other: &mut PhaseClock) {
-        for (p, s) in std::mem::take(&mut other.totals) {
-            self.add(p, s);
-        }
-    }
-
     /// Seconds per phase since the last call; the clock starts again from zero (the phases stay
     /// listed, at zero, so every telemetry row has the same columns once a phase has run).
     pub fn take(&mut self) -> Vec<(&'static str, f64)> {
@@ -98,12 +91,6 @@ mod tests {
         assert_eq!(c.total(), 1.75);
         assert_eq!(c.take(), vec![("update", 1.5), ("env", 0.25)]);
         assert_eq!(c.totals(), &[("update", 0.0), ("env", 0.0)]);
-        let mut other = PhaseClock::new();
-        other.add("eval", 2.0);
-        other.add("env", 1.0);
-        c.absorb(&mut other);
-        assert_eq!(c.totals(), &[("update", 0.0), ("env", 1.0), ("eval", 2.0)]);
-        assert!(other.totals().is_empty());
     }
 
     #[test]
