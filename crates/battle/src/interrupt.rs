@@ -8,9 +8,11 @@
 //! Ctrl-C exits at once (status 130); repeated SIGTERMs do not (Slurm sends SIGKILL after its
 //! `KillWait` anyway). A signal that arrives after the last step lets the run finish.
 //!
-//! Only the loops that can checkpoint anywhere install the handlers (`battle attack`, `battle pbrl`,
-//! `battle robust-train` and SAC's `battle train-victim`); the other commands keep the default
-//! actions.
+//! Only the commands with run dirs install the handlers (`battle attack`, `battle pbrl`,
+//! `battle robust-train`, `battle train-victim`, `battle train-dt`), before they create the run dir,
+//! so that a signal from the first moment on ends at a checkpoint; the other commands keep the
+//! default actions. PPO's `train-victim`, which has no checkpoints, stops between iterations with an
+//! error saying it must be run again.
 
 use anyhow::{Context, Result};
 use signal_hook::consts::{SIGINT, SIGTERM, SIGUSR1};

@@ -10,8 +10,8 @@ use sac_run::train_sac;
 use anyhow::{Context, Result, bail};
 use envs::{Env as _, EnvOptions, RescaleAction};
 use rl_core::{
-    ActMode, PpoConfig, SacTrainConfig, WarmStartConfig, WarmStartReport, evaluate, save_agent,
-    train_ppo,
+    ActMode, PpoConfig, PpoTrainer, SacTrainConfig, WarmStartConfig, WarmStartReport, evaluate,
+    save_agent,
 };
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -344,9 +344,27 @@ pub fn run(
         VictimAlgo::Ppo => {
             let mut env = env;
             let steps = usize::try_from(config.steps).context("steps")?;
-            let (mut agent, _report) =
-                train_ppo(&mut *env, &config.ppo, steps, config.seed, &mut |_| {})
+            // PPO's training has no checkpoints: a signal ends it between iterations, with an
+            // error that says so, rather than being ignored until the end.
+            let mut trainer =
+                PpoTrainer::new(&*env, &config.ppo, steps, config.seed).context("training PPO")?;
+            while trainer.step() < steps {
+                let before = trainer.step();
+                trainer
+                    .run_until(&mut *env, before + 1, &mut |_| {})
                     .context("training PPO")?;
+                if let Some(signal) = crate::interrupt::requested() {
+                    bail!(
+                        "train-victim: stopped by SIG{signal} at step {}; PPO's training has no \
+                         checkpoints: run the same command again to train it from the start",
+                        trainer.step()
+                    );
+                }
+                if trainer.step() == before {
+                    break;
+                }
+            }
+            let (mut agent, _report) = trainer.finish();
             let stats = evaluate(
                 &mut *env,
                 &mut agent,

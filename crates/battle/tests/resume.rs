@@ -270,6 +270,18 @@ fn pa_ad_stopped_by_sigusr1_at_a_random_step_resumes_to_the_uninterrupted_run() 
 /// uninterrupted run.
 #[test]
 fn an_external_sigterm_at_a_random_moment_then_resume_matches_an_uninterrupted_run() {
+    external_sigterm_then_resume(random(800) as f64 / 1000.0);
+}
+
+/// The same with the SIGTERM sent the moment the run dir's `config.toml` appears, before the loop
+/// starts: the handlers are installed before anything is written, so it still stops at a checkpoint.
+#[test]
+fn a_sigterm_as_the_run_dir_appears_then_resume_matches_an_uninterrupted_run() {
+    external_sigterm_then_resume(0.0);
+}
+
+/// Sends SIGTERM `fraction` of an uninterrupted run's wall time after its `config.toml` appears.
+fn external_sigterm_then_resume(fraction: f64) {
     let dir = tempfile::tempdir().unwrap();
     let victim = dir.path().join("victim");
     common::tiny_victim(&victim, "drawer-open");
@@ -289,7 +301,7 @@ fn an_external_sigterm_at_a_random_moment_then_resume_matches_an_uninterrupted_r
     while !cut.join("config.toml").exists() {
         std::thread::sleep(Duration::from_millis(2));
     }
-    let delay = wall.mul_f64(random(800) as f64 / 1000.0);
+    let delay = wall.mul_f64(fraction);
     std::thread::sleep(delay);
     let kill = Command::new("kill")
         .args(["-TERM", &child.id().to_string()])

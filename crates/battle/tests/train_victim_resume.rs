@@ -171,3 +171,44 @@ fn a_victim_training_from_scratch_resumed_matches_an_uninterrupted_one() {
 fn a_warm_started_victim_training_resumed_matches_an_uninterrupted_one() {
     stop_and_resume_matches(true);
 }
+
+/// PPO's training has no checkpoints: a SIGTERM stops it between iterations with an error that
+/// says so (exit status 1, not 75 and not killed by the signal), and no summary.
+#[test]
+fn a_ppo_victim_training_stopped_by_sigterm_says_it_must_be_run_again() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("ppo");
+    let child = Command::new(env!("CARGO_BIN_EXE_battle"))
+        .args([
+            "train-victim",
+            "--task",
+            "drawer-open",
+            "--steps",
+            "100000000",
+        ])
+        .args(["--set", "algo=\"ppo\"", "--set", "ppo.num_steps=64"])
+        .arg("--out")
+        .arg(&out)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    while !out.join("config.toml").exists() {
+        std::thread::sleep(std::time::Duration::from_millis(2));
+    }
+    std::thread::sleep(std::time::Duration::from_millis(200));
+    let kill = Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap();
+    assert!(kill.success());
+    let r = child.wait_with_output().unwrap();
+    assert_eq!(r.status.code(), Some(1), "{}", stderr(&r));
+    assert!(
+        stderr(&r).contains("stopped by SIGTERM at step")
+            && stderr(&r).contains("PPO's training has no checkpoints"),
+        "{}",
+        stderr(&r)
+    );
+    assert!(!out.join("summary.json").exists());
+}

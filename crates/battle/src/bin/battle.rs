@@ -322,6 +322,9 @@ fn open_run<C>(
     resume: impl FnOnce(&std::path::Path) -> anyhow::Result<Option<(C, battle::RunDir)>>,
     start: impl FnOnce(&battle::CommonArgs) -> anyhow::Result<(C, battle::RunDir)>,
 ) -> anyhow::Result<Option<(C, battle::RunDir, bool)>> {
+    // Before the run dir exists: a signal from the first moment on stops the run at its first
+    // checkpoint instead of killing it half-created (`battle::interrupt`).
+    battle::interrupt::install()?;
     match (resume_dir, common) {
         (Some(dir), _) => match resume(&dir)? {
             None => {
