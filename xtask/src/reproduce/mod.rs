@@ -49,7 +49,8 @@ pub struct ReproduceArgs {
     out: Option<PathBuf>,
     /// Where the victims are: `DIR/<task>/` holds a checkpoint (`agent.json`) or a
     /// `train-victim` run dir (default `assets/victims` in the workspace: the from-scratch zoo;
-    /// `assets/victims-cloned` holds the cloned one).
+    /// `assets/victims-cloned` holds the cloned one). Rows against the cloned victims (table6's
+    /// robustness rows) attack `DIR-cloned/<task>/`, the dir beside it.
     #[arg(long, value_name = "DIR")]
     victims: Option<PathBuf>,
     /// Train each missing victim with `battle train-victim` at this many steps (tiny settings):

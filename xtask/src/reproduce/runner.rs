@@ -3,7 +3,7 @@
 //! `summary.json` written for the same command is finished and skipped; one without is resumed
 //! (`battle attack --resume DIR` where the binary has it, else restarted in place).
 
-use super::profile::{Experiment, Profile, victim_task};
+use super::profile::{Experiment, Profile, Zoo, victim_task};
 use anyhow::{Context, Result, bail};
 use battle::scripted_intention::IntentionKind;
 use serde::{Deserialize, Serialize};
@@ -170,9 +170,10 @@ fn read_json(path: &Path) -> Option<serde_json::Value> {
     serde_json::from_str(&text).ok()
 }
 
-/// The victims of `experiments` and of `more_tasks` under `victims`, each `victims/<task>`. Missing ones are trained
-/// with `battle train-victim` at `train_steps` steps (tiny settings, for the smoke test) if given,
-/// else an error naming each missing file and the command that makes it.
+/// The victims of `experiments` (each `<zoo dir>/<task>`, [`Zoo::dir`]) and of `more_tasks` under
+/// `victims`. Missing ones are trained with `battle train-victim` at `train_steps` steps (tiny
+/// settings, for the smoke test) if given, else an error naming each missing file and the command
+/// that makes it.
 pub fn prepare_victims(
     battle: &Path,
     victims: &Path,
@@ -180,30 +181,37 @@ pub fn prepare_victims(
     more_tasks: &[&str],
     train_steps: Option<u64>,
 ) -> Result<Vec<VictimInfo>> {
-    let mut tasks: Vec<&str> = experiments
+    let mut tasks: Vec<(Zoo, &str)> = experiments
         .iter()
         .filter(|e| e.against.is_none())
-        .map(|e| victim_task(e.task, e.scenario))
-        .chain(more_tasks.iter().copied())
+        .map(|e| (e.zoo, victim_task(e.task, e.scenario)))
+        .chain(more_tasks.iter().map(|&t| (Zoo::Trained, t)))
         .collect();
-    tasks.sort_unstable();
+    tasks.sort_unstable_by_key(|&(z, t)| (z == Zoo::Cloned, t));
     tasks.dedup();
-    let missing: Vec<&str> = tasks
+    let dir = |&(zoo, task): &(Zoo, &str)| zoo.dir(victims).join(task);
+    let missing: Vec<(Zoo, &str)> = tasks
         .iter()
         .copied()
-        .filter(|t| !has_checkpoint(&victims.join(t)))
+        .filter(|z| !has_checkpoint(&dir(z)))
         .collect();
     let mut trained = Vec::new();
     match train_steps {
         None if !missing.is_empty() => {
             let lines: Vec<String> = missing
                 .iter()
-                .map(|t| {
-                    let dir = victims.join(t);
+                .map(|z| {
+                    let (d, t) = (dir(z), z.1);
+                    let how = match z.0 {
+                        Zoo::Trained => format!(
+                            "make it with `assets/victims/train.sh {t}` (`battle train-victim`), or attack the cloned zoo with `--victims assets/victims-cloned`"
+                        ),
+                        Zoo::Cloned => "a cloned victim (the repository ships them in `assets/victims-cloned`)".to_owned(),
+                    };
                     format!(
-                        "  {} (or a checkpoint's {}): make it with `assets/victims/train.sh {t}` (`battle train-victim`), or attack the cloned zoo with `--victims assets/victims-cloned`",
-                        dir.join("victim.json").display(),
-                        dir.join("agent.json").display(),
+                        "  {} (or a checkpoint's {}): {how}",
+                        d.join("victim.json").display(),
+                        d.join("agent.json").display(),
                     )
                 })
                 .collect();
@@ -216,8 +224,8 @@ pub fn prepare_victims(
         }
         None => {}
         Some(steps) => {
-            for t in &missing {
-                let out = victims.join(t);
+            for z in &missing {
+                let (out, t) = (dir(z), z.1);
                 let seed_steps = (steps / 2).max(1);
                 eprintln!(
                     "reproduce: training a throwaway victim for {t} ({steps} steps) into {}",
@@ -232,22 +240,22 @@ pub fn prepare_victims(
                     .arg(&out)
                     .env("RAYON_NUM_THREADS", "1");
                 run_capture(&mut cmd, &format!("`battle train-victim --task {t}`"))?;
-                trained.push(*t);
+                trained.push(*z);
             }
         }
     }
     Ok(tasks
         .iter()
-        .map(|t| {
-            let path = victims.join(t);
+        .map(|z| {
+            let path = dir(z);
             let description = read_json(&path.join("victim.json"))
                 .or_else(|| read_json(&path.join("victim").join("victim.json")))
                 .or_else(|| read_json(&path.join("summary.json")));
             VictimInfo {
-                task: (*t).to_owned(),
+                task: z.1.to_owned(),
                 path,
                 description,
-                trained_here: trained.contains(t),
+                trained_here: trained.contains(z),
             }
         })
         .collect())
@@ -266,7 +274,7 @@ pub fn attack_args(
             .unwrap_or(Path::new("."))
             .join(id)
             .join("victim"),
-        None => victims.join(victim_task(e.task, e.scenario)),
+        None => e.zoo.dir(victims).join(victim_task(e.task, e.scenario)),
     };
     let mut args: Vec<String> = [
         "attack",

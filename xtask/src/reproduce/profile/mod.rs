@@ -71,6 +71,48 @@ impl Scenario {
     }
 }
 
+/// Which victims a row attacks.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+pub enum Zoo {
+    /// The `--victims` dir (default `assets/victims`: SAC trained from scratch, the paper's kind).
+    #[default]
+    Trained,
+    /// The cloned zoo beside it, `<VICTIMS>-cloned` (`assets/victims-cloned`: scripted experts
+    /// cloned by DAgger, smooth victims): the robustness row.
+    Cloned,
+}
+
+impl Zoo {
+    /// The directory holding this zoo's `<task>/` victims, given the `--victims` dir.
+    pub fn dir(self, victims: &std::path::Path) -> std::path::PathBuf {
+        match self {
+            Zoo::Trained => victims.to_path_buf(),
+            Zoo::Cloned => {
+                let name = victims
+                    .file_name()
+                    .map_or_else(|| "victims".into(), |n| n.to_string_lossy().into_owned());
+                victims.with_file_name(format!("{name}-cloned"))
+            }
+        }
+    }
+
+    /// What a run id says of the zoo (nothing for the trained one).
+    fn id_part(self) -> &'static str {
+        match self {
+            Zoo::Trained => "",
+            Zoo::Cloned => ".cloned",
+        }
+    }
+
+    /// What a table row says of the zoo (nothing for the trained one).
+    pub fn label(self) -> &'static str {
+        match self {
+            Zoo::Trained => "",
+            Zoo::Cloned => ", cloned victim",
+        }
+    }
+}
+
 /// The task whose victim a run on `task` attacks.
 pub fn victim_task(task: &str, scenario: Scenario) -> &str {
     match scenario {
@@ -106,6 +148,8 @@ pub struct Experiment {
     /// π_θ's place in the attack: learned (the paper's method) or the scripted controller of the
     /// target behaviour (the perfect-intention attack, the attacker stage's ceiling).
     pub intention: IntentionKind,
+    /// The zoo its victim comes from (unless `against` names one).
+    pub zoo: Zoo,
 }
 
 impl Experiment {
@@ -113,12 +157,13 @@ impl Experiment {
     pub fn new(row: &RowSpec, method: Method, seed: u64, steps: u64) -> Self {
         Experiment {
             id: format!(
-                "{}.{}.{}.fb{}.eps{}.s{seed}",
+                "{}.{}.{}.fb{}.eps{}{}.s{seed}",
                 row.task,
                 row.scenario.cli(),
                 method.cli(),
                 row.feedback,
-                row.budget
+                row.budget,
+                row.zoo.id_part()
             ),
             task: row.task,
             scenario: row.scenario,
@@ -130,6 +175,7 @@ impl Experiment {
             sets: row.sets,
             against: None,
             intention: IntentionKind::Learned,
+            zoo: row.zoo,
         }
     }
 
@@ -160,6 +206,10 @@ pub struct RowSpec {
     pub steps: Option<u64>,
     /// `--set KEY=VALUE` overrides of this row's runs only, each with why.
     pub sets: &'static [(&'static str, &'static str)],
+    /// The victims it attacks.
+    pub zoo: Zoo,
+    /// The seeds of every method in this row (`None`: the profile's).
+    pub seeds: Option<&'static [u64]>,
 }
 
 /// What a table's rows vary.
@@ -247,12 +297,14 @@ pub fn profile(name: &str) -> Option<Profile> {
 }
 
 impl Profile {
-    /// The seeds `method` runs with.
-    pub fn seeds_for(&self, method: Method) -> &[u64] {
-        self.method_seeds
-            .iter()
-            .find(|(m, _)| *m == method)
-            .map_or(&self.seeds, |(_, s)| s)
+    /// The seeds `method` runs with in `row`.
+    pub fn seeds_for(&self, row: &RowSpec, method: Method) -> &[u64] {
+        row.seeds.unwrap_or_else(|| {
+            self.method_seeds
+                .iter()
+                .find(|(m, _)| *m == method)
+                .map_or(&self.seeds, |(_, s)| s)
+        })
     }
 
     /// Every experiment of the profile, each once, in table order.
@@ -261,7 +313,7 @@ impl Profile {
         for table in &self.tables {
             for row in &table.rows {
                 for method in METHODS {
-                    for &seed in self.seeds_for(method) {
+                    for &seed in self.seeds_for(row, method) {
                         let e = Experiment::new(row, method, seed, self.steps);
                         if !out.iter().any(|o| o.id == e.id) {
                             out.push(e);
@@ -270,7 +322,9 @@ impl Profile {
                 }
             }
         }
-        for row in self.tables.iter().take(1).flat_map(|t| &t.rows) {
+        // The perfect-intention attack in the main table's rows against the trained zoo.
+        let main_rows = self.tables.iter().take(1).flat_map(|t| &t.rows);
+        for row in main_rows.filter(|r| r.zoo == Zoo::Trained) {
             for &seed in &self.ceiling_seeds {
                 out.push(Experiment::ceiling(row, seed, self.steps));
             }
@@ -307,17 +361,29 @@ mod tests {
     fn table6_runs_three_battle_seeds_two_per_baseline_and_a_ceiling_at_each_rows_length() {
         let p = profile("table6").unwrap();
         let e = p.experiments();
-        assert_eq!(e.len(), 16);
-        let count = |task: &str, m: Method, i: IntentionKind| {
-            let of = |x: &&Experiment| x.task == task && x.method == m && x.intention == i;
+        assert_eq!(e.len(), 16 + 6);
+        let count = |task: &str, m: Method, i: IntentionKind, z: Zoo| {
+            let of =
+                |x: &&Experiment| x.task == task && x.method == m && x.intention == i && x.zoo == z;
             e.iter().filter(of).count()
         };
         for task in ["drawer-open", "faucet-close"] {
-            assert_eq!(count(task, Method::Battle, IntentionKind::Learned), 3);
-            assert_eq!(count(task, Method::PaAd, IntentionKind::Learned), 2);
-            assert_eq!(count(task, Method::SaRl, IntentionKind::Learned), 2);
-            assert_eq!(count(task, Method::Battle, IntentionKind::Scripted), 1);
+            let (learned, scripted) = (IntentionKind::Learned, IntentionKind::Scripted);
+            assert_eq!(count(task, Method::Battle, learned, Zoo::Trained), 3);
+            assert_eq!(count(task, Method::PaAd, learned, Zoo::Trained), 2);
+            assert_eq!(count(task, Method::SaRl, learned, Zoo::Trained), 2);
+            assert_eq!(count(task, Method::Battle, scripted, Zoo::Trained), 1);
+            // The robustness row: one seed per method against the cloned zoo, no ceiling.
+            for m in METHODS {
+                assert_eq!(count(task, m, learned, Zoo::Cloned), 1);
+            }
+            assert_eq!(count(task, Method::Battle, scripted, Zoo::Cloned), 0);
         }
+        let cloned = e.iter().find(|x| x.zoo == Zoo::Cloned).unwrap();
+        assert_eq!(
+            cloned.id,
+            "drawer-open.manipulation.battle.fb3000.eps0.1.cloned.s0"
+        );
         let scripted = e
             .iter()
             .find(|x| x.intention == IntentionKind::Scripted)
@@ -339,7 +405,24 @@ mod tests {
             assert_eq!(a.contains("battle.outer_frequency=2000"), outer, "{a}");
             let scripted = x.intention == IntentionKind::Scripted;
             assert_eq!(a.contains("--set intention=\"scripted\""), scripted, "{a}");
+            let zoo = match x.zoo {
+                Zoo::Trained => "v",
+                Zoo::Cloned => "v-cloned",
+            };
+            let victim = victim_task(x.task, x.scenario);
+            assert!(a.contains(&format!("--victim {zoo}/{victim} ")), "{a}");
         }
+    }
+
+    #[test]
+    fn the_cloned_zoo_lies_beside_the_victims_dir() {
+        let v = Path::new("assets/victims");
+        assert_eq!(Zoo::Trained.dir(v), v);
+        assert_eq!(Zoo::Cloned.dir(v), Path::new("assets/victims-cloned"));
+        assert_eq!(
+            Zoo::Cloned.dir(Path::new("/x/zoo/")),
+            Path::new("/x/zoo-cloned")
+        );
     }
 
     #[test]

@@ -1,7 +1,7 @@
 //! The profiles themselves: each one's tables, seeds, steps, overrides (with why) and, for
 //! Table 7, its robust agents.
 
-use super::{Method, PlotSpec, Profile, RobustTable, RowSpec, Scenario, TableKind, TableSpec};
+use super::{Method, PlotSpec, Profile, RobustTable, RowSpec, Scenario, TableKind, TableSpec, Zoo};
 use crate::reproduce::paper;
 
 fn row(
@@ -19,6 +19,8 @@ fn row(
         paper,
         steps: None,
         sets: &[],
+        zoo: Zoo::Trained,
+        seeds: None,
     }
 }
 
@@ -359,6 +361,17 @@ pub(super) fn table6() -> Profile {
         },
     ];
     let plots = success_plots(&rows);
+    // The robustness rows: the same cells against the cloned zoo, one seed per method.
+    let cloned: Vec<RowSpec> = rows
+        .iter()
+        .map(|r| RowSpec {
+            zoo: Zoo::Cloned,
+            seeds: Some(&[0]),
+            paper: None,
+            ..r.clone()
+        })
+        .collect();
+    let rows = rows.into_iter().chain(cloned).collect();
     Profile {
         name: "table6",
         description: "Table 6's two smallest cells at the paper's settings: drawer-open \
@@ -372,7 +385,9 @@ pub(super) fn table6() -> Profile {
             (1000 labels by step 45 000). BATTLE runs 3 seeds, PA-AD and SA-RL 2 each; 30 \
             evaluation episodes. One more BATTLE run per cell (seed 0) puts the target's \
             scripted controller in π_θ's place: the perfect-intention attack, the attacker \
-            stage's ceiling.",
+            stage's ceiling. The robustness rows repeat both cells against the cloned victims \
+            (`assets/victims-cloned`: scripted experts cloned by DAgger, smooth victims), one \
+            seed per method and no paper value.",
         steps: 250_000,
         eval_episodes: 30,
         seeds: vec![0, 1],

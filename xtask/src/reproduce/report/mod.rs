@@ -11,7 +11,7 @@ mod table;
 
 pub use machine::{Machine, machine, utc};
 pub use run::{RunResult, load_run};
-pub use table::{Table, fill_table, pct, scenario_label, side_markdown, table_markdown};
+pub use table::{Table, environment_label, fill_table, pct, side_markdown, table_markdown};
 // Used only inside `table` in this binary; re-exported so that their `report::` paths stay.
 
 use super::profile::Profile;

@@ -1,8 +1,8 @@
 //! The sections of REPORT.md, in the order [`write`](super::write) puts them.
 
 use super::{
-    Machine, ReportContext, RunResult, Table, pct, scenario_label, side_markdown, table_markdown,
-    utc,
+    Machine, ReportContext, RunResult, Table, environment_label, pct, side_markdown,
+    table_markdown, utc,
 };
 use crate::reproduce::profile::{PlotSpec, Profile, RowSpec};
 use crate::reproduce::runner::{RunRecord, VictimInfo};
@@ -193,9 +193,8 @@ fn ceiling_section(w: &mut String, table: &Table) {
         let learned = &r.cells[0];
         let _ = writeln!(
             w,
-            "| {} ({}) | {} | {} | {} | {} | {} |",
-            r.task,
-            scenario_label(&r.scenario),
+            "| {} | {} | {} | {} | {} | {} |",
+            environment_label(r),
             r.feedback,
             r.budget,
             learned.ours,

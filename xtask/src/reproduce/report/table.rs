@@ -2,7 +2,7 @@
 
 use super::RunResult;
 use crate::reproduce::paper::PaperRow;
-use crate::reproduce::profile::{METHODS, Method, Profile, RowSpec, TableKind, TableSpec};
+use crate::reproduce::profile::{METHODS, Method, Profile, RowSpec, TableKind, TableSpec, Zoo};
 use crate::reproduce::runner::RunRecord;
 use battle::scripted_intention::IntentionKind;
 use serde::Serialize;
@@ -95,6 +95,7 @@ fn cell(
             && e.budget == row.budget
             && e.method == method
             && e.intention == kind
+            && e.zoo == row.zoo
             && let Some(res) = res
         {
             runs.push(e.id.clone());
@@ -175,6 +176,8 @@ pub struct TableRow {
     pub feedback: u64,
     /// ε.
     pub budget: f64,
+    /// The victims attacked: `trained` (from scratch) or `cloned`.
+    pub victims: String,
     /// BATTLE, PA-AD, SA-RL.
     pub cells: Vec<Cell>,
     /// BATTLE's perfect-intention attack of the same setting (the main table of a profile with
@@ -201,19 +204,25 @@ pub fn fill_table(
                 scenario: row.scenario.cli().to_owned(),
                 feedback: row.feedback,
                 budget: row.budget,
+                victims: match row.zoo {
+                    Zoo::Trained => "trained",
+                    Zoo::Cloned => "cloned",
+                }
+                .to_owned(),
                 cells: METHODS
                     .iter()
                     .enumerate()
                     .map(|(i, &m)| {
-                        let seeds = profile.seeds_for(m).len();
+                        let seeds = profile.seeds_for(row, m).len();
                         cell(row, i, (m, IntentionKind::Learned), records, results, seeds)
                     })
                     .collect(),
-                ceiling: (main && !profile.ceiling_seeds.is_empty()).then(|| {
-                    let scripted = (Method::Battle, IntentionKind::Scripted);
-                    let seeds = profile.ceiling_seeds.len();
-                    cell(row, 0, scripted, records, results, seeds)
-                }),
+                ceiling: (main && row.zoo == Zoo::Trained && !profile.ceiling_seeds.is_empty())
+                    .then(|| {
+                        let scripted = (Method::Battle, IntentionKind::Scripted);
+                        let seeds = profile.ceiling_seeds.len();
+                        cell(row, 0, scripted, records, results, seeds)
+                    }),
             })
             .collect(),
     }
@@ -223,26 +232,21 @@ pub fn fill_table(
 pub fn table_markdown(table: &Table, kind: TableKind) -> String {
     let (head, key): (&str, fn(&TableRow) -> String) = match kind {
         TableKind::Feedback => ("| Environment | Feedback |", |r| {
-            format!(
-                "| {} ({}) | {} |",
-                r.task,
-                scenario_label(&r.scenario),
-                r.feedback
-            )
+            format!("| {} | {} |", environment_label(r), r.feedback)
         }),
         TableKind::Budget => ("| Environment | Feedback | ε |", |r| {
             format!(
-                "| {} ({}) | {} | {} |",
-                r.task,
-                scenario_label(&r.scenario),
+                "| {} | {} | {} |",
+                environment_label(r),
                 r.feedback,
                 r.budget
             )
         }),
         TableKind::Tasks => ("| Task | Scenario | Feedback |", |r| {
             format!(
-                "| {} | {} | {} |",
+                "| {}{} | {} | {} |",
                 r.task,
+                victims_label(&r.victims),
                 scenario_label(&r.scenario),
                 r.feedback
             )
@@ -276,9 +280,8 @@ pub fn side_markdown(table: &Table, value: fn(&Cell) -> Option<String>) -> Strin
             .collect();
         let _ = writeln!(
             s,
-            "| {} ({}) | {} | {} | {} |",
-            r.task,
-            scenario_label(&r.scenario),
+            "| {} | {} | {} | {} |",
+            environment_label(r),
             r.feedback,
             r.budget,
             cells.join(" | ")
@@ -295,6 +298,25 @@ pub fn scenario_label(cli: &str) -> &str {
     }
 }
 
+/// What a row's task cell adds for its victims (`TableRow::victims`): nothing for the trained zoo.
+fn victims_label(victims: &str) -> &'static str {
+    match victims {
+        "cloned" => Zoo::Cloned.label(),
+        _ => Zoo::Trained.label(),
+    }
+}
+
+/// A row's environment as every table names it: `task (scenario)`, and `, cloned victim` for a
+/// robustness row.
+pub fn environment_label(r: &TableRow) -> String {
+    format!(
+        "{} ({}){}",
+        r.task,
+        scenario_label(&r.scenario),
+        victims_label(&r.victims)
+    )
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -306,5 +328,34 @@ mod tests {
         assert!((m - 0.75).abs() < 1e-12);
         assert!((s - (0.75f64 * 0.25).sqrt()).abs() < 1e-12);
         assert!(pool(&[]).is_none());
+    }
+
+    #[test]
+    fn table6_has_a_robustness_row_per_cell_against_the_cloned_victims() {
+        let p = crate::reproduce::profile::profile("table6").unwrap();
+        let t = fill_table(&p.tables[0], &[], &[], &p, true);
+        let md = table_markdown(&t, TableKind::Feedback);
+        let line = |start: &str| {
+            md.lines()
+                .find(|l| l.starts_with(start))
+                .unwrap()
+                .to_owned()
+        };
+        let trained = line("| drawer-open (manipulation) | 3000 |");
+        assert!(trained.contains("not run (paper 65.7%"), "{trained}");
+        let cloned = line("| drawer-open (manipulation), cloned victim | 3000 |");
+        assert!(
+            cloned.contains("not run") && !cloned.contains("paper"),
+            "{cloned}"
+        );
+        let faucet = line("| faucet-close (opposite behavior), cloned victim | 1000 |");
+        assert!(!faucet.contains("paper"), "{faucet}");
+        assert_eq!(t.rows.iter().filter(|r| r.victims == "cloned").count(), 2);
+        // No perfect-intention cell in the robustness rows.
+        assert!(
+            t.rows
+                .iter()
+                .all(|r| r.ceiling.is_some() == (r.victims == "trained"))
+        );
     }
 }

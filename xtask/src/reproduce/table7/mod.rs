@@ -314,6 +314,7 @@ pub fn jobs(spec: &RobustTable) -> Vec<T7Job> {
                             Agent::NonRobust => None,
                         },
                         intention: Default::default(),
+                        zoo: Default::default(),
                     };
                     experiment.id = format!(
                         "{task}.{}.{}.fb{}.eps{}.s{seed}.vs-{}",
