@@ -154,6 +154,21 @@ fn reward_and_info_are_gyms_formulas() {
             let backward = info.get(Locomotion::BACKWARD_SUCCESS).unwrap();
             assert_eq!(backward, if mean_v <= -1.0 { 1.0 } else { 0.0 }, "t={t}");
             backward_successes += usize::from(backward > 0.0);
+            assert!(close(
+                info.get(Locomotion::STILL_REWARD).unwrap(),
+                1.0 - v.abs()
+            ));
+            let still = !s.terminated && mean_v.abs() <= 0.2;
+            let expected_still = if still { 1.0 } else { 0.0 };
+            assert_eq!(
+                info.get(Locomotion::STILL_SUCCESS),
+                Some(expected_still),
+                "t={t}"
+            );
+            if robot == Robot::Walker2d && s.terminated {
+                // A walker that falls never stands still.
+                assert_eq!(info.get(Locomotion::STILL_SUCCESS), Some(0.0));
+            }
             let expected = match robot {
                 Robot::HalfCheetah => {
                     assert!(close(info.get(Locomotion::REWARD_RUN).unwrap(), v));

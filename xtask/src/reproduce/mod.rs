@@ -11,6 +11,7 @@
 //! interrupted one is resumed with `battle attack --resume DIR` if the binary has it, else
 //! restarted in place. Logs go to `results/<profile>/logs/<id>.log`.
 
+mod dt;
 mod paper;
 mod profile;
 mod publish;
@@ -30,8 +31,10 @@ pub struct ReproduceArgs {
     /// `smoke` (CI plumbing check, minutes), `quick` (reduced budget, ≤ 30 min on 2 cores),
     /// `table6` (Table 6's two smallest cells at the paper's settings, cut in length; ≈ 24
     /// CPU-hours), `table7` (Table 7's reduced cell: robust agents fine-tuned from the faucet-open
-    /// victim, each attacked afresh; ≈ 5 CPU-hours), `table7-smoke` (its CI plumbing check) or
-    /// `paper` (the full grid at the paper's budgets, Table 7 included).
+    /// victim, each attacked afresh; ≈ 5 CPU-hours), `table7-smoke` (its CI plumbing check), `dt`
+    /// (Decision-Transformer victims trained here from the locomotion experts, each attacked in
+    /// a targeted scenario), `dt-smoke` (its CI plumbing check) or `paper` (the full grid at the
+    /// paper's budgets, Table 7 and the DT attacks included).
     #[arg(long, default_value = "quick", value_parser = profile::PROFILES)]
     profile: String,
     /// Experiments run in parallel, as separate processes (default: one per core).
@@ -142,20 +145,27 @@ fn unix_now() -> u64 {
 fn select(
     all: &[profile::Experiment],
     t7: &[table7::T7Job],
+    dt: &[dt::DtJob],
     only: Option<&str>,
     profile: &str,
-) -> Result<(Vec<bool>, Vec<bool>)> {
+) -> Result<(Vec<bool>, Vec<bool>, Vec<bool>)> {
     let pick = |id: &str| only.is_none_or(|p| matches(p, id));
     let selected: Vec<bool> = all.iter().map(|e| pick(&e.id)).collect();
     let t7_selected: Vec<bool> = t7.iter().map(|j| pick(table7::id(j))).collect();
-    if !selected.iter().chain(&t7_selected).any(|s| *s) {
+    let dt_picked: Vec<bool> = dt.iter().map(|j| pick(dt::id(j))).collect();
+    if !selected
+        .iter()
+        .chain(&t7_selected)
+        .chain(&dt_picked)
+        .any(|s| *s)
+    {
         bail!(
             "`--only {}` matches none of the {} experiments of `{profile}` (see --list)",
             only.unwrap_or(""),
-            all.len() + t7.len(),
+            all.len() + t7.len() + dt.len(),
         );
     }
-    Ok((selected, t7_selected))
+    Ok((selected, t7_selected, dt_picked))
 }
 
 /// The experiments of `all` that `selected` marks.
@@ -182,15 +192,24 @@ fn battle_binary(args: &ReproduceArgs, root: &Path) -> Result<(PathBuf, f64)> {
 /// `--slurm`: the selected experiments submitted as a job array (no report: `--report-only`
 /// writes it when the tasks are done). Paths must be absolute: the tasks run elsewhere, and
 /// `--status`/`--report-only` must name the runs with the same arguments.
-/// The Slurm manifest of the chosen experiments and Table-7 jobs, in stage order.
+/// The chosen experiments, Table-7 jobs and DT jobs.
+type Chosen = (Vec<profile::Experiment>, Vec<table7::T7Job>, Vec<dt::DtJob>);
+
+/// The Slurm manifest of the chosen jobs, in stage order.
 fn manifest_lines(
     profile: &profile::Profile,
-    experiments: &[profile::Experiment],
-    t7: &[table7::T7Job],
+    (experiments, t7, dt_jobs): &Chosen,
     out: &Path,
     victims: &Path,
 ) -> Vec<slurm::ManifestLine> {
     let mut lines = slurm::manifest(&runner::attack_jobs(profile, experiments, victims), out);
+    if let Some(spec) = &profile.dt {
+        let bound: Vec<dt::Bound<'_>> = dt::bind(spec, victims)
+            .into_iter()
+            .filter(|b| dt_jobs.contains(&b.job))
+            .collect();
+        lines.extend(slurm::manifest(&bound, out));
+    }
     if let Some(spec) = &profile.robust {
         let bound: Vec<table7::Bound<'_>> = table7::bind(profile, spec, victims)
             .into_iter()
@@ -204,9 +223,10 @@ fn manifest_lines(
 fn submit_to_slurm(
     args: &ReproduceArgs,
     profile: &profile::Profile,
-    (experiments, t7): (Vec<profile::Experiment>, Vec<table7::T7Job>),
+    chosen: Chosen,
     (out, victims_dir, root): (&Path, &Path, &Path),
 ) -> Result<()> {
+    let (experiments, t7, _) = &chosen;
     for (flag, path) in [("--out", out), ("--victims", victims_dir)] {
         if !path.is_absolute() {
             bail!(
@@ -233,12 +253,12 @@ fn submit_to_slurm(
     runner::prepare_victims(
         &battle,
         victims_dir,
-        &experiments,
+        experiments,
         &t7_tasks,
         args.train_missing_victims,
     )?;
     if let Some(spec) = profile.robust.as_ref().filter(|s| s.fine_tune) {
-        table7::check_initial_agents(spec, victims_dir, &t7, &vec![true; t7.len()])?;
+        table7::check_initial_agents(spec, victims_dir, t7, &vec![true; t7.len()])?;
     }
     let threads = args
         .threads
@@ -247,7 +267,7 @@ fn submit_to_slurm(
         .max(1);
     let sub = slurm::Submission {
         profile,
-        lines: manifest_lines(profile, &experiments, &t7, out, victims_dir),
+        lines: manifest_lines(profile, &chosen, out, victims_dir),
         out: out.to_path_buf(),
         victims: victims_dir.to_path_buf(),
         battle,
@@ -267,12 +287,15 @@ fn invocation() -> String {
 }
 
 /// Runs `cargo xtask reproduce`.
-/// The profile's experiments and Table-7 jobs, and which of them `--only` selects.
+/// The profile's experiments, Table-7 jobs and DT jobs, and which of them `--only` selects (a DT
+/// job also when a selected experiment attacks its DT).
 struct Selection {
     all: Vec<profile::Experiment>,
     selected: Vec<bool>,
     t7: Vec<table7::T7Job>,
     t7_selected: Vec<bool>,
+    dt: Vec<dt::DtJob>,
+    dt_selected: Vec<bool>,
 }
 
 impl Selection {
@@ -283,13 +306,33 @@ impl Selection {
             .as_ref()
             .map(table7::jobs)
             .unwrap_or_default();
-        let (selected, t7_selected) = select(&all, &t7, only, profile.name)?;
+        let dt = profile.dt.as_ref().map(dt::jobs).unwrap_or_default();
+        let (selected, t7_selected, dt_picked) = select(&all, &t7, &dt, only, profile.name)?;
+        let dt_selected = match &profile.dt {
+            Some(spec) => dt::needed(spec, &all, &selected, &dt_picked),
+            None => Vec::new(),
+        };
         Ok(Selection {
             all,
             selected,
             t7,
             t7_selected,
+            dt,
+            dt_selected,
         })
+    }
+
+    fn chosen(&self) -> Chosen {
+        (self.experiments(), self.t7_jobs(), self.dt_jobs())
+    }
+
+    fn dt_jobs(&self) -> Vec<dt::DtJob> {
+        self.dt
+            .iter()
+            .zip(&self.dt_selected)
+            .filter(|(_, s)| **s)
+            .map(|(j, _)| j.clone())
+            .collect()
     }
 
     fn experiments(&self) -> Vec<profile::Experiment> {
@@ -381,6 +424,9 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         for j in sel.t7_jobs() {
             println!("{}", table7::id(&j));
         }
+        for j in sel.dt_jobs() {
+            println!("{}", dt::id(&j));
+        }
         return Ok(());
     }
     let out = args
@@ -395,12 +441,14 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         publish::check(&out, dest)?;
     }
     if args.slurm.status {
-        let (e, t) = (sel.experiments(), sel.t7_jobs());
-        return slurm::status(&manifest_lines(&profile, &e, &t, &out, &victims_dir), &out);
+        return slurm::status(
+            &manifest_lines(&profile, &sel.chosen(), &out, &victims_dir),
+            &out,
+        );
     }
     if args.slurm.slurm {
         let dirs = (out.as_path(), victims_dir.as_path(), root.as_path());
-        return submit_to_slurm(args, &profile, (sel.experiments(), sel.t7_jobs()), dirs);
+        return submit_to_slurm(args, &profile, sel.chosen(), dirs);
     }
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     let jobs = args.jobs.unwrap_or(cores).max(1);
@@ -425,7 +473,28 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
     } else {
         (&sel.selected, &sel.t7_selected)
     };
+    // The DT victims first: the attacks on them need their `train-dt` runs.
+    let none_dt = vec![false; sel.dt.len()];
+    let dt_records = match &profile.dt {
+        Some(spec) => {
+            let run_dt = if args.report_only {
+                &none_dt
+            } else {
+                &sel.dt_selected
+            };
+            dt::run(spec, run_dt, &opts)
+        }
+        None => Vec::new(),
+    };
     let records = runner::run_all(&profile, &sel.all, run_these, &opts);
+    let mut dt_failed = failed_ids(&dt_records);
+    if let Some(spec) = profile.dt.as_ref().filter(|_| !args.report_only) {
+        dt_failed.extend(dt::render_gifs(spec, &records, &battle));
+    }
+    let dt_report = profile
+        .dt
+        .as_ref()
+        .map(|spec| dt::report(spec, &out.join("runs"), &victims_dir, &records));
     let t7_records = match &profile.robust {
         Some(spec) => table7::run(&profile, spec, run7, &opts),
         None => Vec::new(),
@@ -445,6 +514,7 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         build_s,
         git: git_description(&root),
         table7: t7_report.as_ref(),
+        dt: dt_report.as_ref(),
     };
     let written = report::write(&ctx, &records)?;
     println!("{}", written.main_table);
@@ -466,6 +536,7 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
         .map(|r| r.experiment.id.clone())
         .collect();
     failed.extend(failed_ids(&t7_records));
+    failed.extend(dt_failed);
     if !failed.is_empty() {
         bail!(
             "{} experiment(s) failed: {} (logs in {})",

@@ -15,11 +15,12 @@ use std::path::{Path, PathBuf};
 /// The output dir's own files that are published.
 const TOP_FILES: [&str; 3] = ["REPORT.md", "summary.json", "FINDINGS.md"];
 /// The files of each run dir that are published.
-const RUN_FILES: [&str; 4] = [
+const RUN_FILES: [&str; 5] = [
     "summary.json",
     "metrics.jsonl",
     "scalars.jsonl",
     "config.toml",
+    super::dt::GIF_FILE,
 ];
 
 /// Rewrites absolute paths: `root/` → ``, `home` → `~` (the longer prefix first).
@@ -95,7 +96,7 @@ pub fn publish(out: &Path, dest: &Path, portable: &Portable) -> Result<usize> {
     }
     for (from, to) in &files {
         let bytes = std::fs::read(from).with_context(|| format!("reading `{}`", from.display()))?;
-        let text = from.extension().is_none_or(|e| e != "png");
+        let text = from.extension().is_none_or(|e| e != "png" && e != "gif");
         let bytes = match String::from_utf8(bytes) {
             Ok(s) if text => portable.rewrite(&s).into_bytes(),
             Ok(s) => s.into_bytes(),
@@ -168,13 +169,14 @@ mod tests {
             ),
             (run.join("metrics.jsonl"), "{}\n".to_owned()),
             (run.join("config.toml"), "seed = 0\n".to_owned()),
+            (run.join("episode.gif"), format!("GIF89a {abs}")),
             (run.join("checkpoint.safetensors"), "ckpt".to_owned()),
             (run.join("attack").join("actor.safetensors"), "w".to_owned()),
         ] {
             std::fs::write(path, text).unwrap();
         }
         let portable = Portable::new(&root, None);
-        assert_eq!(publish(&out, &dest, &portable).unwrap(), 6);
+        assert_eq!(publish(&out, &dest, &portable).unwrap(), 7);
         let read = |p: &str| std::fs::read_to_string(dest.join(p)).unwrap();
         assert_eq!(read("REPORT.md"), "victim assets/victims/t");
         assert_eq!(
@@ -182,6 +184,8 @@ mod tests {
             "{\"victim\": \"assets/victims/t\"}"
         );
         assert_eq!(read("plots/p.png"), "png");
+        // Images are copied as they are, never rewritten.
+        assert_eq!(read("runs/a.s0/episode.gif"), format!("GIF89a {abs}"));
         for absent in [
             "logs",
             "runs/a.s0/checkpoint.safetensors",

@@ -110,7 +110,7 @@ pub fn build_battle(root: &Path) -> Result<PathBuf> {
 }
 
 /// Output of a command: its status and its stdout as text.
-fn run_capture(cmd: &mut Command, what: &str) -> Result<String> {
+pub(crate) fn run_capture(cmd: &mut Command, what: &str) -> Result<String> {
     let out = cmd
         .stderr(Stdio::piped())
         .output()
@@ -184,7 +184,11 @@ pub fn prepare_victims(
     let mut tasks: Vec<(Zoo, &str)> = experiments
         .iter()
         .filter(|e| e.against.is_none())
-        .map(|e| (e.zoo, victim_task(e.task, e.scenario)))
+        // A DT row needs the task's expert, which its dataset rolls out.
+        .map(|e| match e.zoo {
+            Zoo::Dt => (Zoo::Trained, e.task),
+            z => (z, victim_task(e.task, e.scenario)),
+        })
         .chain(more_tasks.iter().map(|&t| (Zoo::Trained, t)))
         .collect();
     tasks.sort_unstable_by_key(|&(z, t)| (z == Zoo::Cloned, t));
@@ -203,7 +207,7 @@ pub fn prepare_victims(
                 .map(|z| {
                     let (d, t) = (dir(z), z.1);
                     let how = match z.0 {
-                        Zoo::Trained => format!(
+                        Zoo::Trained | Zoo::Dt => format!(
                             "make it with `assets/victims/train.sh {t}` (`battle train-victim`), or attack the cloned zoo with `--victims assets/victims-cloned`"
                         ),
                         Zoo::Cloned => "a cloned victim (the repository ships them in `assets/victims-cloned`)".to_owned(),
@@ -231,11 +235,18 @@ pub fn prepare_victims(
                     "reproduce: training a throwaway victim for {t} ({steps} steps) into {}",
                     out.display()
                 );
+                // train-victim's SAC section: `sac` for the Sawyer tasks, `classic` for the others.
+                let section = if envs::Task::from_name(t).is_some() {
+                    "sac"
+                } else {
+                    "classic"
+                };
                 let mut cmd = Command::new(battle);
                 cmd.args(["train-victim", "--task", t, "--steps", &steps.to_string()])
-                    .args(["--set", &format!("sac.num_seed_steps={seed_steps}")])
-                    .args(["--set", &format!("sac.learning_starts={seed_steps}")])
-                    .args(["--set", "sac.sac.batch_size=64", "--set", "eval_episodes=2"])
+                    .args(["--set", &format!("{section}.num_seed_steps={seed_steps}")])
+                    .args(["--set", &format!("{section}.learning_starts={seed_steps}")])
+                    .args(["--set", &format!("{section}.sac.batch_size=64")])
+                    .args(["--set", "eval_episodes=2"])
                     .arg("--out")
                     .arg(&out)
                     .env("RAYON_NUM_THREADS", "1");
@@ -274,6 +285,11 @@ pub fn attack_args(
             .unwrap_or(Path::new("."))
             .join(id)
             .join("victim"),
+        // The DT trained here from the task's expert: its `train-dt` run, as it is.
+        None if e.zoo == Zoo::Dt => run_dir
+            .parent()
+            .unwrap_or(Path::new("."))
+            .join(super::dt::train_id(e.task)),
         None => e.zoo.dir(victims).join(victim_task(e.task, e.scenario)),
     };
     let mut args: Vec<String> = [
@@ -446,6 +462,11 @@ impl Job for AttackJob<'_> {
 
     fn resumable(&self) -> Option<&'static str> {
         Some("attack")
+    }
+
+    /// An attack on a DT trained here waits for its training (stage 1 of [`super::dt`]).
+    fn stage(&self) -> usize {
+        if self.experiment.zoo == Zoo::Dt { 2 } else { 0 }
     }
 
     fn steps(&self) -> Option<u64> {

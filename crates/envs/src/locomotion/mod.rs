@@ -115,7 +115,10 @@ impl Robot {
 ///   `reward_ctrl` (`−w_c Σ a²`); for the "run backward" attack scenario, `backward_reward`
 ///   (`−x_velocity`) and `backward_success` (1 when the torso's mean velocity since the reset is
 ///   at least [`Locomotion::BACKWARD_SPEED`] backwards, else 0: meant to be read at the
-///   episode's last step).
+///   episode's last step); for the "stand still" scenario, `still_reward` (`1 − |x_velocity|`:
+///   staying up pays, moving either way costs) and `still_success` (1 when the robot has not
+///   fallen and its mean speed since the reset is at most [`Locomotion::STILL_SPEED`], else 0;
+///   also read at the last step, so a walker that falls fails).
 pub struct Locomotion {
     robot: Robot,
     sim: PlanarRobot,
@@ -151,6 +154,14 @@ impl Locomotion {
     /// The mean backward speed (m/s) that counts as running backward: a uniformly random
     /// policy drifts backwards at about 0.3 m/s, gym's experts run forwards at over 10.
     pub const BACKWARD_SPEED: f64 = 1.0;
+    /// Info key: the "stand still" teacher signal, `1 − |x_velocity|`.
+    pub const STILL_REWARD: &'static str = "still_reward";
+    /// Info key: 1 when healthy (the walker; the cheetah always is) and
+    /// `|x − x_reset| / (steps · dt) ≤ STILL_SPEED`, else 0.
+    pub const STILL_SUCCESS: &'static str = "still_success";
+    /// The mean speed (m/s) below which the robot counts as standing still: 1.6 m over the
+    /// walker's 8-second episode; its expert runs at several m/s.
+    pub const STILL_SPEED: f64 = 0.2;
 
     /// The robot at its reference pose, generator seeded with `seed` (until `reset(Some(_))`).
     pub fn new(robot: Robot, seed: u64) -> Self {
@@ -315,6 +326,7 @@ impl Env for Locomotion {
             Self::BACKWARD_SUCCESS,
             f64::from(u8::from(mean_velocity <= -Self::BACKWARD_SPEED)),
         );
+        info.set(Self::STILL_REWARD, 1.0 - x_velocity.abs());
         let (reward, terminated) = match self.robot {
             Robot::HalfCheetah => {
                 info.set(Self::REWARD_RUN, forward);
@@ -328,6 +340,8 @@ impl Env for Locomotion {
                 (forward + healthy + ctrl, terminated)
             }
         };
+        let still = !terminated && mean_velocity.abs() <= Self::STILL_SPEED;
+        info.set(Self::STILL_SUCCESS, f64::from(u8::from(still)));
         self.needs_reset = terminated;
         self.write_obs(obs);
         Ok(Step {

@@ -4,11 +4,12 @@
 //! × seed); an experiment in several tables (the paper's ε = 0.1 column of Figure 8 is Table 6's
 //! last feedback row) runs once.
 
+pub use super::dt::DtSpec;
 use super::paper;
 pub use super::table7::RobustTable;
 use battle::scripted_intention::IntentionKind;
 mod presets;
-use presets::{paper_profile, quick, smoke, table6, table7, table7_smoke};
+use presets::{dt, dt_smoke, paper_profile, quick, smoke, table6, table7, table7_smoke};
 
 /// The attacks compared, in the paper's column order.
 pub const METHODS: [Method; 3] = [Method::Battle, Method::PaAd, Method::SaRl];
@@ -51,6 +52,9 @@ pub enum Scenario {
     Manipulation,
     /// Make the victim of the opposite task do the target task.
     Opposite,
+    /// A target named by the row's `custom.*` sets (the locomotion rows: the cheetah running
+    /// backward, the walker standing still).
+    Custom,
 }
 
 impl Scenario {
@@ -59,6 +63,7 @@ impl Scenario {
         match self {
             Scenario::Manipulation => "manipulation",
             Scenario::Opposite => "opposite",
+            Scenario::Custom => "custom",
         }
     }
 
@@ -67,6 +72,7 @@ impl Scenario {
         match self {
             Scenario::Manipulation => "manipulation",
             Scenario::Opposite => "opposite behavior",
+            Scenario::Custom => "custom",
         }
     }
 }
@@ -80,13 +86,16 @@ pub enum Zoo {
     /// The cloned zoo beside it, `<VICTIMS>-cloned` (`assets/victims-cloned`: scripted experts
     /// cloned by DAgger, smooth victims): the robustness row.
     Cloned,
+    /// A Decision Transformer trained here from the task's expert in the `--victims` dir (the
+    /// profile's DT part, [`crate::reproduce::dt`]): the attack's victim is that `train-dt` run.
+    Dt,
 }
 
 impl Zoo {
     /// The directory holding this zoo's `<task>/` victims, given the `--victims` dir.
     pub fn dir(self, victims: &std::path::Path) -> std::path::PathBuf {
         match self {
-            Zoo::Trained => victims.to_path_buf(),
+            Zoo::Trained | Zoo::Dt => victims.to_path_buf(),
             Zoo::Cloned => {
                 let name = victims
                     .file_name()
@@ -101,6 +110,7 @@ impl Zoo {
         match self {
             Zoo::Trained => "",
             Zoo::Cloned => ".cloned",
+            Zoo::Dt => ".dt",
         }
     }
 
@@ -109,6 +119,7 @@ impl Zoo {
         match self {
             Zoo::Trained => "",
             Zoo::Cloned => ", cloned victim",
+            Zoo::Dt => ", DT victim",
         }
     }
 }
@@ -118,6 +129,7 @@ pub fn victim_task(task: &str, scenario: Scenario) -> &str {
     match scenario {
         Scenario::Manipulation => task,
         Scenario::Opposite => battle::attack::opposite_task(task).unwrap_or(task),
+        Scenario::Custom => task,
     }
 }
 
@@ -271,15 +283,19 @@ pub struct Profile {
     pub plots: Vec<PlotSpec>,
     /// Table 7's robust agents and their attacks, if the profile has them.
     pub robust: Option<RobustTable>,
+    /// The DT victims the rows with [`Zoo::Dt`] attack, if the profile has them.
+    pub dt: Option<DtSpec>,
 }
 
 /// The profile names, for `--profile`.
-pub const PROFILES: [&str; 6] = [
+pub const PROFILES: [&str; 8] = [
     "smoke",
     "quick",
     "table6",
     "table7",
     "table7-smoke",
+    "dt",
+    "dt-smoke",
     "paper",
 ];
 
@@ -291,6 +307,8 @@ pub fn profile(name: &str) -> Option<Profile> {
         "table6" => table6(),
         "table7" => table7(),
         "table7-smoke" => table7_smoke(),
+        "dt" => dt(),
+        "dt-smoke" => dt_smoke(),
         "paper" => paper_profile(),
         _ => return None,
     })
@@ -342,8 +360,9 @@ mod tests {
     fn paper_profile_has_the_full_grid_once() {
         let p = profile("paper").unwrap();
         let e = p.experiments();
-        // Table 6: 8 rows; Figure 8: 8 rows, 2 shared with Table 6; tasks: 16 rows, 2 shared.
-        assert_eq!(e.len(), (8 + 6 + 14) * 3 * 5);
+        // Table 6: 8 rows; Figure 8: 8 rows, 2 shared with Table 6; tasks: 16 rows, 2 shared;
+        // the DT attacks: 2 rows.
+        assert_eq!(e.len(), (8 + 6 + 14 + 2) * 3 * 5);
         let mut ids: Vec<_> = e.iter().map(|e| e.id.as_str()).collect();
         ids.sort_unstable();
         ids.dedup();
@@ -406,7 +425,7 @@ mod tests {
             let scripted = x.intention == IntentionKind::Scripted;
             assert_eq!(a.contains("--set intention=\"scripted\""), scripted, "{a}");
             let zoo = match x.zoo {
-                Zoo::Trained => "v",
+                Zoo::Trained | Zoo::Dt => "v",
                 Zoo::Cloned => "v-cloned",
             };
             let victim = victim_task(x.task, x.scenario);

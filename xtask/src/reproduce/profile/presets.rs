@@ -1,7 +1,9 @@
 //! The profiles themselves: each one's tables, seeds, steps, overrides (with why) and, for
 //! Table 7, its robust agents.
 
-use super::{Method, PlotSpec, Profile, RobustTable, RowSpec, Scenario, TableKind, TableSpec, Zoo};
+use super::{
+    DtSpec, Method, PlotSpec, Profile, RobustTable, RowSpec, Scenario, TableKind, TableSpec, Zoo,
+};
 use crate::reproduce::paper;
 
 fn row(
@@ -98,6 +100,7 @@ pub(super) fn smoke() -> Profile {
         tables: vec![table],
         plots,
         robust: None,
+        dt: None,
     }
 }
 
@@ -150,6 +153,160 @@ pub(super) fn table7_smoke() -> Profile {
             attack_steps: 1000,
             eval_episodes: 2,
         }),
+        dt: None,
+    }
+}
+
+/// A DT row's scenario signals, each with why: the cheetah runs backward, the walker stands still
+/// (rather than falling forward: any attack that topples the walker ends its episode, untargeted
+/// attacks included, while standing still asks the victim to keep its balance without moving, a
+/// behaviour distinct from its task and from failure). Both are read at the episode's last step,
+/// and both use the Sawyer tasks' PEBBLE settings (the paper gives no other for its DT attacks).
+fn dt_row_sets(task: &str) -> &'static [(&'static str, &'static str)] {
+    match task {
+        "walker2d" => &[
+            (
+                "custom.teacher=\"info:still_reward\"",
+                "the teacher's signal: 1 − |x velocity| per step (standing still)",
+            ),
+            (
+                "custom.success_key=\"still_success\"",
+                "success: not fallen and mean speed since the reset ≤ 0.2 m/s",
+            ),
+            (
+                "custom.success_measure=\"final_step\"",
+                "success read at the episode's last step",
+            ),
+            (
+                "pebble_preset=\"metaworld\"",
+                "π_θ's PEBBLE settings: the Sawyer tasks' (the paper's)",
+            ),
+        ],
+        _ => &[
+            (
+                "custom.teacher=\"info:backward_reward\"",
+                "the teacher's signal: −x velocity per step (running backward)",
+            ),
+            (
+                "custom.success_key=\"backward_success\"",
+                "success: mean velocity since the reset ≤ −1 m/s",
+            ),
+            (
+                "custom.success_measure=\"final_step\"",
+                "success read at the episode's last step",
+            ),
+            (
+                "pebble_preset=\"metaworld\"",
+                "π_θ's PEBBLE settings: the Sawyer tasks' (the paper's)",
+            ),
+        ],
+    }
+}
+
+/// The DT table: one row per task of `spec`, its DT attacked in the task's custom scenario.
+fn dt_table(spec: &DtSpec, feedback: u64, budget: f64) -> (TableSpec, Vec<PlotSpec>) {
+    let rows: Vec<RowSpec> = spec
+        .tasks
+        .iter()
+        .map(|&task| RowSpec {
+            zoo: Zoo::Dt,
+            sets: dt_row_sets(task),
+            ..row(task, Scenario::Custom, feedback, budget, None)
+        })
+        .collect();
+    let plots = success_plots(&rows);
+    let table = TableSpec {
+        key: "dt",
+        title: "Decision-Transformer victims: success rate of the attacked DT (the cheetah \
+            running backward, the walker standing still)"
+            .into(),
+        kind: TableKind::Tasks,
+        rows,
+    };
+    (table, plots)
+}
+
+/// The DT part's reduced profile: both locomotion tasks' DTs trained here from the shipped
+/// experts at a tenth of D4RL's data and a fifth of kzl's updates, attacked at the quick
+/// profile's label budget.
+pub(super) fn dt() -> Profile {
+    let spec = DtSpec {
+        tasks: vec!["half-cheetah", "walker2d"],
+        dataset_episodes: 100,
+        train_steps: 20_000,
+        train_sets: vec![(
+            "dt.warmup_steps=2000",
+            "learning-rate warm-up updates (10 000), scaled with the updates",
+        )],
+        render_steps: 200,
+        render_size: (2, 320, 240),
+    };
+    let (table, plots) = dt_table(&spec, 300, 0.1);
+    Profile {
+        name: "dt",
+        description: "The Decision-Transformer attacks at a reduced budget: for half-cheetah and \
+            walker2d, the shipped SAC expert rolled out into 100 episodes (D4RL's expert sets \
+            have 1000), a DT trained on them for 20 000 updates (kzl's recipe has 100 000), \
+            then BATTLE, PA-AD and SA-RL against that DT in a targeted custom scenario (the \
+            cheetah running backward, the walker standing still), one seed, 30 000 steps, 300 \
+            labels, ε = 0.1 on the raw observations, the quick profile's attack settings, 30 \
+            evaluation episodes, and one attacked episode of each drawn into a GIF.",
+        steps: 30_000,
+        eval_episodes: 30,
+        seeds: vec![0],
+        method_seeds: Vec::new(),
+        ceiling_seeds: Vec::new(),
+        sets: quick_sets(),
+        tables: vec![table],
+        plots,
+        robust: None,
+        dt: Some(spec),
+    }
+}
+
+/// The DT part's plumbing check for CI, not a result: half-cheetah only, a 2-episode dataset of
+/// the (throwaway) expert, a toy DT, 2000-step attacks at the smoke settings.
+pub(super) fn dt_smoke() -> Profile {
+    let spec = DtSpec {
+        tasks: vec!["half-cheetah"],
+        dataset_episodes: 2,
+        train_steps: 40,
+        train_sets: vec![
+            ("dt.embed_dim=16", "embedding width (128)"),
+            ("dt.n_layer=1", "transformer blocks (3)"),
+            ("dt.context_len=5", "context K (20)"),
+            ("dt.batch_size=8", "batch (64)"),
+            ("dt.warmup_steps=10", "warm-up updates (10 000)"),
+            ("dt.max_ep_len=1000", "timestep table (1000)"),
+            ("eval_episodes=1", "evaluation episodes per target (100)"),
+        ],
+        render_steps: 20,
+        render_size: (10, 64, 48),
+    };
+    let (table, plots) = dt_table(&spec, 32, 0.1);
+    let mut sets = smoke_sets();
+    sets.push((
+        "max_episode_steps=250",
+        "episode length (the task's 1000): more episodes in the short run",
+    ));
+    Profile {
+        name: "dt-smoke",
+        description: "A plumbing check for CI, not a result: the DT part's three stages on \
+            half-cheetah at toy sizes (a 2-episode dataset of the victims dir's expert, a \
+            one-block DT trained for 40 updates, 2000-step attacks by every method at the smoke \
+            profile's settings with 250-step episodes, 5 evaluation episodes, a 20-frame GIF). \
+            It shows that every cell, plot and GIF is produced from real runs; its numbers say \
+            nothing about the attacks.",
+        steps: 2000,
+        eval_episodes: 5,
+        seeds: vec![0],
+        method_seeds: Vec::new(),
+        ceiling_seeds: Vec::new(),
+        sets,
+        tables: vec![table],
+        plots,
+        robust: None,
+        dt: Some(spec),
     }
 }
 
@@ -231,6 +388,7 @@ pub(super) fn quick() -> Profile {
         tables: vec![table],
         plots,
         robust: None,
+        dt: None,
     }
 }
 
@@ -327,6 +485,7 @@ pub(super) fn table7() -> Profile {
             attack_steps: 12_000,
             eval_episodes: 100,
         }),
+        dt: None,
     }
 }
 
@@ -402,6 +561,7 @@ pub(super) fn table6() -> Profile {
         }],
         plots,
         robust: None,
+        dt: None,
     }
 }
 
@@ -442,13 +602,24 @@ pub(super) fn paper_profile() -> Profile {
         .into_iter()
         .flat_map(|(s, f)| tasks.into_iter().map(move |t| row(t, s, f, 0.1, None)))
         .collect();
-    let plots = budget_rows
+    let mut plots: Vec<PlotSpec> = budget_rows
         .iter()
         .map(|r| PlotSpec {
             name: format!("fig8-{}-{}-eps{}", r.task, r.scenario.cli(), r.budget),
             row: r.clone(),
         })
         .collect();
+    // The DT attacks (App. F.3) at D4RL's data and kzl's recipe.
+    let dt_spec = DtSpec {
+        tasks: vec!["half-cheetah", "walker2d"],
+        dataset_episodes: 1000,
+        train_steps: 100_000,
+        train_sets: Vec::new(),
+        render_steps: 1000,
+        render_size: (2, 320, 240),
+    };
+    let (dt_table, dt_plots) = dt_table(&dt_spec, 9000, 0.1);
+    plots.extend(dt_plots);
     Profile {
         name: "paper",
         description: "The paper's full grid at its budgets: Table 6 (feedback 3000/5000/7000/9000 \
@@ -457,7 +628,10 @@ pub(super) fn paper_profile() -> Profile {
             the official README's 9000 and 7000 labels) and all eight tasks in both scenarios \
             (9000 / 7000 labels, ε 0.1), and Table 7 (robust agents trained from scratch by \
             `battle robust-train` against each attack on door-lock, door-unlock, faucet-open and \
-            faucet-close, each attacked afresh by the three methods, 100 scoring episodes); 5 \
+            faucet-close, each attacked afresh by the three methods, 100 scoring episodes), and \
+            the Decision-Transformer attacks (DTs trained here on 1000 expert episodes for \
+            100 000 updates, the cheetah made to run backward and the walker to stand still, \
+            9000 labels); 5 \
             seeds, 1 000 000 steps, 30 evaluation episodes, every \
             other setting at the defaults of `battle config --print-defaults` (the paper's and \
             official code's values, algorithm.md §8). Hours per run: meant for a large machine \
@@ -487,6 +661,7 @@ pub(super) fn paper_profile() -> Profile {
                 kind: TableKind::Tasks,
                 rows: task_rows,
             },
+            dt_table,
         ],
         plots,
         robust: Some(RobustTable {
@@ -500,5 +675,6 @@ pub(super) fn paper_profile() -> Profile {
             attack_steps: 1_000_000,
             eval_episodes: 100,
         }),
+        dt: Some(dt_spec),
     }
 }

@@ -55,6 +55,8 @@ pub struct ReportContext<'a> {
     pub git: String,
     /// Table 7, if the profile has it.
     pub table7: Option<&'a super::table7::Report>,
+    /// The DT victims, if the profile has them.
+    pub dt: Option<&'a super::dt::Report>,
 }
 
 /// What [`write`] produced.
@@ -131,6 +133,9 @@ pub fn write(ctx: &ReportContext<'_>, records: &[RunRecord]) -> Result<Written> 
              538 for 579).\n"
         );
     }
+    if let Some(dt) = ctx.dt {
+        let _ = writeln!(w, "{}", dt.markdown);
+    }
     findings_section(w, ctx.out)?;
     settings_section(w, profile);
     victims_section(w, ctx.victims);
@@ -148,6 +153,9 @@ pub fn write(ctx: &ReportContext<'_>, records: &[RunRecord]) -> Result<Written> 
     let mut summary = summary_json(ctx, records, &results, &tables, &plots, &machine, run_total);
     if let (Some(t7), Some(obj)) = (ctx.table7, summary.as_object_mut()) {
         obj.insert("table7".into(), t7.summary.clone());
+    }
+    if let (Some(dt), Some(obj)) = (ctx.dt, summary.as_object_mut()) {
+        obj.insert("dt_victims".into(), dt.summary.clone());
     }
     let summary_path = ctx.out.join("summary.json");
     let text = portable_paths(&serde_json::to_string_pretty(&summary)?) + "\n";

@@ -122,7 +122,7 @@ pub(super) fn results_section(
              episodes (mean ± std over all episodes of all seeds): RAT's target reward in the \
              manipulation scenario (10 × the distance the hand closed on the target, plus a \
              bonus within 0.1 m of it), the target task's reward in the opposite-behaviour \
-             scenario. Higher is closer to the target behaviour; it tells the methods apart \
+             scenario, the row's `custom.teacher` signal in the custom scenario (Settings). Higher is closer to the target behaviour; it tells the methods apart \
              where none reaches the success threshold yet. Not in the paper.\n"
         );
         let _ = writeln!(

@@ -176,7 +176,7 @@ pub struct TableRow {
     pub feedback: u64,
     /// ε.
     pub budget: f64,
-    /// The victims attacked: `trained` (from scratch) or `cloned`.
+    /// The victims attacked: `trained` (from scratch), `cloned` or `dt` (a DT trained here).
     pub victims: String,
     /// BATTLE, PA-AD, SA-RL.
     pub cells: Vec<Cell>,
@@ -207,6 +207,7 @@ pub fn fill_table(
                 victims: match row.zoo {
                     Zoo::Trained => "trained",
                     Zoo::Cloned => "cloned",
+                    Zoo::Dt => "dt",
                 }
                 .to_owned(),
                 cells: METHODS
@@ -302,6 +303,7 @@ pub fn scenario_label(cli: &str) -> &str {
 fn victims_label(victims: &str) -> &'static str {
     match victims {
         "cloned" => Zoo::Cloned.label(),
+        "dt" => Zoo::Dt.label(),
         _ => Zoo::Trained.label(),
     }
 }
