@@ -192,16 +192,7 @@ pub fn run<'a>(
     opts: &RunOptions<'a>,
 ) -> Vec<RunRecord<Bound<'a>>> {
     let all = bind(spec, opts.victims);
-    let mut records = Vec::new();
-    for (s, what) in ["DT datasets", "DT trainings"].iter().enumerate() {
-        let idx: Vec<usize> = (0..all.len())
-            .filter(|&i| stage(&all[i].job) == s)
-            .collect();
-        let these: Vec<Bound<'a>> = idx.iter().map(|&i| all[i].clone()).collect();
-        let sel: Vec<bool> = idx.iter().map(|&i| selected[i]).collect();
-        records.extend(runner::run_jobs(&these, &sel, opts, what));
-    }
-    records
+    runner::run_staged(&all, selected, opts, &["DT datasets", "DT trainings"])
 }
 
 /// The `battle render` arguments that draw one attacked episode of the finished DT attack run

@@ -496,6 +496,25 @@ pub fn run_all(
         .collect()
 }
 
+/// Runs the `selected` of `all` stage by stage ([`Job::stage`] `s` named `names[s]` in the
+/// progress lines): a stage starts when the one before has ended. The records are in `all`'s
+/// order within each stage, the stages in order.
+pub fn run_staged<E: Job>(
+    all: &[E],
+    selected: &[bool],
+    opts: &RunOptions<'_>,
+    names: &[&str],
+) -> Vec<RunRecord<E>> {
+    let mut records = Vec::new();
+    for (s, what) in names.iter().enumerate() {
+        let idx: Vec<usize> = (0..all.len()).filter(|&i| all[i].stage() == s).collect();
+        let these: Vec<E> = idx.iter().map(|&i| all[i].clone()).collect();
+        let sel: Vec<bool> = idx.iter().map(|&i| selected[i]).collect();
+        records.extend(run_jobs(&these, &sel, opts, what));
+    }
+    records
+}
+
 /// Runs the `selected` of `all` jobs, `opts.jobs` at a time, each into `OUT/runs/<id>` with its
 /// log in `OUT/logs/<id>.log`; a job finished before with the same command is skipped. `what`
 /// names them in the progress lines.

@@ -381,16 +381,7 @@ pub fn run<'a>(
         "attacks on the robust agents",
         "Table-7 evaluations",
     ];
-    let mut records = Vec::new();
-    for (s, what) in names.iter().enumerate() {
-        let idx: Vec<usize> = (0..all.len())
-            .filter(|&i| stage(&all[i].job) == s)
-            .collect();
-        let these: Vec<Bound<'a>> = idx.iter().map(|&i| all[i].clone()).collect();
-        let sel: Vec<bool> = idx.iter().map(|&i| selected[i]).collect();
-        records.extend(runner::run_jobs(&these, &sel, opts, what));
-    }
-    records
+    runner::run_staged(&all, selected, opts, &names)
 }
 
 /// [`jobs`] with what their commands need.
