@@ -104,17 +104,22 @@ fn wait_for_arrays(out: &Path) {
     }
 }
 
-/// Lets the requeued `task` start again at once and waits until `finished()`. A requeued job
-/// waits two minutes before it may start again, so whenever it is pending its start time is set
-/// to now. Fails with `diagnosis()` if the task leaves the queue unfinished, or after [`LIMIT`].
+/// Lets the requeued `task` start again soon and waits until `finished()`. A requeued job waits
+/// two minutes before it may start again, so once it has been pending for 2 s its start time is
+/// set to now. Not sooner: slurmd revokes the old instance's job credential at the requeue with a
+/// one-second resolution, and refuses ("Job credential revoked") a batch job launched within the
+/// same second, failing it. Fails with `diagnosis()` if the task leaves the queue unfinished, or
+/// after [`LIMIT`].
 fn restart_until(task: &str, finished: &dyn Fn() -> bool, diagnosis: &dyn Fn() -> String) {
     let t0 = Instant::now();
     // squeue may briefly list no task of a requeued array: only a long absence is an end.
     let mut absent_since: Option<Instant> = None;
+    let mut pending_since: Option<Instant> = None;
     while !finished() {
         let state = run(Command::new("squeue").args(["-h", "-j", task, "-o", "%T"]));
         match state.trim() {
             "" => {
+                pending_since = None;
                 let since = *absent_since.get_or_insert_with(Instant::now);
                 assert!(
                     since.elapsed() < Duration::from_secs(60) || finished(),
@@ -124,13 +129,19 @@ fn restart_until(task: &str, finished: &dyn Fn() -> bool, diagnosis: &dyn Fn() -
             }
             "PENDING" => {
                 absent_since = None;
-                // "Job is no longer pending execution" when it started in between: harmless.
-                let _ = Command::new("scontrol")
-                    .args(["update", &format!("JobId={task}"), "StartTime=now"])
-                    .stderr(std::process::Stdio::null())
-                    .status();
+                let since = *pending_since.get_or_insert_with(Instant::now);
+                if since.elapsed() >= Duration::from_secs(2) {
+                    // "Job is no longer pending execution" when it started in between: harmless.
+                    let _ = Command::new("scontrol")
+                        .args(["update", &format!("JobId={task}"), "StartTime=now"])
+                        .stderr(std::process::Stdio::null())
+                        .status();
+                }
             }
-            _ => absent_since = None,
+            _ => {
+                absent_since = None;
+                pending_since = None;
+            }
         }
         assert!(
             t0.elapsed() < LIMIT,
