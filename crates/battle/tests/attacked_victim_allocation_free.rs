@@ -67,6 +67,10 @@ fn allocations(victim: &AnyVictim, obs_dim: usize, act_dim: usize) -> u64 {
 
 #[test]
 fn the_attacked_victims_step_allocates_only_what_the_attack_does() {
+    counting::in_started_pool(compare_with_the_attack);
+}
+
+fn compare_with_the_attack() {
     let mut rng = ChaCha8Rng::seed_from_u64(0);
     let sac = AnyVictim::Sac(GaussianActor::new(
         "victim",

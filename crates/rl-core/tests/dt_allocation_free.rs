@@ -16,6 +16,10 @@ static GLOBAL: common::Counting = common::Counting;
 
 #[test]
 fn batch1_action_allocates_nothing_in_steady_state() {
+    common::in_started_pool(steady_state);
+}
+
+fn steady_state() {
     let config = DtConfig::gym_expert();
     let (k, sd, ad) = (config.context_len, config.state_dim, config.act_dim);
     let mut rng = ChaCha8Rng::seed_from_u64(3);

@@ -15,6 +15,10 @@ static GLOBAL: common::Counting = common::Counting;
 
 #[test]
 fn ppo_rollout_update_and_acting_allocate_nothing_in_steady_state() {
+    common::in_started_pool(steady_state);
+}
+
+fn steady_state() {
     let (od, ad) = (6, 2);
     let config = PpoConfig {
         num_steps: 256,

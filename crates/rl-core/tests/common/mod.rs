@@ -40,3 +40,18 @@ unsafe impl GlobalAlloc for Counting {
         unsafe { System.realloc(p, l, n) }
     }
 }
+
+/// Runs `f` inside a two-thread rayon pool whose workers have all started.
+///
+/// A rayon worker allocates as it starts. Work that touches rayon outside a pool (even
+/// `rayon::current_num_threads`) spawns the global pool lazily, and on a loaded machine its
+/// workers may start only once [`REGION`] is set: allocations that belong to no step.
+#[allow(dead_code)] // not every test binary that counts runs in a pool
+pub fn in_started_pool<R: Send>(f: impl FnOnce() -> R + Send) -> R {
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(2)
+        .build()
+        .expect("a two-thread rayon pool");
+    pool.broadcast(|_| ());
+    pool.install(f)
+}
