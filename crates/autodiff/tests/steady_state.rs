@@ -79,12 +79,15 @@ impl Trainer {
 /// The tests of this file run one at a time, so the allocation count sees only its own test.
 static SERIAL: std::sync::Mutex<()> = std::sync::Mutex::new(());
 
+/// Runs `f` in a pool of `threads` whose workers have all started (a worker allocates as it
+/// starts; on a loaded machine that may otherwise fall inside the counted region).
 fn in_pool<R: Send>(threads: usize, f: impl FnOnce() -> R + Send) -> R {
-    rayon::ThreadPoolBuilder::new()
+    let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
-        .unwrap()
-        .install(f)
+        .unwrap();
+    pool.broadcast(|_| ());
+    pool.install(f)
 }
 
 #[test]
