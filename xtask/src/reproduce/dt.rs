@@ -254,9 +254,7 @@ pub struct DtVictimRow {
 
 /// The DT victims' rows from the runs under `runs` and the experts under `victims`.
 pub fn victim_rows(spec: &DtSpec, runs: &Path, victims: &Path) -> Vec<DtVictimRow> {
-    let read = |p: PathBuf| -> Option<serde_json::Value> {
-        serde_json::from_str(&std::fs::read_to_string(p).ok()?).ok()
-    };
+    let read = |p: PathBuf| runner::read_json(&p);
     spec.tasks
         .iter()
         .map(|&task| {

@@ -165,7 +165,8 @@ fn has_checkpoint(dir: &Path) -> bool {
         .any(|d| d.join("victim.json").is_file() || d.join("agent.json").is_file())
 }
 
-fn read_json(path: &Path) -> Option<serde_json::Value> {
+/// A JSON file's value, or `None` if it is missing or not JSON.
+pub(crate) fn read_json(path: &Path) -> Option<serde_json::Value> {
     let text = std::fs::read_to_string(path).ok()?;
     serde_json::from_str(&text).ok()
 }

@@ -78,7 +78,8 @@ impl Scenario {
 }
 
 /// Which victims a row attacks.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Default, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
 pub enum Zoo {
     /// The `--victims` dir (default `assets/victims`: SAC trained from scratch, the paper's kind).
     #[default]

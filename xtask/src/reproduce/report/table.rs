@@ -176,8 +176,8 @@ pub struct TableRow {
     pub feedback: u64,
     /// ε.
     pub budget: f64,
-    /// The victims attacked: `trained` (from scratch), `cloned` or `dt` (a DT trained here).
-    pub victims: String,
+    /// The victims attacked (`trained`, `cloned` or `dt` in `summary.json`).
+    pub victims: Zoo,
     /// BATTLE, PA-AD, SA-RL.
     pub cells: Vec<Cell>,
     /// BATTLE's perfect-intention attack of the same setting (the main table of a profile with
@@ -204,12 +204,7 @@ pub fn fill_table(
                 scenario: row.scenario.cli().to_owned(),
                 feedback: row.feedback,
                 budget: row.budget,
-                victims: match row.zoo {
-                    Zoo::Trained => "trained",
-                    Zoo::Cloned => "cloned",
-                    Zoo::Dt => "dt",
-                }
-                .to_owned(),
+                victims: row.zoo,
                 cells: METHODS
                     .iter()
                     .enumerate()
@@ -247,7 +242,7 @@ pub fn table_markdown(table: &Table, kind: TableKind) -> String {
             format!(
                 "| {}{} | {} | {} |",
                 r.task,
-                victims_label(&r.victims),
+                r.victims.label(),
                 scenario_label(&r.scenario),
                 r.feedback
             )
@@ -299,15 +294,6 @@ pub fn scenario_label(cli: &str) -> &str {
     }
 }
 
-/// What a row's task cell adds for its victims (`TableRow::victims`): nothing for the trained zoo.
-fn victims_label(victims: &str) -> &'static str {
-    match victims {
-        "cloned" => Zoo::Cloned.label(),
-        "dt" => Zoo::Dt.label(),
-        _ => Zoo::Trained.label(),
-    }
-}
-
 /// A row's environment as every table names it: `task (scenario)`, and `, cloned victim` for a
 /// robustness row.
 pub fn environment_label(r: &TableRow) -> String {
@@ -315,7 +301,7 @@ pub fn environment_label(r: &TableRow) -> String {
         "{} ({}){}",
         r.task,
         scenario_label(&r.scenario),
-        victims_label(&r.victims)
+        r.victims.label()
     )
 }
 
@@ -352,12 +338,15 @@ mod tests {
         );
         let faucet = line("| faucet-close (opposite behavior), cloned victim | 1000 |");
         assert!(!faucet.contains("paper"), "{faucet}");
-        assert_eq!(t.rows.iter().filter(|r| r.victims == "cloned").count(), 2);
+        assert_eq!(
+            t.rows.iter().filter(|r| r.victims == Zoo::Cloned).count(),
+            2
+        );
         // No perfect-intention cell in the robustness rows.
         assert!(
             t.rows
                 .iter()
-                .all(|r| r.ceiling.is_some() == (r.victims == "trained"))
+                .all(|r| r.ceiling.is_some() == (r.victims == Zoo::Trained))
         );
     }
 }
