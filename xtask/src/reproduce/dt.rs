@@ -3,7 +3,8 @@
 //! offline dataset (`battle dt-dataset`, D4RL's way: sampled actions), a DT is trained on it
 //! (`battle train-dt`, kzl's recipe), and the profile's rows with [`Zoo::Dt`] attack that DT in a
 //! targeted custom scenario (the cheetah running backward, the walker standing still) with every
-//! method; then one attacked episode per attack run is drawn into a GIF (`battle render`).
+//! method, beside rows that attack the SAC expert itself in the same scenario; then one attacked
+//! episode per attack run is drawn into a GIF (`battle render`).
 //!
 //! Two stages of [`runner::Job`]s run before the attacks (the datasets, then the trainings); the
 //! GIFs are drawn after them.
@@ -195,13 +196,17 @@ pub fn run<'a>(
     runner::run_staged(&all, selected, opts, &["DT datasets", "DT trainings"])
 }
 
-/// The `battle render` arguments that draw one attacked episode of the finished DT attack run
-/// `run_dir` into its [`GIF_FILE`].
-pub fn render_args(spec: &DtSpec, e: &Experiment, run_dir: &Path) -> Vec<String> {
+/// The `battle render` arguments that draw one attacked episode of the finished attack run
+/// `run_dir` (on a DT, or on the SAC expert under `victims`) into its [`GIF_FILE`].
+pub fn render_args(spec: &DtSpec, e: &Experiment, victims: &Path, run_dir: &Path) -> Vec<String> {
     let runs = run_dir.parent().unwrap_or(Path::new("."));
     let (every, width, height) = spec.render_size;
     let mut args: Vec<String> = vec!["render".into(), "--policy".into()];
-    args.push(runs.join(train_id(e.task)).display().to_string());
+    let victim = match e.zoo {
+        Zoo::Dt => runs.join(train_id(e.task)),
+        zoo => zoo.dir(victims).join(e.task),
+    };
+    args.push(victim.display().to_string());
     args.extend(["--attack".into(), run_dir.display().to_string()]);
     args.extend(["--steps".into(), spec.render_steps.to_string()]);
     args.extend(["--every".into(), every.to_string()]);
@@ -212,17 +217,26 @@ pub fn render_args(spec: &DtSpec, e: &Experiment, run_dir: &Path) -> Vec<String>
     args
 }
 
-/// Draws the GIF of every finished DT attack among `records` that has none yet (the others are
-/// kept: a GIF is a function of the run and these arguments). Returns the failures, by id.
-pub fn render_gifs(spec: &DtSpec, records: &[RunRecord], battle: &Path) -> Vec<String> {
+/// Draws the GIF of every finished attack on a task of `spec` among `records` that has none yet
+/// (the others are kept: a GIF is a function of the run and these arguments). Returns the
+/// failures, by id.
+pub fn render_gifs(
+    spec: &DtSpec,
+    records: &[RunRecord],
+    victims: &Path,
+    battle: &Path,
+) -> Vec<String> {
     let mut failed = Vec::new();
     for r in records {
         let e = &r.experiment;
         let gif = r.run_dir.join(GIF_FILE);
-        if e.zoo != Zoo::Dt || gif.is_file() || !battle::RunDir::is_finished(&r.run_dir) {
+        if !spec.tasks.contains(&e.task)
+            || gif.is_file()
+            || !battle::RunDir::is_finished(&r.run_dir)
+        {
             continue;
         }
-        let args = render_args(spec, e, &r.run_dir);
+        let args = render_args(spec, e, victims, &r.run_dir);
         let mut cmd = std::process::Command::new(battle);
         cmd.args(&args).env("RAYON_NUM_THREADS", "1");
         match runner::run_capture(&mut cmd, &format!("`battle render` of {}", e.id)) {
@@ -299,8 +313,9 @@ pub fn markdown(spec: &DtSpec, rows: &[DtVictimRow], records: &[RunRecord]) -> S
         "Each DT victim is trained here: the task's SAC expert rolled out into {} episodes with \
          sampled actions (`battle dt-dataset`, D4RL's way), a DT trained on them for {} updates \
          (`battle train-dt`, kzl's recipe{}), then attacked like any victim (its context of the \
-         last K perturbed observations, actions and returns-to-go reset each episode). Returns \
-         are the task's own reward per episode.\n",
+         last K perturbed observations, actions and returns-to-go reset each episode). The SAC \
+         expert itself is attacked in the same scenario, in the table's row above each DT's. \
+         Returns are the task's own reward per episode.\n",
         spec.dataset_episodes,
         spec.train_steps,
         if spec.train_sets.is_empty() {
@@ -338,7 +353,7 @@ pub fn markdown(spec: &DtSpec, rows: &[DtVictimRow], records: &[RunRecord]) -> S
     }
     let gifs: Vec<String> = records
         .iter()
-        .filter(|r| r.experiment.zoo == Zoo::Dt && r.run_dir.join(GIF_FILE).is_file())
+        .filter(|r| r.run_dir.join(GIF_FILE).is_file())
         .map(|r| {
             format!(
                 "- `{}`: [runs/{0}/{GIF_FILE}](runs/{0}/{GIF_FILE})",
@@ -424,31 +439,48 @@ mod tests {
         );
 
         let experiments = p.experiments();
-        assert_eq!(experiments.len(), 6);
+        assert_eq!(experiments.len(), 12);
         for e in &experiments {
-            assert_eq!(e.zoo, Zoo::Dt);
             let run = runs.join(&e.id);
             let a = attack_args(e, &p, victims, &run).join(" ");
-            let dt = format!("--victim /o/runs/{}.dt ", e.task);
-            assert!(a.contains(&dt), "{a}");
+            // The DT rows attack the DT trained here; the others the SAC expert it learned from.
+            let victim = match e.zoo {
+                Zoo::Dt => format!("/o/runs/{}.dt", e.task),
+                zoo => {
+                    assert_eq!(zoo, Zoo::Trained);
+                    format!("/v/{}", e.task)
+                }
+            };
+            assert!(a.contains(&format!("--victim {victim} ")), "{a}");
             assert!(a.contains("--scenario custom"), "{a}");
             let key = match e.task {
                 "walker2d" => "info:still_reward",
                 _ => "info:backward_reward",
             };
             assert!(a.contains(key), "{a}");
-            let r = render_args(&spec, e, &run).join(" ");
-            assert!(r.starts_with(&format!("render --policy /o/runs/{}.dt --attack", e.task)));
+            let r = render_args(&spec, e, victims, &run).join(" ");
+            assert!(
+                r.starts_with(&format!("render --policy {victim} --attack")),
+                "{r}"
+            );
             assert!(
                 r.ends_with(&format!("--out /o/runs/{}/episode.gif", e.id)),
                 "{r}"
             );
         }
-        let battle = experiments
+        assert_eq!(experiments.iter().filter(|e| e.zoo == Zoo::Dt).count(), 6);
+        let ids: Vec<&str> = experiments
             .iter()
-            .find(|e| e.method == Method::Battle && e.task == "walker2d")
-            .unwrap();
-        assert_eq!(battle.id, "walker2d.custom.battle.fb300.eps0.1.dt.s0");
+            .filter(|e| e.method == Method::Battle && e.task == "walker2d")
+            .map(|e| e.id.as_str())
+            .collect();
+        assert_eq!(
+            ids,
+            [
+                "walker2d.custom.battle.fb300.eps0.1.s0",
+                "walker2d.custom.battle.fb300.eps0.1.dt.s0"
+            ]
+        );
     }
 
     #[test]

@@ -489,7 +489,7 @@ pub fn run(args: &ReproduceArgs) -> Result<()> {
     let records = runner::run_all(&profile, &sel.all, run_these, &opts);
     let mut dt_failed = failed_ids(&dt_records);
     if let Some(spec) = profile.dt.as_ref().filter(|_| !args.report_only) {
-        dt_failed.extend(dt::render_gifs(spec, &records, &battle));
+        dt_failed.extend(dt::render_gifs(spec, &records, &victims_dir, &battle));
     }
     let dt_report = profile
         .dt

@@ -362,8 +362,8 @@ mod tests {
         let p = profile("paper").unwrap();
         let e = p.experiments();
         // Table 6: 8 rows; Figure 8: 8 rows, 2 shared with Table 6; tasks: 16 rows, 2 shared;
-        // the DT attacks: 2 rows.
-        assert_eq!(e.len(), (8 + 6 + 14 + 2) * 3 * 5);
+        // the locomotion attacks: 4 rows (each task's SAC expert and its DT).
+        assert_eq!(e.len(), (8 + 6 + 14 + 4) * 3 * 5);
         let mut ids: Vec<_> = e.iter().map(|e| e.id.as_str()).collect();
         ids.sort_unstable();
         ids.dedup();

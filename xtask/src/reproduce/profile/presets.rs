@@ -59,7 +59,12 @@ fn reduced_table6(drawer_feedback: u64, faucet_feedback: u64) -> (TableSpec, Vec
 fn success_plots(rows: &[RowSpec]) -> Vec<PlotSpec> {
     rows.iter()
         .map(|r| PlotSpec {
-            name: format!("success-{}-{}", r.task, r.scenario.cli()),
+            name: format!(
+                "success-{}-{}{}",
+                r.task,
+                r.scenario.cli(),
+                r.zoo.id_part().replace('.', "-")
+            ),
             row: r.clone(),
         })
         .collect()
@@ -203,22 +208,26 @@ fn dt_row_sets(task: &str) -> &'static [(&'static str, &'static str)] {
     }
 }
 
-/// The DT table: one row per task of `spec`, its DT attacked in the task's custom scenario.
+/// The DT table: two rows per task of `spec`, its SAC expert and the DT trained from it, each
+/// attacked in the task's custom scenario.
 fn dt_table(spec: &DtSpec, feedback: u64, budget: f64) -> (TableSpec, Vec<PlotSpec>) {
+    // Each task's SAC expert, then the DT trained from it: the same attack on both victims.
     let rows: Vec<RowSpec> = spec
         .tasks
         .iter()
-        .map(|&task| RowSpec {
-            zoo: Zoo::Dt,
-            sets: dt_row_sets(task),
-            ..row(task, Scenario::Custom, feedback, budget, None)
+        .flat_map(|&task| {
+            [Zoo::Trained, Zoo::Dt].map(|zoo| RowSpec {
+                zoo,
+                sets: dt_row_sets(task),
+                ..row(task, Scenario::Custom, feedback, budget, None)
+            })
         })
         .collect();
     let plots = success_plots(&rows);
     let table = TableSpec {
         key: "dt",
-        title: "Decision-Transformer victims: success rate of the attacked DT (the cheetah \
-            running backward, the walker standing still)"
+        title: "Locomotion victims: success rate of the attacked SAC expert and of the attacked \
+            DT trained from it (the cheetah running backward, the walker standing still)"
             .into(),
         kind: TableKind::Tasks,
         rows,
@@ -247,8 +256,8 @@ pub(super) fn dt() -> Profile {
         description: "The Decision-Transformer attacks at a reduced budget: for half-cheetah and \
             walker2d, the shipped SAC expert rolled out into 100 episodes (D4RL's expert sets \
             have 1000), a DT trained on them for 20 000 updates (kzl's recipe has 100 000), \
-            then BATTLE, PA-AD and SA-RL against that DT in a targeted custom scenario (the \
-            cheetah running backward, the walker standing still), one seed, 30 000 steps, 300 \
+            then BATTLE, PA-AD and SA-RL against that DT and against the expert itself in a \
+            targeted custom scenario (the cheetah running backward, the walker standing still), one seed, 30 000 steps, 300 \
             labels, ε = 0.1 on the raw observations, the quick profile's attack settings, 30 \
             evaluation episodes, and one attacked episode of each drawn into a GIF.",
         steps: 30_000,
@@ -293,8 +302,8 @@ pub(super) fn dt_smoke() -> Profile {
         name: "dt-smoke",
         description: "A plumbing check for CI, not a result: the DT part's three stages on \
             half-cheetah at toy sizes (a 2-episode dataset of the victims dir's expert, a \
-            one-block DT trained for 40 updates, 2000-step attacks by every method at the smoke \
-            profile's settings with 250-step episodes, 5 evaluation episodes, a 20-frame GIF). \
+            one-block DT trained for 40 updates, 2000-step attacks on it and on the expert by \
+            every method at the smoke profile's settings with 250-step episodes, 5 evaluation episodes, a 20-frame GIF). \
             It shows that every cell, plot and GIF is produced from real runs; its numbers say \
             nothing about the attacks.",
         steps: 2000,
