@@ -17,6 +17,8 @@
 //!   perturbed steps through [`Attack::observe`] with r̂ψ as their reward.
 //! * **Evaluation**: deterministic episodes of the attacked victim (δ = the attacker's mode),
 //!   success read from an `info` key at any step or at the last step (docs/algorithm.md §2).
+//!
+//! [RAT]: https://arxiv.org/abs/2412.10713
 
 use adversary::{ActScratch, Attack, AttackLosses, AttackStep, Intention};
 

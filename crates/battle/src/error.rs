@@ -82,7 +82,7 @@ pub enum Error {
         message: String,
     },
     /// A value no key can take: a NaN or infinite number, or an integer beyond any size this
-    /// program can run ([`crate::config::MAX_INTEGER`]).
+    /// program can run (`MAX_INTEGER`, 10¹²).
     #[error("bad value for config key `{key}` (value `{value}`) in {origin}: {reason}")]
     BadValue {
         /// Dotted path of the key.

@@ -10,6 +10,8 @@
 //! with mean atanh(clip(a, ±0.999)) and a fixed σ before the squash. PEBBLE still learns π_θ,
 //! its critic and r̂ψ from the teacher's labels on the same data, and the outer loss (eq. (7))
 //! still uses that critic for h_ω's meta-gradient.
+//!
+//! [RAT]: https://arxiv.org/abs/2412.10713
 
 use adversary::IntentionPolicy;
 use autodiff::{Tape, Tensor, Var};

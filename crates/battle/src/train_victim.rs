@@ -1,6 +1,6 @@
 //! `battle train-victim`: trains a victim policy (SAC by default, PPO with `algo = "ppo"`) on a
 //! task's true reward, evaluates it deterministically and saves it. The SAC run (warm start,
-//! selection of the best agent, resumable checkpoints) is [`sac_run`]'s.
+//! selection of the best agent, resumable checkpoints) is `sac_run`'s.
 
 mod sac_run;
 

@@ -53,7 +53,7 @@ struct LoopState {
     obs: Vec<f32>,
 }
 
-/// The PEBBLE loop's whole state (see the [module docs](self)).
+/// The PEBBLE loop's whole state (see the module docs).
 pub struct Pebble {
     config: PebbleConfig,
     seed: u64,

@@ -24,6 +24,8 @@
 //! * `peak_rss_1m_capacity` (`value`, MB): the peak resident memory of building the loop with a
 //!   1 000 000-transition replay buffer and filling it, above what the process held before (its
 //!   peak reset first, so the benchmarks run before it in the same process do not count).
+//!
+//! [RAT]: https://arxiv.org/abs/2412.10713
 
 use super::{Record, Sampling, rl_suite, with_threads};
 use adversary::{BattleAttack, BattleConfig, GaussianActor};

@@ -94,9 +94,9 @@ struct Net {
     shapes: Vec<(usize, usize)>,
     weights: Vec<Vec<f32>>,
     dweights: Vec<Vec<f32>>,
-    /// acts[j]: input of layer j, `[batch, in_j]`; acts[n]: the output.
+    /// `acts[j]`: input of layer j, `[batch, in_j]`; `acts[n]`: the output.
     acts: Vec<Vec<f32>>,
-    /// grads[j]: ∂/∂(output of layer j), `[batch, out_j]`; dx: ∂/∂input, `[batch, in_0]`.
+    /// `grads[j]`: ∂/∂(output of layer j), `[batch, out_j]`; dx: ∂/∂input, `[batch, in_0]`.
     grads: Vec<Vec<f32>>,
     dx: Vec<f32>,
 }

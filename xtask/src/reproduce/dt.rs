@@ -8,6 +8,8 @@
 //!
 //! Two stages of [`runner::Job`]s run before the attacks (the datasets, then the trainings); the
 //! GIFs are drawn after them.
+//!
+//! [RAT]: https://arxiv.org/abs/2412.10713
 
 use super::profile::{Experiment, Zoo};
 use super::runner::{self, Job, RunOptions, RunRecord};

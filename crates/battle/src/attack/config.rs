@@ -31,7 +31,7 @@ pub enum Method {
     Random,
 }
 
-/// What the attack is after (see the [module docs](self)).
+/// What the attack is after (see the module docs).
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum Scenario {

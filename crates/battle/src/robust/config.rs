@@ -12,6 +12,8 @@ use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 
 /// The order of the agent's and the attacker's training ([RAT] App. G; docs/algorithm.md §7).
+///
+/// [RAT]: https://arxiv.org/abs/2412.10713
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum RobustPreset {

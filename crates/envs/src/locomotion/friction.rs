@@ -1,7 +1,7 @@
 //! The ground-friction check of the locomotion robots (docs/envs.md §6): how a robot launched
 //! with zero control coasts to a stop, and the same measured on rapier alone with the smallest
 //! reproduction of rapier's defect (hinged multibody links feel almost no friction), which
-//! [`super::ground_friction`] works around. `crates/envs/tests/locomotion.rs` asserts what
+//! `ground_friction` works around. `crates/envs/tests/locomotion.rs` asserts what
 //! MuJoCo does; `cargo xtask bench` records both speeds every run (`friction_coast/*`).
 
 use rapier3d::prelude::*;

@@ -2,7 +2,7 @@
 //! (`Walker2d-v3/v4`), with their 17-D observations, rewards, termination and reset noise
 //! (`docs/envs.md` §4; the rapier equivalents of MuJoCo's features in §5 and §6).
 //!
-//! Both are one [`Locomotion`] env over a [`PlanarRobot`](planar::PlanarRobot): a rapier
+//! Both are one [`Locomotion`] env over a [`PlanarRobot`]: a rapier
 //! multibody with MuJoCo's joint armature, damping and springs, soft joint limits, `motor`
 //! actuators (`torque = gear · clip(a, −1, 1)`) and capsule contacts with the ground.
 

@@ -315,7 +315,7 @@ fn dataset_error(what: &'static str, reason: impl Into<String>) -> RlError {
 /// Rolls `policy` out in `env` for `episodes` whole episodes, as D4RL's `collect_data.py` does:
 /// each step stores (s_t, a_t, r_t); an episode cut by the time limit (`truncated`) ends in a
 /// timeout, else its end is a terminal. Episode k resets with `derive_seed(seed, Episode, k)`;
-/// the policy's noise (with [`ActMode::Sample`], D4RL's choice) comes from
+/// the policy's noise (with [`ActMode::Sample`](crate::ActMode::Sample), D4RL's choice) comes from
 /// `stream_rng(seed, Act, 0)`. The actions stored are the ones passed to `env`.
 pub fn collect_trajectories(
     env: &mut dyn envs::Env,

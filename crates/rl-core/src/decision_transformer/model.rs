@@ -45,12 +45,12 @@ pub(crate) mod idx {
 /// the metadata `format` = `pt`).
 ///
 /// The forward pass (docs/baselines.md §5.2), for a batch of contexts of K steps:
-/// 1. E_t = `embed_timestep`[τ_t].
+/// 1. E_t = `embed_timestep[τ_t]`.
 /// 2. x^R_t = `embed_return`(R̂_t) + E_t, x^s_t = `embed_state`(ŝ_t) + E_t,
 ///    x^a_t = `embed_action`(a_t) + E_t.
 /// 3. Interleave into 3K tokens (R̂₁, s₁, a₁, R̂₂, …) and apply `embed_ln`; each step's mask
 ///    covers its three tokens.
-/// 4. Add `encoder.wpe`[0] to every token (HF passes all-zero position ids); then per block
+/// 4. Add `encoder.wpe[0]` to every token (HF passes all-zero position ids); then per block
 ///    h += Attn(LN₁ h) with causal and padding masks, h += MLP(LN₂ h); then `encoder.ln_f`.
 ///    The blocks' linear maps are GPT-2 `Conv1D`s: weight `[in, out]`, y = x·W + b, and `c_attn`
 ///    outputs [q | k | v].

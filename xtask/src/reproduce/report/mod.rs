@@ -59,7 +59,7 @@ pub struct ReportContext<'a> {
     pub dt: Option<&'a super::dt::Report>,
 }
 
-/// What [`write`] produced.
+/// What [`write()`] produced.
 pub struct Written {
     /// The main table as Markdown (printed at the end of the run).
     pub main_table: String,

@@ -7,6 +7,8 @@
 //!
 //! Three stages, each a set of [`runner::Job`]s run N at a time: the robust trainings, then the
 //! attacks on every agent, then the evaluations (clean and under each attack).
+//!
+//! [RAT]: https://arxiv.org/abs/2412.10713
 
 use super::profile::{METHODS, Method, Profile, Scenario, victim_task};
 use super::runner::{self, Job, RunOptions, RunRecord, attack_args};
