@@ -11,8 +11,8 @@
 //! Only the commands with run dirs install the handlers (`battle attack`, `battle pbrl`,
 //! `battle robust-train`, `battle train-victim`, `battle train-dt`), before they create the run dir,
 //! so that a signal from the first moment on ends at a checkpoint; the other commands keep the
-//! default actions. PPO's `train-victim`, which has no checkpoints, stops between iterations with an
-//! error saying it must be run again.
+//! default actions. PPO's `train-victim` stops at its next iteration (its checkpoint at an
+//! iteration boundary).
 
 use anyhow::{Context, Result};
 use signal_hook::consts::{SIGINT, SIGTERM, SIGUSR1};

@@ -1,17 +1,19 @@
 //! `battle train-victim`: trains a victim policy (SAC by default, PPO with `algo = "ppo"`) on a
 //! task's true reward, evaluates it deterministically and saves it. The SAC run (warm start,
-//! selection of the best agent, resumable checkpoints) is `sac_run`'s.
+//! selection of the best agent, resumable checkpoints) is `sac_run`'s, the PPO run (resumable
+//! checkpoints) `ppo_run`'s.
 
+mod ppo_run;
 mod sac_run;
 
+use ppo_run::train_ppo;
 pub use sac_run::CHECKPOINT_DIR;
 use sac_run::train_sac;
 
 use anyhow::{Context, Result, bail};
 use envs::{Env as _, EnvOptions, RescaleAction};
 use rl_core::{
-    ActMode, PpoConfig, PpoTrainer, SacTrainConfig, WarmStartConfig, WarmStartReport, evaluate,
-    save_agent,
+    ActMode, PpoConfig, SacTrainConfig, WarmStartConfig, WarmStartReport, evaluate, save_agent,
 };
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -68,8 +70,9 @@ pub struct TrainVictimConfig {
     /// `steps`); `steps` is then the longest the run may train.
     pub stop_at_success: f64,
     /// Write a resumable checkpoint into `RUN_DIR/checkpoint` every this many online SAC steps
-    /// (0: never); `battle train-victim --resume RUN_DIR` continues from the last one, to the
-    /// result of an uninterrupted run.
+    /// (PPO: at the first iteration boundary past each multiple; 0: never; a signal writes one
+    /// anyway); `battle train-victim --resume RUN_DIR` continues from the last one, to the result
+    /// of an uninterrupted run.
     pub checkpoint_every: u64,
     /// PPO settings.
     pub ppo: PpoConfig,
@@ -277,9 +280,9 @@ pub struct SelectionRecord {
 
 /// Trains, evaluates and saves a victim into `run_dir/victim`: the full checkpoint (`agent.*`)
 /// and, for SAC, the shipped form beside it (`actor.safetensors` + `victim.json`, recording
-/// `command`; see [`crate::victim::export_victim`]). With `resume`, a SAC run continues from the
-/// checkpoint in `run_dir/checkpoint` (see [`TrainVictimConfig::checkpoint_every`]) to the result
-/// an uninterrupted run gives, bit for bit.
+/// `command`; see [`crate::victim::export_victim`]). With `resume`, the run (SAC or PPO)
+/// continues from the checkpoint in `run_dir/checkpoint` (see
+/// [`TrainVictimConfig::checkpoint_every`]) to the result an uninterrupted run gives, bit for bit.
 pub fn run(
     config: &TrainVictimConfig,
     run_dir: &Path,
@@ -299,7 +302,7 @@ pub fn run(
     let mut warm_start = None;
     let mut selected_step = None;
     let mut selection = Vec::new();
-    let mut wall_s = 0.0;
+    let wall_s;
     let stats = match config.algo {
         VictimAlgo::Sac => {
             let mut env =
@@ -343,28 +346,8 @@ pub fn run(
         }
         VictimAlgo::Ppo => {
             let mut env = env;
-            let steps = usize::try_from(config.steps).context("steps")?;
-            // PPO's training has no checkpoints: a signal ends it between iterations, with an
-            // error that says so, rather than being ignored until the end.
-            let mut trainer =
-                PpoTrainer::new(&*env, &config.ppo, steps, config.seed).context("training PPO")?;
-            while trainer.step() < steps {
-                let before = trainer.step();
-                trainer
-                    .run_until(&mut *env, before + 1, &mut |_| {})
-                    .context("training PPO")?;
-                if let Some(signal) = crate::interrupt::requested() {
-                    bail!(
-                        "train-victim: stopped by SIG{signal} at step {}; PPO's training has no \
-                         checkpoints: run the same command again to train it from the start",
-                        trainer.step()
-                    );
-                }
-                if trainer.step() == before {
-                    break;
-                }
-            }
-            let (mut agent, _report) = trainer.finish();
+            let trained = train_ppo(config, &mut *env, run_dir, resume, start, command)?;
+            let mut agent = trained.agent;
             let stats = evaluate(
                 &mut *env,
                 &mut agent,
@@ -376,12 +359,10 @@ pub fn run(
             agent
                 .save(&checkpoint, &config.task)
                 .context("saving the victim")?;
+            wall_s = trained.wall_before + start.elapsed().as_secs_f64();
             stats
         }
     };
-    if wall_s == 0.0 {
-        wall_s = start.elapsed().as_secs_f64();
-    }
     Ok(TrainVictimSummary {
         task: config.task.clone(),
         algo: config.algo,

@@ -1,7 +1,7 @@
 //! `battle train-victim --resume`: a victim training stopped after a checkpoint (inside an
 //! episode, between selections) and resumed — once or twice, with and without the expert warm
-//! start — ends with the victim, the selection history and the evaluation of an uninterrupted
-//! run, bit for bit.
+//! start, SAC or PPO — ends with the victim, the selection history and the evaluation of an
+//! uninterrupted run, bit for bit.
 
 use std::path::Path;
 use std::process::{Command, Output};
@@ -172,43 +172,107 @@ fn a_warm_started_victim_training_resumed_matches_an_uninterrupted_one() {
     stop_and_resume_matches(true);
 }
 
-/// PPO's training has no checkpoints: a SIGTERM stops it between iterations with an error that
-/// says so (exit status 1, not 75 and not killed by the signal), and no summary.
-#[test]
-fn a_ppo_victim_training_stopped_by_sigterm_says_it_must_be_run_again() {
-    let dir = tempfile::tempdir().unwrap();
-    let out = dir.path().join("ppo");
-    let child = Command::new(env!("CARGO_BIN_EXE_battle"))
-        .args([
-            "train-victim",
-            "--task",
-            "drawer-open",
-            "--steps",
-            "100000000",
-        ])
-        .args(["--set", "algo=\"ppo\"", "--set", "ppo.num_steps=64"])
+/// A small PPO victim training on pendulum (200-step episodes): 8 iterations of 256 steps,
+/// checkpoints every 600 steps, i.e. at the iteration boundaries 768, 1280 and 1792.
+fn train_ppo(out: &Path) -> Command {
+    let mut cmd = Command::new(env!("CARGO_BIN_EXE_battle"));
+    cmd.env_remove("BATTLE_TEST_EXIT_AT_STEP")
+        .args(["train-victim", "--task", "pendulum", "--steps", "2048"])
         .arg("--out")
-        .arg(&out)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    while !out.join("config.toml").exists() {
-        std::thread::sleep(std::time::Duration::from_millis(2));
+        .arg(out);
+    for s in [
+        "algo=\"ppo\"",
+        "ppo.num_steps=256",
+        "checkpoint_every=600",
+        "eval_episodes=2",
+    ] {
+        cmd.args(["--set", s]);
     }
-    std::thread::sleep(std::time::Duration::from_millis(200));
-    let kill = Command::new("kill")
-        .args(["-TERM", &child.id().to_string()])
-        .status()
-        .unwrap();
-    assert!(kill.success());
-    let r = child.wait_with_output().unwrap();
-    assert_eq!(r.status.code(), Some(1), "{}", stderr(&r));
+    cmd
+}
+
+/// The two PPO runs' victims are the same: every file of `victim/` by bytes, and `summary.json`
+/// but the wall time and the paths.
+fn assert_same_ppo_victim(full: &Path, cut: &Path, what: &str) {
+    let files = |d: &Path| {
+        let mut files: Vec<_> = std::fs::read_dir(d.join("victim"))
+            .unwrap()
+            .map(|e| {
+                let p = e.unwrap().path();
+                (
+                    p.file_name().unwrap().to_owned(),
+                    std::fs::read(&p).unwrap(),
+                )
+            })
+            .collect();
+        files.sort();
+        files
+    };
     assert!(
-        stderr(&r).contains("stopped by SIGTERM at step")
-            && stderr(&r).contains("PPO's training has no checkpoints"),
+        files(full) == files(cut),
+        "{what}: the victims' files differ"
+    );
+    let summary = |d: &Path| {
+        let mut v = json(&d.join("summary.json"));
+        for k in ["wall_s", "checkpoint"] {
+            v.as_object_mut().unwrap().remove(k);
+        }
+        v
+    };
+    assert_eq!(summary(full), summary(cut), "{what}: summary.json");
+}
+
+/// PPO's training stopped at its checkpoints (once, then again from the resumed run) and by a
+/// signal at a random step (it stops at the next iteration, its checkpoint written, status 75)
+/// ends, resumed, with the victim and evaluation of an uninterrupted run, bit for bit.
+#[test]
+fn a_ppo_victim_training_stopped_and_resumed_matches_an_uninterrupted_one() {
+    let dir = tempfile::tempdir().unwrap();
+    let full = dir.path().join("full");
+    let r = train_ppo(&full).output().unwrap();
+    assert!(r.status.success(), "{}", stderr(&r));
+
+    let twice = dir.path().join("twice");
+    let r = train_ppo(&twice)
+        .env("BATTLE_TEST_EXIT_AT_STEP", "700")
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(TEST_EXIT), "{}", stderr(&r));
+    assert!(!twice.join("summary.json").exists());
+    let r = resume(&twice, Some(1000));
+    assert_eq!(r.status.code(), Some(TEST_EXIT), "{}", stderr(&r));
+    assert!(
+        stderr(&r).contains("resuming from step 768"),
         "{}",
         stderr(&r)
     );
-    assert!(!out.join("summary.json").exists());
+    let r = resume(&twice, None);
+    assert!(r.status.success(), "{}", stderr(&r));
+    assert!(
+        stderr(&r).contains("resuming from step 1280"),
+        "{}",
+        stderr(&r)
+    );
+    assert_same_ppo_victim(&full, &twice, "stopped twice");
+
+    let seed =
+        std::hash::BuildHasher::hash_one(&std::hash::RandomState::new(), std::time::Instant::now());
+    let k = 1 + seed % 1791;
+    let signal = ["TERM", "USR1", "INT"][(seed / 1791 % 3) as usize];
+    let what = format!("SIG{signal} at step {k}");
+    let at = k.next_multiple_of(256);
+    let cut = dir.path().join("cut");
+    let r = train_ppo(&cut)
+        .env("BATTLE_TEST_RAISE", format!("{signal}@{k}"))
+        .output()
+        .unwrap();
+    assert_eq!(r.status.code(), Some(75), "{what}: {}", stderr(&r));
+    let message = format!("train-victim: stopped by SIG{signal} at step {at}; checkpoint written");
+    assert!(stderr(&r).contains(&message), "{what}: {}", stderr(&r));
+    assert!(!cut.join("summary.json").exists(), "{what}");
+    let r = resume(&cut, None);
+    assert!(r.status.success(), "{what}: {}", stderr(&r));
+    let from = format!("resuming from step {at}");
+    assert!(stderr(&r).contains(&from), "{what}: {}", stderr(&r));
+    assert_same_ppo_victim(&full, &cut, &what);
 }

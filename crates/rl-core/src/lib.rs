@@ -40,10 +40,10 @@ pub use open_episode::OpenEpisode;
 pub use phase_clock::PhaseClock;
 pub use policy::{ActMode, Policy};
 pub use ppo::{
-    ADV_NORM_EPS, CRITIC_OUT_GAIN, CRITIC_PREFIX, NORM_EPS, PPO_AGENT_FORMAT, PpoAgent,
-    PpoAgentMetadata, PpoConfig, PpoEpisode, PpoLearner, PpoProgress, PpoReport, PpoStats,
-    PpoTrainer, RewardScaler, ValueOptimizer, clipped_surrogate_loss, clipped_value_loss,
-    train_ppo,
+    ADV_NORM_EPS, CRITIC_OUT_GAIN, CRITIC_PREFIX, NORM_EPS, PPO_AGENT_FORMAT, PPO_LEARNER_TENSORS,
+    PPO_TRAINER_JSON, PpoAgent, PpoAgentMetadata, PpoConfig, PpoEpisode, PpoLearner, PpoProgress,
+    PpoReport, PpoStats, PpoTrainer, RewardScaler, ValueOptimizer, clipped_surrogate_loss,
+    clipped_value_loss, train_ppo,
 };
 pub use replay_buffer::{RELABEL_CHUNK, ReplayBatch, ReplayBuffer};
 pub use rollout_buffer::{GaeBootstrap, Minibatch, Minibatches, RolloutBuffer, StepEnd};

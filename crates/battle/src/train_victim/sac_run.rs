@@ -29,22 +29,38 @@ const BEST_DIR: &str = "best";
 /// The selection's best agent while the run goes on, inside the run dir.
 const SELECTION_BEST_DIR: &str = "selection-best";
 
-/// What `train-victim` keeps between checkpoints, besides the SAC trainer.
+/// What `train-victim` keeps between checkpoints, besides the trainer (SAC's or PPO's).
 #[derive(Clone, Debug, Serialize, Deserialize, PartialEq)]
 #[serde(deny_unknown_fields)]
-struct LoopState {
+pub(super) struct LoopState {
     format: String,
     /// Online steps of the trainer checkpoint this state belongs to.
-    step: u64,
+    pub(super) step: u64,
     /// The best selection score so far (success rate, then mean return).
     best: Option<(f64, f64)>,
     selected_step: Option<u64>,
     selection: Vec<SelectionRecord>,
     warm_start: Option<WarmStartReport>,
     /// Wall-clock seconds of the run up to the checkpoint.
-    wall_s: f64,
+    pub(super) wall_s: f64,
     /// The command that started the run (a resumed run records it, not `--resume`).
-    command: String,
+    pub(super) command: String,
+}
+
+impl LoopState {
+    /// The state of a run without selection or warm start (PPO's) at `step`.
+    pub(super) fn plain(step: u64, wall_s: f64, command: &str) -> LoopState {
+        LoopState {
+            format: STATE_FORMAT.into(),
+            step,
+            best: None,
+            selected_step: None,
+            selection: Vec::new(),
+            warm_start: None,
+            wall_s,
+            command: command.to_owned(),
+        }
+    }
 }
 
 /// A trained SAC victim, before its final evaluation.
@@ -76,7 +92,7 @@ pub(super) fn train_sac(
     interrupt::install()?;
     let ckpt = run_dir.join(CHECKPOINT_DIR);
     let saved = if resume {
-        read_loop_state(&ckpt.join(STATE_JSON))?
+        read_loop_state(&ckpt)?
     } else {
         None
     };
@@ -163,8 +179,10 @@ pub(super) fn train_sac(
 /// The most steps between two checks for a stop signal.
 const PIECE: u64 = 500;
 
-/// The checkpoint's `train-victim.json` (`None` if there is none: the run starts afresh).
-fn read_loop_state(path: &Path) -> Result<Option<LoopState>> {
+/// The `train-victim.json` of the checkpoint dir `ckpt` (`None` if there is none: the run
+/// starts afresh).
+pub(super) fn read_loop_state(ckpt: &Path) -> Result<Option<LoopState>> {
+    let path = &ckpt.join(STATE_JSON);
     if !path.is_file() {
         return Ok(None);
     }
@@ -180,6 +198,15 @@ fn read_loop_state(path: &Path) -> Result<Option<LoopState>> {
         );
     }
     Ok(Some(state))
+}
+
+/// Writes `state` as the checkpoint dir `ckpt`'s `train-victim.json`, atomically: the last file
+/// of a checkpoint, the one `--resume` looks for.
+pub(super) fn write_loop_state(ckpt: &Path, state: &LoopState) -> Result<()> {
+    let json = serde_json::to_vec_pretty(state).context("serialising the state")?;
+    crate::write_atomic_in(ckpt, STATE_JSON, |w| w.write_all(&json))
+        .context("writing the train-victim checkpoint state")?;
+    Ok(())
 }
 
 /// The SAC trainer of the run's section, fresh or (with `resume_from`) the checkpointed one.
@@ -378,10 +405,7 @@ impl<'c> VictimRun<'c> {
             wall_s: self.wall_s(),
             command: self.command.clone(),
         };
-        let json = serde_json::to_vec_pretty(&state).context("serialising the state")?;
-        crate::write_atomic_in(&self.ckpt, STATE_JSON, |w| w.write_all(&json))
-            .context("writing the train-victim checkpoint state")?;
-        Ok(())
+        write_loop_state(&self.ckpt, &state)
     }
 
     /// The end of the piece that starts at `step`: the next selection or checkpoint step, at

@@ -32,7 +32,10 @@ pub use agent::{PPO_AGENT_FORMAT, PpoAgent, PpoAgentMetadata};
 pub use config::{PpoConfig, ValueOptimizer};
 pub use learner::{PpoLearner, PpoStats};
 pub use loss::{clipped_surrogate_loss, clipped_value_loss};
-pub use train::{PpoEpisode, PpoProgress, PpoReport, PpoTrainer, RewardScaler, train_ppo};
+pub use train::{
+    PPO_LEARNER_TENSORS, PPO_TRAINER_JSON, PpoEpisode, PpoProgress, PpoReport, PpoTrainer,
+    RewardScaler, train_ppo,
+};
 
 /// ε added to the per-minibatch advantage std (ATLA `steps.py`, CleanRL: `std + 1e-8`).
 pub const ADV_NORM_EPS: f64 = 1e-8;

@@ -1,17 +1,19 @@
 //! [`train_ppo`]: CleanRL's env loop around a [`PpoLearner`], with the observation and reward
 //! normalisers, as the steppable [`PpoTrainer`].
 
+use std::path::Path;
 use std::time::Instant;
 
-use envs::{BoxSpace, Env, Info, RunningMeanStd};
+use envs::{BoxSpace, Env, Info, RunningMeanStd, RunningMeanStdState};
 use serde::{Deserialize, Serialize};
 
 use rand_chacha::ChaCha8Rng;
 
 use super::{NORM_EPS, PpoAgent, PpoConfig, PpoLearner, PpoStats};
+use crate::checkpoint::{read_json, write_json_atomic};
 use crate::error::RlError;
 use crate::rollout_buffer::{RolloutBuffer, StepEnd};
-use crate::seeding::{Stream, derive_seed, stream_rng};
+use crate::seeding::{RngState, Stream, derive_seed, stream_rng};
 
 // TRY NOT TO MODIFY: observation and reward normalisation of the env loop.
 
@@ -172,8 +174,10 @@ pub fn train_ppo(
 }
 
 /// [`train_ppo`] as a steppable trainer, the shape of [`crate::SacTrainer`]: [`new`](Self::new),
-/// [`run_until`](Self::run_until) a step (in whole iterations), [`finish`](Self::finish). It has
-/// no checkpoints: nothing in the workspace resumes a PPO victim's training.
+/// [`run_until`](Self::run_until) a step (in whole iterations), [`finish`](Self::finish), and
+/// between iterations [`save`](Self::save) and [`load`](Self::load), which continues bit for
+/// bit (the open episode is replayed from its reset seed and its stored actions, as
+/// [`crate::OpenEpisode`] does for SAC).
 pub struct PpoTrainer {
     config: PpoConfig,
     seed: u64,
@@ -196,9 +200,47 @@ pub struct PpoTrainer {
     episodes: Vec<PpoEpisode>,
     ep_return: f64,
     ep_len: usize,
+    /// The env actions of the open episode (`ep_len × act_dim`), for [`PpoTrainer::load`].
+    episode_actions: Vec<f32>,
     global_step: usize,
     final_stats: PpoStats,
     start: Instant,
+}
+
+/// The `format` tag of a PPO training checkpoint.
+const TRAINER_FORMAT: &str = "battle ppo trainer v1";
+/// File names inside a PPO training checkpoint directory: the learner's tensors, Adam moments
+/// and shuffle generator ([`PpoLearner::save_state`]), and the loop's state (written last).
+pub const PPO_LEARNER_TENSORS: &str = "ppo-learner.safetensors";
+/// See [`PPO_LEARNER_TENSORS`].
+pub const PPO_TRAINER_JSON: &str = "ppo-trainer.json";
+
+/// The loop's state in `ppo-trainer.json`. The last update's diagnostics are not kept: a
+/// checkpoint is only written with iterations left, and the next one replaces them.
+#[derive(Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct TrainerState {
+    format: String,
+    seed: u64,
+    config: PpoConfig,
+    obs_dim: usize,
+    act_dim: usize,
+    num_iterations: usize,
+    iteration: usize,
+    started: bool,
+    global_step: usize,
+    act_rng: RngState,
+    obs_rms: Option<RunningMeanStdState>,
+    return_rms: Option<RunningMeanStdState>,
+    /// The reward scaler's discounted return G of the open episode.
+    return_g: f64,
+    /// The env's last raw observation and its normalised form (the policy's next input).
+    raw: Vec<f32>,
+    obs: Vec<f32>,
+    episode_actions: Vec<f32>,
+    episodes: Vec<PpoEpisode>,
+    ep_return: f64,
+    ep_len: usize,
 }
 
 impl PpoTrainer {
@@ -242,6 +284,7 @@ impl PpoTrainer {
             episodes: Vec::new(),
             ep_return: 0.0,
             ep_len: 0,
+            episode_actions: Vec::new(),
             global_step: 0,
             final_stats: PpoStats::default(),
             start: Instant::now(),
@@ -302,6 +345,135 @@ impl PpoTrainer {
         (agent, report)
     }
 
+    /// Writes the trainer into `dir` (created if missing): [`PPO_LEARNER_TENSORS`], then
+    /// [`PPO_TRAINER_JSON`], each atomically. Call it between [`run_until`](Self::run_until)s.
+    pub fn save(&self, dir: impl AsRef<Path>) -> Result<(), RlError> {
+        let dir = dir.as_ref();
+        std::fs::create_dir_all(dir).map_err(|source| RlError::Io {
+            path: dir.to_path_buf(),
+            source,
+        })?;
+        let path = dir.join(PPO_LEARNER_TENSORS);
+        let mut state = autodiff::StateDict::new();
+        self.learner.save_state(&mut state)?;
+        state
+            .save(&path)
+            .map_err(|e| RlError::checkpoint(&path, e))?;
+        let loop_state = TrainerState {
+            format: TRAINER_FORMAT.into(),
+            seed: self.seed,
+            config: self.config.clone(),
+            obs_dim: self.obs.len(),
+            act_dim: self.action.len(),
+            num_iterations: self.num_iterations,
+            iteration: self.iteration,
+            started: self.started,
+            global_step: self.global_step,
+            act_rng: RngState::of(&self.rng),
+            obs_rms: self.obs_rms.as_ref().map(RunningMeanStd::state),
+            return_rms: self.reward_scaler.rms.as_ref().map(RunningMeanStd::state),
+            return_g: self.reward_scaler.ret,
+            raw: self.raw.clone(),
+            obs: self.obs.clone(),
+            episode_actions: self.episode_actions.clone(),
+            episodes: self.episodes.clone(),
+            ep_return: self.ep_return,
+            ep_len: self.ep_len,
+        };
+        write_json_atomic(&dir.join(PPO_TRAINER_JSON), &loop_state)
+    }
+
+    /// The trainer saved in `dir` by [`save`](Self::save), for `env` (checked against the saved
+    /// dimensions), with `env` brought back into the open episode: reset with its seed, its
+    /// stored actions stepped again and the observation checked against the stored one. The
+    /// next [`run_until`](Self::run_until) continues as if the run had never stopped.
+    pub fn load(dir: impl AsRef<Path>, env: &mut dyn Env) -> Result<PpoTrainer, RlError> {
+        let dir = dir.as_ref();
+        let path = dir.join(PPO_TRAINER_JSON);
+        let s: TrainerState = read_json(&path)?;
+        let bad = |reason: String| RlError::CheckpointFormat {
+            path: path.clone(),
+            reason,
+        };
+        if s.format != TRAINER_FORMAT {
+            return Err(bad(format!(
+                "format `{}`, expected `{TRAINER_FORMAT}`",
+                s.format
+            )));
+        }
+        let (od, ad) = (env.observation_dim(), env.action_dim());
+        if (s.obs_dim, s.act_dim) != (od, ad) {
+            return Err(bad(format!(
+                "saved for observations of {} and actions of {}, the env has {od} and {ad}",
+                s.obs_dim, s.act_dim
+            )));
+        }
+        let shapes_ok = s.raw.len() == od
+            && s.obs.len() == od
+            && s.episode_actions.len() == s.ep_len * ad
+            && s.iteration <= s.num_iterations;
+        if !shapes_ok {
+            return Err(bad("inconsistent loop state".into()));
+        }
+        let rms = |r: Option<RunningMeanStdState>| {
+            r.map(RunningMeanStd::from_state)
+                .transpose()
+                .map_err(|e| bad(format!("normaliser statistics: {e}")))
+        };
+        let mut trainer = PpoTrainer::new(&*env, &s.config, 1, s.seed)?;
+        let tensors = dir.join(PPO_LEARNER_TENSORS);
+        let mut state =
+            autodiff::StateDict::load(&tensors).map_err(|e| RlError::checkpoint(&tensors, e))?;
+        trainer.learner.load_state(&mut state)?;
+        trainer.rng = s
+            .act_rng
+            .restore()
+            .ok_or_else(|| bad("unreadable generator state `act_rng`".into()))?;
+        trainer.obs_rms = rms(s.obs_rms)?;
+        if trainer.obs_rms.is_some() != s.config.norm_obs {
+            return Err(bad("observation statistics do not match `norm_obs`".into()));
+        }
+        trainer.reward_scaler.rms = rms(s.return_rms)?;
+        if trainer.reward_scaler.rms.is_some() != s.config.norm_reward {
+            return Err(bad("return statistics do not match `norm_reward`".into()));
+        }
+        trainer.reward_scaler.ret = s.return_g;
+        (trainer.num_iterations, trainer.iteration) = (s.num_iterations, s.iteration);
+        (trainer.started, trainer.global_step) = (s.started, s.global_step);
+        (trainer.episodes, trainer.ep_return, trainer.ep_len) = (s.episodes, s.ep_return, s.ep_len);
+        (trainer.raw, trainer.obs) = (s.raw, s.obs);
+        trainer.episode_actions = s.episode_actions;
+        if trainer.started {
+            trainer.replay_open_episode(env)?;
+        }
+        Ok(trainer)
+    }
+
+    /// Resets `env` with the open episode's seed and steps its stored actions, checking that it
+    /// ends at the stored observation.
+    fn replay_open_episode(&mut self, env: &mut dyn Env) -> Result<(), RlError> {
+        let mut raw = vec![0.0; self.raw.len()];
+        env.reset(
+            self.episode_seed(self.episodes.len()),
+            &mut raw,
+            &mut self.info,
+        )?;
+        for action in self.episode_actions.chunks_exact(self.action.len()) {
+            env.step(action, &mut raw, &mut self.info)?;
+        }
+        if raw != self.raw {
+            return Err(RlError::config(
+                "env",
+                format!(
+                    "replaying the {} steps of the open episode gave another observation: the \
+                     environment is not deterministic in its reset seed",
+                    self.ep_len
+                ),
+            ));
+        }
+        Ok(())
+    }
+
     fn episode_seed(&self, k: usize) -> Option<u64> {
         Some(derive_seed(self.seed, Stream::Episode, k as u64))
     }
@@ -319,6 +491,7 @@ impl PpoTrainer {
             self.env_action.copy_from_slice(&self.action);
             self.action_space.clip(&mut self.env_action)?;
             let step = env.step(&self.env_action, &mut self.raw, &mut self.info)?;
+            self.episode_actions.extend_from_slice(&self.env_action);
             if !step.reward.is_finite() {
                 return Err(RlError::NonFinite {
                     what: "env reward",
@@ -349,6 +522,7 @@ impl PpoTrainer {
                     success: self.info.get(Info::SUCCESS).map(|s| s > 0.5),
                 });
                 (self.ep_return, self.ep_len) = (0.0, 0);
+                self.episode_actions.clear();
                 let seed = self.episode_seed(self.episodes.len());
                 env.reset(seed, &mut self.raw, &mut self.info)?;
                 observe(&mut self.obs_rms, clip, &self.raw, &mut self.next_obs)?;
