@@ -109,6 +109,23 @@ fn a_ppo_checkpoint_for_another_env_or_with_a_changed_episode_is_refused() {
     let err = PpoTrainer::load(&ckpt, env().as_mut()).err().unwrap();
     assert!(err.to_string().contains("not deterministic"), "{err}");
 
+    // The learner's tensors of another iteration than the loop state (a write cut between the
+    // two files).
+    let later = tmp.path().join("later");
+    t.run_until(e.as_mut(), 192, &mut |_| {}).unwrap();
+    t.save(&later).unwrap();
+    std::fs::write(&json, &text).unwrap();
+    std::fs::copy(
+        later.join(rl_core::PPO_LEARNER_TENSORS),
+        ckpt.join(rl_core::PPO_LEARNER_TENSORS),
+    )
+    .unwrap();
+    let err = PpoTrainer::load(&ckpt, env().as_mut()).err().unwrap();
+    assert!(
+        err.to_string().contains("the checkpoint is damaged"),
+        "{err}"
+    );
+
     // A truncated file.
     std::fs::write(&json, &text[..text.len() / 2]).unwrap();
     assert!(PpoTrainer::load(&ckpt, env().as_mut()).is_err());

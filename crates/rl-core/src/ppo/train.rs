@@ -229,6 +229,8 @@ struct TrainerState {
     iteration: usize,
     started: bool,
     global_step: usize,
+    /// The learner's update counter, checked against its tensors' file (written first).
+    learner_updates: usize,
     act_rng: RngState,
     obs_rms: Option<RunningMeanStdState>,
     return_rms: Option<RunningMeanStdState>,
@@ -369,6 +371,7 @@ impl PpoTrainer {
             iteration: self.iteration,
             started: self.started,
             global_step: self.global_step,
+            learner_updates: self.learner.num_updates(),
             act_rng: RngState::of(&self.rng),
             obs_rms: self.obs_rms.as_ref().map(RunningMeanStd::state),
             return_rms: self.reward_scaler.rms.as_ref().map(RunningMeanStd::state),
@@ -425,6 +428,14 @@ impl PpoTrainer {
         let mut state =
             autodiff::StateDict::load(&tensors).map_err(|e| RlError::checkpoint(&tensors, e))?;
         trainer.learner.load_state(&mut state)?;
+        if trainer.learner.num_updates() != s.learner_updates {
+            return Err(bad(format!(
+                "`{PPO_LEARNER_TENSORS}` holds the learner after {} updates, this file after {}: \
+                 the checkpoint is damaged",
+                trainer.learner.num_updates(),
+                s.learner_updates
+            )));
+        }
         trainer.rng = s
             .act_rng
             .restore()
