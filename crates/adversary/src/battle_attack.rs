@@ -12,7 +12,7 @@ use crate::interface::{
 };
 use crate::memory::HistoryBatch;
 use crate::weighting::WeightingNet;
-use autodiff::{Adam, AdamConfig, ParamStore, StateDict, Tape, Tensor};
+use autodiff::{Adam, AdamConfig, MlpScratch, ParamStore, StateDict, Tape, Tensor};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rl_core::{ActMode, ReplayBatch, fill_standard_normal};
@@ -161,6 +161,31 @@ fn mean(v: &[f32]) -> f64 {
     v.iter().map(|&x| x as f64).sum::<f64>() / v.len().max(1) as f64
 }
 
+/// The buffers the inner updates reuse, so that they allocate nothing once warm (a clone starts
+/// empty: they hold no state).
+#[derive(Default)]
+struct InnerScratch {
+    /// The inner step's graph, reset every step.
+    tape: Tape<f32>,
+    /// h_ω(s) of the batch.
+    h: Vec<f32>,
+    h_scratch: MlpScratch<f32>,
+    /// The last batch's observation tensor, refilled by the next batch.
+    spare_obs: Option<Tensor<f32>>,
+}
+
+impl Clone for InnerScratch {
+    fn clone(&self) -> Self {
+        InnerScratch::default()
+    }
+}
+
+impl std::fmt::Debug for InnerScratch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("InnerScratch").finish_non_exhaustive()
+    }
+}
+
 /// The BATTLE attacker: π_α, h_ω and their optimisers.
 #[derive(Clone, Debug)]
 pub struct BattleAttack {
@@ -174,6 +199,7 @@ pub struct BattleAttack {
     /// What a victim with memory saw before each sample of the current batch.
     history: HistoryBatch<f32>,
     direction: Vec<f32>,
+    work: InnerScratch,
 }
 
 impl BattleAttack {
@@ -202,6 +228,7 @@ impl BattleAttack {
             noise: vec![0.0; obs_dim],
             history: HistoryBatch::empty(),
             direction: vec![0.0; obs_dim],
+            work: InnerScratch::default(),
         })
     }
 
@@ -252,17 +279,35 @@ impl BattleAttack {
         obs: &Tensor<f32>,
         step: u64,
     ) -> Result<InnerStats, AdversaryError> {
-        let h = self.weighting.predict(obs.data(), obs.shape().as_rows().0);
-        let tape = Tape::new();
+        let mut work = std::mem::take(&mut self.work);
+        let stats = self.inner_step_with(&mut work, victim, intention, obs, step);
+        self.work = work;
+        stats
+    }
+
+    fn inner_step_with(
+        &mut self,
+        work: &mut InnerScratch,
+        victim: &dyn Victim<f32>,
+        intention: Intention<'_, f32>,
+        obs: &Tensor<f32>,
+        step: u64,
+    ) -> Result<InnerStats, AdversaryError> {
+        let n = obs.shape().as_rows().0;
+        work.h.resize(n, 0.0);
+        self.weighting
+            .predict_into(obs.data(), n, &mut work.h, &mut work.h_scratch);
+        work.tape.reset();
+        let tape = &work.tape;
         let kl = inner_kl(
-            &tape,
+            tape,
             &self.problem(victim, intention),
             self.attacker.params(),
             obs,
         );
         let kl_mean = mean(&kl.data());
-        let h_mean = mean(&h);
-        let loss = inner_loss(kl, &h);
+        let h_mean = mean(&work.h);
+        let loss = inner_loss(kl, &work.h);
         loss.backward();
         let value = loss.item() as f64;
         if !value.is_finite() {
@@ -369,9 +414,13 @@ impl BattleAttack {
             let (actions, ad) = (ctx.replay.actions(), ctx.replay.act_dim());
             log.gather(&self.batch.indices, actions, ad, window, &mut self.history);
         }
-        let n = self.config.batch_size;
-        let d = self.batch.obs_dim;
-        Ok(Tensor::from_vec(self.batch.obs.clone(), &[n, d]).expect("batch shape"))
+        let dims = [self.config.batch_size, self.batch.obs_dim];
+        let mut obs = match self.work.spare_obs.take() {
+            Some(t) if t.dims() == dims => t,
+            _ => Tensor::zeros(&dims),
+        };
+        obs.data_mut().copy_from_slice(&self.batch.obs);
+        Ok(obs)
     }
 
     fn checkpoint_tensors(&self) -> Vec<(String, Tensor<f32>)> {
@@ -455,7 +504,9 @@ impl Attack for BattleAttack {
             let mut total = InnerStats::default();
             for _ in 0..self.config.inner_steps {
                 let obs = self.sample_obs(ctx)?;
-                let s = self.inner_step(ctx.victim, intention, &obs, ctx.step)?;
+                let s = self.inner_step(ctx.victim, intention, &obs, ctx.step);
+                self.work.spare_obs = Some(obs);
+                let s = s?;
                 total.loss += s.loss;
                 total.kl_mean += s.kl_mean;
                 total.h_mean += s.h_mean;
@@ -478,8 +529,9 @@ impl Attack for BattleAttack {
                 &noise,
                 alpha_old.as_ref(),
                 ctx.step,
-            )?;
-            losses.values.extend(outer.values);
+            );
+            self.work.spare_obs = Some(obs);
+            losses.values.extend(outer?.values);
         }
         Ok(Some(losses))
     }

@@ -143,36 +143,41 @@ impl Budget {
 
     /// Maps one direction into the budget set: δ = ε·s ⊙ m(d), m onto the unit ball.
     pub fn apply<T: Float>(&self, direction: &[T], delta: &mut [T]) {
-        let d: Vec<f64> = direction.iter().map(|v| v.to_f64()).collect();
-        let unit = self.unit_map(&d);
-        for (i, (o, u)) in delta.iter_mut().zip(unit).enumerate() {
-            *o = T::from_f64(self.eps * self.scale_at(i) * u);
-        }
-    }
-
-    /// The map of one row onto the unit ball (f64 reference; the tape version reproduces it).
-    fn unit_map(&self, d: &[f64]) -> Vec<f64> {
-        match (self.norm, self.mapping) {
-            (Norm::Linf, Mapping::Project) => d.iter().map(|v| v.clamp(-1.0, 1.0)).collect(),
-            (Norm::Linf, Mapping::Rescale) => {
-                let n = d.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-                d.iter().map(|v| v / n.max(1.0)).collect()
-            }
-            (Norm::L2, _) => {
-                let n = d.iter().map(|v| v * v).sum::<f64>().sqrt();
-                d.iter().map(|v| v / n.max(1.0)).collect()
-            }
-            (Norm::L1, Mapping::Rescale) => {
-                let n: f64 = d.iter().map(|v| v.abs()).sum();
-                d.iter().map(|v| v / n.max(1.0)).collect()
-            }
-            (Norm::L1, Mapping::Project) => match l1_active_set(d) {
-                None => d.to_vec(),
-                Some((lambda, _)) => d
+        let d = |i: usize| direction[i].to_f64();
+        // Every map but the ℓ1 projection is a clip or a division by max(‖d‖, 1): computed in
+        // place, with no allocation (this runs at every attacked step).
+        let divisor = match (self.norm, self.mapping) {
+            (Norm::Linf, Mapping::Project) => None,
+            (Norm::Linf, Mapping::Rescale) => Some(
+                direction
                     .iter()
-                    .map(|v| v.signum() * (v.abs() - lambda).max(0.0))
-                    .collect(),
-            },
+                    .fold(0.0f64, |m, v| m.max(v.to_f64().abs())),
+            ),
+            (Norm::L2, _) => Some(
+                direction
+                    .iter()
+                    .map(|v| v.to_f64() * v.to_f64())
+                    .sum::<f64>()
+                    .sqrt(),
+            ),
+            (Norm::L1, Mapping::Rescale) => Some(direction.iter().map(|v| v.to_f64().abs()).sum()),
+            (Norm::L1, Mapping::Project) => {
+                let all: Vec<f64> = direction.iter().map(|v| v.to_f64()).collect();
+                let lambda = l1_active_set(&all).map(|(lambda, _)| lambda);
+                for (i, (o, v)) in delta.iter_mut().zip(all).enumerate() {
+                    // Soft thresholding at λ; inside the ball, the identity.
+                    let u = lambda.map_or(v, |l| v.signum() * (v.abs() - l).max(0.0));
+                    *o = T::from_f64(self.eps * self.scale_at(i) * u);
+                }
+                return;
+            }
+        };
+        for (i, o) in delta.iter_mut().enumerate().take(direction.len()) {
+            let u = match divisor {
+                None => d(i).clamp(-1.0, 1.0),
+                Some(n) => d(i) / n.max(1.0),
+            };
+            *o = T::from_f64(self.eps * self.scale_at(i) * u);
         }
     }
 
@@ -198,10 +203,7 @@ impl Budget {
             }
             (Norm::L1, Mapping::Project) => self.l1_project(tape, direction, rows, n),
         };
-        let scale: Vec<T> = (0..n)
-            .map(|i| T::from_f64(self.eps * self.scale_at(i)))
-            .collect();
-        unit * tape.constant_slice(&scale, &[n])
+        unit * tape.constant_fn(&[n], |i| T::from_f64(self.eps * self.scale_at(i)))
     }
 
     /// d · (1 + m·(1/‖d‖ − 1)) with m = [‖d‖ > 1] per row: d / max(1, ‖d‖) with exact derivatives.
@@ -212,12 +214,8 @@ impl Budget {
         norms: Var<'t, T>,
         rows: usize,
     ) -> Var<'t, T> {
-        let mask: Vec<T> = norms
-            .data()
-            .iter()
-            .map(|&v| if v > T::ONE { T::ONE } else { T::ZERO })
-            .collect();
-        let m = tape.constant_slice(&mask, &[rows, 1]);
+        debug_assert_eq!(norms.shape().numel(), rows);
+        let m = tape.constant_map(norms, |v| if v > T::ONE { T::ONE } else { T::ZERO });
         let safe = norms.maximum(tape.scalar(T::from_f64(TINY)));
         let factor = (m * (safe.powf(-T::ONE) - T::ONE)) + T::ONE;
         d * factor

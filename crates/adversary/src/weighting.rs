@@ -2,7 +2,9 @@
 //! `utils.py:320-331`): Linear(obs, 64) → ReLU → Linear(64, 64) → ReLU → Linear(64, 1) → Tanh,
 //! plus 1, so h ∈ (0, 2); PyTorch's default init; its own Adam (lr 1e-3).
 
-use autodiff::{Activation, Adam, AdamConfig, Float, Init, Mlp, MlpConfig, ParamStore, Tape, Var};
+use autodiff::{
+    Activation, Adam, AdamConfig, Float, Init, Mlp, MlpConfig, MlpScratch, ParamStore, Tape, Var,
+};
 use rand::Rng;
 
 /// Hidden width of h (`Controller(obs_dim, 64, 1, 2)`).
@@ -73,10 +75,15 @@ impl<T: Float> WeightingNet<T> {
     /// h for a batch, without a tape.
     pub fn predict(&self, obs: &[T], rows: usize) -> Vec<T> {
         let mut out = vec![T::ZERO; rows];
-        self.net
-            .predict_into(obs, rows, &mut out, &mut Default::default());
-        out.iter_mut().for_each(|v| *v += T::ONE);
+        self.predict_into(obs, rows, &mut out, &mut MlpScratch::default());
         out
+    }
+
+    /// h for a batch into `out` `[rows]`, without a tape; no allocation once `scratch` has
+    /// grown to size.
+    pub fn predict_into(&self, obs: &[T], rows: usize, out: &mut [T], scratch: &mut MlpScratch<T>) {
+        self.net.predict_into(obs, rows, out, scratch);
+        out.iter_mut().for_each(|v| *v += T::ONE);
     }
 
     /// One Adam step on the gradients currently in ω's `grad` fields.

@@ -231,6 +231,54 @@ impl<T: Float> Tape<T> {
         self.leaf(data, shape, false, None)
     }
 
+    /// A constant of dimensions `dims` whose element `i` (row-major) is `f(i)`, written straight
+    /// into a recycled buffer (no allocation once the tape is warm).
+    pub fn constant_fn(&self, dims: &[usize], f: impl Fn(usize) -> T) -> Var<'_, T> {
+        let shape = Shape::new(dims);
+        let mut inner = self.inner.borrow_mut();
+        let mut value = inner.pool.take(shape.numel());
+        for (i, v) in value.iter_mut().enumerate() {
+            *v = f(i);
+        }
+        let id = inner.nodes.len() as u32;
+        inner.nodes.push(Node {
+            value,
+            shape,
+            op: Op::Leaf,
+            requires_grad: false,
+            tangent: None,
+        });
+        Var { tape: self, id }
+    }
+
+    /// A constant of `src`'s shape whose elements are `f` of `src`'s values: a mask or a weight
+    /// computed from a value, through which no gradient or tangent flows (no allocation once
+    /// the tape is warm).
+    #[track_caller]
+    pub fn constant_map(&self, src: Var<'_, T>, f: impl Fn(T) -> T) -> Var<'_, T> {
+        assert!(
+            std::ptr::eq(src.tape, self),
+            "constant_map: var from another tape"
+        );
+        let mut inner = self.inner.borrow_mut();
+        let Inner { nodes, pool, .. } = &mut *inner;
+        let source = &nodes[src.id as usize];
+        let shape = source.shape;
+        let mut value = pool.take(source.value.len());
+        for (v, &x) in value.iter_mut().zip(&source.value) {
+            *v = f(x);
+        }
+        let id = nodes.len() as u32;
+        nodes.push(Node {
+            value,
+            shape,
+            op: Op::Leaf,
+            requires_grad: false,
+            tangent: None,
+        });
+        Var { tape: self, id }
+    }
+
     /// A rank-0 constant.
     pub fn scalar(&self, v: T) -> Var<'_, T> {
         self.leaf(&[v], Shape::scalar(), false, None)

@@ -550,3 +550,26 @@ fn reused_input_accumulates_and_backward_restarts() {
     y.backward(); // a second sweep starts from zero, it does not double
     assert_eq!(x.grad().unwrap().data(), &[27.0]);
 }
+
+#[test]
+fn computed_constants_hold_their_values_and_stop_gradients() {
+    let tape = Tape::<f64>::new();
+    let x = tape.variable(&Tensor::from_vec(vec![0.5, 2.0, -3.0, 1.5], &[2, 2]).unwrap());
+    let mask = tape.constant_map(x, |v| if v > 1.0 { 1.0 } else { 0.0 });
+    let index = tape.constant_fn(&[2, 2], |i| i as f64);
+    assert_eq!(mask.dims(), vec![2, 2]);
+    assert_eq!(&*mask.data(), &[0.0, 1.0, 0.0, 1.0]);
+    assert_eq!(&*index.data(), &[0.0, 1.0, 2.0, 3.0]);
+    // y = Σ x ⊙ m(x) ⊙ (1 + idx): the constants are factors, so ∂y/∂x = m ⊙ (1 + idx).
+    (x * mask * (index + 1.0)).sum().backward();
+    assert_eq!(x.grad().unwrap().data(), &[0.0, 2.0, 0.0, 4.0]);
+    // Forward mode: no tangent reaches a computed constant.
+    let tape = Tape::<f64>::new();
+    let x = tape.variable_with_tangent(
+        &Tensor::from_vec(vec![2.0, 0.0], &[2]).unwrap(),
+        &Tensor::from_vec(vec![1.0, 1.0], &[2]).unwrap(),
+    );
+    let m = tape.constant_map(x, |v| v * v);
+    assert!(m.tangent().is_none() && !m.requires_grad());
+    assert_eq!(&*m.data(), &[4.0, 0.0]);
+}

@@ -1,8 +1,8 @@
 //! The attacked victim's step (perturb, act, observe the reward) allocates nothing beyond what the
 //! attack's own `perturb` does, once warm, for a SAC victim (the memory-victim mechanism adds no
 //! allocation to its hot loop) and for a Decision Transformer victim (its context and action
-//! buffers are reused). (`BattleAttack::perturb` itself allocates twice a call: measured here as
-//! the baseline, not changed.)
+//! buffers are reused). (`BattleAttack::perturb` is measured here as the baseline; it allocates
+//! nothing itself, `crates/adversary/tests/battle_allocation_free.rs`.)
 
 #[path = "../../rl-core/tests/common/mod.rs"]
 mod counting;
