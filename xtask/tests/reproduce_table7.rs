@@ -123,9 +123,9 @@ fn table7_smoke_reports_every_cell_from_its_chain_of_real_runs() {
     let o = xtask_ok(&args);
     let err = String::from_utf8_lossy(&o.stderr);
     for (n, what) in [
-        (3, "robust trainings"),
-        (12, "attacks on the robust agents"),
-        (16, "Table-7 evaluations"),
+        (7, "robust trainings and attacks on the non-robust victim"),
+        (15, "attacks on the robust agents and first scores"),
+        (9, "robust agents' scores under attack"),
     ] {
         assert!(
             err.contains(&format!(
@@ -171,9 +171,14 @@ fn table7_smoke_reports_every_cell_from_its_chain_of_real_runs() {
         .skip(1)
         .map(|l| l.split('\t').nth(3).unwrap())
         .collect();
+    // Stage 1: the robust trainings, the non-robust victim's attacks and its clean score;
+    // stage 2: the attacks on the robust agents, then the scores they need not wait for;
+    // stage 3: the robust agents' scores under attack.
     let expected: Vec<&str> = std::iter::repeat_n("robust-train", 3)
-        .chain(std::iter::repeat_n("attack", 12))
-        .chain(std::iter::repeat_n("-", 16))
+        .chain(std::iter::repeat_n("attack", 3))
+        .chain(std::iter::repeat_n("-", 1))
+        .chain(std::iter::repeat_n("attack", 9))
+        .chain(std::iter::repeat_n("-", 15))
         .collect();
     assert_eq!(resumes, expected, "{manifest}");
 }

@@ -327,9 +327,10 @@ fn table7_as_staged_slurm_arrays_reports_the_numbers_of_a_local_run() {
     args.extend(["--slurm", "--max-parallel", "2", "--time", "00:30:00"]);
     xtask_ok(&args);
     let arrays = job_ids(Path::new(&slurm));
-    // Manifest lines 0–2 (robust trainings), 3–14 (attacks), 15–30 (scores): each stage's own
-    // arrays, split where a task id would reach MaxArraySize (line i goes to the array of
-    // i / MaxArraySize).
+    // Manifest lines 0–6 (robust trainings, the non-robust victim's attacks and clean score),
+    // 7–21 (attacks on the robust agents, the scores that need no more), 22–30 (the robust
+    // agents' scores under attack): each stage's own arrays, split where a task id would reach
+    // MaxArraySize (line i goes to the array of i / MaxArraySize).
     let m = max_array_size();
     let arrays_of = |lines: std::ops::Range<usize>| {
         let mut blocks: Vec<usize> = lines.map(|i| i / m).collect();
@@ -338,7 +339,7 @@ fn table7_as_staged_slurm_arrays_reports_the_numbers_of_a_local_run() {
     };
     assert_eq!(
         arrays.len(),
-        arrays_of(0..3) + arrays_of(3..15) + arrays_of(15..31),
+        arrays_of(0..7) + arrays_of(7..22) + arrays_of(22..31),
         "one stage's arrays never hold another stage's tasks"
     );
     // The last array (a score stage's) waits for the ones before it.

@@ -5,8 +5,11 @@
 //! victim the robust agents start from (or are compared with) is attacked and scored the same
 //! way, as the baseline row.
 //!
-//! Three stages, each a set of [`runner::Job`]s run N at a time: the robust trainings, then the
-//! attacks on every agent, then the evaluations (clean and under each attack).
+//! Three stages, each a set of [`runner::Job`]s run N at a time, each job in the first stage after
+//! every job it needs: the robust trainings beside the attacks on the non-robust victim and its
+//! clean evaluation; then the attacks on the robust agents beside the evaluations that need no
+//! more (the robust agents' clean ones, the non-robust victim's under attack); then the robust
+//! agents' evaluations under attack.
 //!
 //! [RAT]: https://arxiv.org/abs/2412.10713
 
@@ -272,7 +275,8 @@ fn toml_string(p: &Path) -> String {
     toml::Value::String(p.display().to_string()).to_string()
 }
 
-/// Every job of `spec`, in stage order (robust trainings, attacks, evaluations).
+/// Every job of `spec`, in stage order ([`stage`]; within a stage robust trainings, attacks,
+/// evaluations).
 pub fn jobs(spec: &RobustTable) -> Vec<T7Job> {
     let mut robust = Vec::new();
     let mut attacks = Vec::new();
@@ -339,7 +343,9 @@ pub fn jobs(spec: &RobustTable) -> Vec<T7Job> {
             }
         }
     }
-    robust.into_iter().chain(attacks).chain(evals).collect()
+    let mut all: Vec<T7Job> = robust.into_iter().chain(attacks).chain(evals).collect();
+    all.sort_by_key(stage);
+    all
 }
 
 /// The id of a Table-7 job.
@@ -359,12 +365,16 @@ pub fn victim_tasks(spec: &RobustTable) -> Vec<&'static str> {
         .collect()
 }
 
-/// The stage of a job: robust trainings, then attacks, then evaluations.
+/// The stage of a job, the first after every job it needs: robust trainings (with the attacks on
+/// the non-robust victim and its clean evaluation, which need none), then the attacks on the
+/// robust agents (with the robust agents' clean evaluations and the non-robust victim's
+/// evaluations under attack), then the robust agents' evaluations under attack.
 fn stage(job: &T7Job) -> usize {
+    let robust = |agent: &Agent| usize::from(matches!(agent, Agent::Robust(_)));
     match job {
         T7Job::Robust { .. } => 0,
-        T7Job::Attack { .. } => 1,
-        T7Job::Eval { .. } => 2,
+        T7Job::Attack { experiment } => usize::from(experiment.against.is_some()),
+        T7Job::Eval { agent, attack, .. } => robust(agent) + usize::from(attack.is_some()),
     }
 }
 
@@ -379,9 +389,9 @@ pub fn run<'a>(
 ) -> Vec<RunRecord<Bound<'a>>> {
     let all: Vec<Bound<'a>> = bind(profile, spec, opts.victims);
     let names = [
-        "robust trainings",
-        "attacks on the robust agents",
-        "Table-7 evaluations",
+        "robust trainings and attacks on the non-robust victim",
+        "attacks on the robust agents and first scores",
+        "robust agents' scores under attack",
     ];
     runner::run_staged(&all, selected, opts, &names)
 }
@@ -452,10 +462,38 @@ mod tests {
     }
 
     #[test]
-    fn one_task_has_three_robust_agents_twelve_attacks_and_sixteen_evaluations() {
+    fn one_task_has_three_robust_agents_twelve_attacks_and_sixteen_evaluations_each_after_what_it_needs()
+     {
         let j = jobs(&spec());
         let count = |s| j.iter().filter(|x| stage(x) == s).count();
-        assert_eq!((count(0), count(1), count(2)), (3, 12, 16));
+        // Stage 0: 3 robust trainings, the non-robust victim's 3 attacks and its clean score;
+        // stage 1: 9 attacks on the robust agents, their 3 clean scores and the non-robust
+        // victim's 3 attacked scores; stage 2: the robust agents' 9 scores under attack.
+        assert_eq!((count(0), count(1), count(2)), (7, 15, 9));
+        // Every job comes after what it needs: an attack after the agent it attacks, a score
+        // after its attack (and its agent).
+        for x in &j {
+            match x {
+                T7Job::Attack { experiment } => {
+                    if let Some(agent) = &experiment.against {
+                        let trained = j.iter().find(|y| id(y) == agent).unwrap();
+                        assert!(stage(trained) < stage(x), "{}", id(x));
+                    }
+                }
+                T7Job::Eval {
+                    attack_id, agent, ..
+                } => {
+                    if let Some(a) = attack_id {
+                        let attack = j.iter().find(|y| id(y) == a).unwrap();
+                        assert!(stage(attack) < stage(x), "{}", id(x));
+                    }
+                    if matches!(agent, Agent::Robust(_)) {
+                        assert!(stage(x) >= 1, "{}", id(x));
+                    }
+                }
+                T7Job::Robust { .. } => assert_eq!(stage(x), 0),
+            }
+        }
         let mut ids: Vec<&str> = j.iter().map(id).collect();
         ids.sort_unstable();
         ids.dedup();
