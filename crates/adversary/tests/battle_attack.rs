@@ -205,3 +205,44 @@ fn bad_configs_are_refused() {
     let e = BattleAttack::new(OBS, c, 0).unwrap_err();
     assert!(e.to_string().contains("inner_frequency"), "{e}");
 }
+
+#[test]
+fn recycled_update_buffers_change_no_number() {
+    // One attacker keeps its tape and batch buffers across updates; the other is cloned before
+    // every update (a clone starts with empty buffers). Same seeds, same numbers, bit for bit.
+    let w = world();
+    let config = BattleConfig {
+        outer_frequency: 3,
+        ..small_config(Budget::new(0.3, Norm::L2))
+    };
+    let mut kept = BattleAttack::new(OBS, config.clone(), 7).unwrap();
+    let mut fresh = kept.clone();
+    let (mut rng_a, mut rng_b) = (ChaCha8Rng::seed_from_u64(8), ChaCha8Rng::seed_from_u64(8));
+    for step in 1..=12u64 {
+        for (attack, rng) in [(&mut kept, &mut rng_a), (&mut fresh, &mut rng_b)] {
+            let mut ctx = UpdateContext {
+                step,
+                replay: &w.replay,
+                victim: &w.victim,
+                victim_log: None,
+                intention: Some(Intention {
+                    actor: &w.intention,
+                    critics: [&w.critics[0], &w.critics[1]],
+                    temp: 0.1,
+                }),
+                rng,
+            };
+            attack.update(&mut ctx).unwrap();
+        }
+        fresh = fresh.clone();
+    }
+    let params = |a: &BattleAttack| -> Vec<Vec<u32>> {
+        a.attacker()
+            .params()
+            .iter()
+            .chain(a.weighting().params().iter())
+            .map(|p| p.value.data().iter().map(|v| v.to_bits()).collect())
+            .collect()
+    };
+    assert_eq!(params(&kept), params(&fresh));
+}
