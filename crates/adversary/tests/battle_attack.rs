@@ -54,6 +54,22 @@ fn world() -> World {
     }
 }
 
+/// The update context of step `step` over `w`'s replay buffer, victim and intention.
+fn context<'a>(w: &'a World, step: u64, rng: &'a mut ChaCha8Rng) -> UpdateContext<'a> {
+    UpdateContext {
+        step,
+        replay: &w.replay,
+        victim: &w.victim,
+        victim_log: None,
+        intention: Some(Intention {
+            actor: &w.intention,
+            critics: [&w.critics[0], &w.critics[1]],
+            temp: 0.1,
+        }),
+        rng,
+    }
+}
+
 fn budgets() -> Vec<Budget> {
     vec![
         Budget::new(0.1, Norm::Linf),
@@ -77,18 +93,7 @@ fn perturbations_stay_in_the_budget_after_every_update() {
         let mut delta = vec![0f32; OBS];
         let mut updates = 0;
         for step in 1..=12u64 {
-            let mut ctx = UpdateContext {
-                step,
-                replay: &w.replay,
-                victim: &w.victim,
-                victim_log: None,
-                intention: Some(Intention {
-                    actor: &w.intention,
-                    critics: [&w.critics[0], &w.critics[1]],
-                    temp: 0.1,
-                }),
-                rng: &mut rng,
-            };
+            let mut ctx = context(&w, step, &mut rng);
             let losses = attack.update(&mut ctx).unwrap();
             if let Some(l) = &losses {
                 updates += 1;
@@ -148,18 +153,7 @@ fn save_load_round_trip_and_bad_checkpoints() {
     let mut attack = BattleAttack::new(OBS, small_config(Budget::new(0.2, Norm::L2)), 5).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(6);
     for step in 1..=4 {
-        let mut ctx = UpdateContext {
-            step,
-            replay: &w.replay,
-            victim: &w.victim,
-            victim_log: None,
-            intention: Some(Intention {
-                actor: &w.intention,
-                critics: [&w.critics[0], &w.critics[1]],
-                temp: 0.1,
-            }),
-            rng: &mut rng,
-        };
+        let mut ctx = context(&w, step, &mut rng);
         attack.update(&mut ctx).unwrap();
     }
     let dir = tempfile::tempdir().unwrap();
@@ -220,18 +214,7 @@ fn recycled_update_buffers_change_no_number() {
     let (mut rng_a, mut rng_b) = (ChaCha8Rng::seed_from_u64(8), ChaCha8Rng::seed_from_u64(8));
     for step in 1..=12u64 {
         for (attack, rng) in [(&mut kept, &mut rng_a), (&mut fresh, &mut rng_b)] {
-            let mut ctx = UpdateContext {
-                step,
-                replay: &w.replay,
-                victim: &w.victim,
-                victim_log: None,
-                intention: Some(Intention {
-                    actor: &w.intention,
-                    critics: [&w.critics[0], &w.critics[1]],
-                    temp: 0.1,
-                }),
-                rng,
-            };
+            let mut ctx = context(&w, step, rng);
             attack.update(&mut ctx).unwrap();
         }
         fresh = fresh.clone();

@@ -105,6 +105,27 @@ pub(crate) struct Inner<T> {
     freeze_params: bool,
 }
 
+impl<T: Float> Inner<T> {
+    /// Records a leaf holding `value` and returns its id.
+    fn push_leaf(
+        &mut self,
+        value: Vec<T>,
+        shape: Shape,
+        requires_grad: bool,
+        tangent: Option<Vec<T>>,
+    ) -> u32 {
+        let id = self.nodes.len() as u32;
+        self.nodes.push(Node {
+            value,
+            shape,
+            op: Op::Leaf,
+            requires_grad,
+            tangent,
+        });
+        id
+    }
+}
+
 /// A record of tensor operations for automatic differentiation.
 ///
 /// A [`Var`] is a `Copy` handle into one tape. Operations compute their value at once, record
@@ -202,14 +223,7 @@ impl<T: Float> Tape<T> {
             b.copy_from_slice(t);
             b
         });
-        let id = inner.nodes.len() as u32;
-        inner.nodes.push(Node {
-            value,
-            shape,
-            op: Op::Leaf,
-            requires_grad: rg,
-            tangent,
-        });
+        let id = inner.push_leaf(value, shape, rg, tangent);
         Var { tape: self, id }
     }
 
@@ -240,14 +254,7 @@ impl<T: Float> Tape<T> {
         for (i, v) in value.iter_mut().enumerate() {
             *v = f(i);
         }
-        let id = inner.nodes.len() as u32;
-        inner.nodes.push(Node {
-            value,
-            shape,
-            op: Op::Leaf,
-            requires_grad: false,
-            tangent: None,
-        });
+        let id = inner.push_leaf(value, shape, false, None);
         Var { tape: self, id }
     }
 
@@ -260,22 +267,15 @@ impl<T: Float> Tape<T> {
             std::ptr::eq(src.tape, self),
             "constant_map: var from another tape"
         );
-        let mut inner = self.inner.borrow_mut();
-        let Inner { nodes, pool, .. } = &mut *inner;
-        let source = &nodes[src.id as usize];
+        let mut guard = self.inner.borrow_mut();
+        let inner = &mut *guard;
+        let source = &inner.nodes[src.id as usize];
         let shape = source.shape;
-        let mut value = pool.take(source.value.len());
+        let mut value = inner.pool.take(source.value.len());
         for (v, &x) in value.iter_mut().zip(&source.value) {
             *v = f(x);
         }
-        let id = nodes.len() as u32;
-        nodes.push(Node {
-            value,
-            shape,
-            op: Op::Leaf,
-            requires_grad: false,
-            tangent: None,
-        });
+        let id = inner.push_leaf(value, shape, false, None);
         Var { tape: self, id }
     }
 
@@ -579,14 +579,7 @@ impl<'t, T: Float> Var<'t, T> {
         let shape = src.shape;
         let mut value = inner.pool.take(src.value.len());
         value.copy_from_slice(&src.value);
-        let id = inner.nodes.len() as u32;
-        inner.nodes.push(Node {
-            value,
-            shape,
-            op: Op::Leaf,
-            requires_grad: false,
-            tangent: None,
-        });
+        let id = inner.push_leaf(value, shape, false, None);
         Var {
             tape: self.tape,
             id,
