@@ -190,16 +190,16 @@ impl Budget {
             (Norm::Linf, Mapping::Project) => direction.clamp(-T::ONE, T::ONE),
             (Norm::Linf, Mapping::Rescale) => {
                 let norms = direction.abs().max_axis(1, true);
-                self.radial(tape, direction, norms, rows)
+                self.radial(tape, direction, norms)
             }
             (Norm::L2, _) => {
                 let sq = direction.square().sum_axis(1, true);
                 let norms = sq.maximum(tape.scalar(T::from_f64(TINY))).sqrt();
-                self.radial(tape, direction, norms, rows)
+                self.radial(tape, direction, norms)
             }
             (Norm::L1, Mapping::Rescale) => {
                 let norms = direction.abs().sum_axis(1, true);
-                self.radial(tape, direction, norms, rows)
+                self.radial(tape, direction, norms)
             }
             (Norm::L1, Mapping::Project) => self.l1_project(tape, direction, rows, n),
         };
@@ -212,9 +212,7 @@ impl Budget {
         tape: &'t Tape<T>,
         d: Var<'t, T>,
         norms: Var<'t, T>,
-        rows: usize,
     ) -> Var<'t, T> {
-        debug_assert_eq!(norms.shape().numel(), rows);
         let m = tape.constant_map(norms, |v| if v > T::ONE { T::ONE } else { T::ZERO });
         let safe = norms.maximum(tape.scalar(T::from_f64(TINY)));
         let factor = (m * (safe.powf(-T::ONE) - T::ONE)) + T::ONE;
